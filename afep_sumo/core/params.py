@@ -1,0 +1,101 @@
+"""Every coefficient and limit of the AFEP planner, with its default, in one place.
+
+The scenario file's ``[planner]`` table overrides these by name; nothing else in the
+package holds a planner constant. Units are in the field names or the comments.
+Equation numbers follow the project's numbering of the paper (eqs. 1-25, see
+``docs/paper_mapping.md``, which also holds the reading behind each group).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    # --- lane-keeping attraction U_a (eq. 9) -------------------------------------------
+    alpha: float = 0.1  # strength of the goal term [-]
+    goal_angle_deg: float = 360.0  # theta_goal: one lap, back at Exit 2 [deg]
+    beta: float = 1.0  # strength of the reference-tracking term [-]
+    w_lat: float = 0.25  # W entry for (d - d_lane)^2 [1/m^2]
+    w_speed: float = 1.0  # W entry for (v - v_ref)^2 [s^2/m^2]
+    w_heading: float = 10.0  # W entry for (heading error)^2 [1/rad^2]
+    desired_speed_mps: float = 5.0  # the ego's desired speed v_des [m/s]
+    lane_horizon_m: float = 60.0  # a lane's leader within this distance limits its v_ref [m]
+
+    # --- front-vehicle repulsion U_b (eqs. 10-13) ----------------------------------------
+    gamma0: float = 10.0  # baseline repulsion strength gamma_0 [-]
+    gamma_alpha: float = 0.5  # alpha of eq. 12 (ego-speed weight) [-]
+    gamma_beta: float = 0.5  # beta of eq. 12 (front-speed weight) [-]
+    v_safe_mps: float = 5.0  # reference safe speed v_safe [m/s]
+    sigma0_m: float = 10.0  # baseline spatial decay sigma_0 [m]
+    sigma_lambda: float = 0.5  # lambda of eq. 13 [-]
+    delta_theta_deg: float = 5.0  # angular safety threshold Delta-theta [deg]
+    min_gap_angle_deg: float = 0.1  # floor of the angular gap in Delta-theta/gap [deg]
+
+    # --- lane-change risk U_c (eq. 14) and feasibility Phi ------------------------------
+    lambda_c: float = 1.0  # lane-change field strength lambda [-]
+    xi_mps_per_rad: float = 20.0  # xi: converts angles to speeds [m/s/rad]
+    min_denominator_mps: float = 0.1  # floor of the gap-growth denominator [m/s]
+    phi_gain: float = 100.0  # growth of Phi per unit relative gap shortfall [-]
+    gap_min_m: float = 2.0  # standstill gap s0 of the gap acceptance [m]
+    lead_time_gap_s: float = 0.5  # required gap to the target-lane leader per ego speed [s]
+    follow_time_gap_s: float = 1.0  # required gap to the target-lane follower per its speed [s]
+    follow_safe_decel_mps2: float = 3.0  # follower braking assumed for closing speed [m/s^2]
+    virtual_gap_m: float = 100.0  # a missing target-lane vehicle stands this far away [m]
+
+    # --- lane-change trigger (eq. 24) ---------------------------------------------------
+    u_b_threshold: float = 2.0
+    u_c_threshold: float = 0.5
+
+    # --- vehicle and dynamics limits (eq. 18) ------------------------------------------
+    wheelbase_m: float = 2.7
+    lr_m: float = 1.5  # centre of gravity to rear axle [m]
+    g_mps2: float = 9.81
+    a_y_max_g: float = 0.4  # |a_y| <= 0.4 g
+    mu: float = 0.8  # road friction coefficient: |yaw rate| <= mu g / v_x
+    beta_max_deg: float = 10.0  # |side slip| <= 10 deg
+    delta_max_deg: float = 2.0  # |steering| <= 2 deg, on the reference below
+    steer_reference: str = "road"  # "road": limit the manoeuvre steering; "absolute"
+    accel_min_mps2: float = -4.0  # longitudinal limits of a plan [m/s^2]
+    accel_max_mps2: float = 2.0
+    max_speed_mps: float = 15.0  # speed bound of any plan [m/s]
+
+    # --- lane-change trajectory (eqs. 15-17) and its decision variables -----------------
+    lc_duration_min_s: float = 2.0
+    lc_duration_max_s: float = 8.0
+    lc_end_speed_delta_mps: float = 3.0  # v_end in [v0 - delta, v0 + delta]
+    plan_samples: int = 25  # time samples per candidate trajectory
+    safety_gap_m: float = 2.0  # bumper gap kept to predicted neighbours along a plan [m]
+    safety_time_gap_s: float = 0.5  # plus this time gap times the follower's speed [s]
+
+    # --- IPSO (eqs. 19-23) ----------------------------------------------------------------
+    n_particles: int = 30
+    n_iterations: int = 50
+    w_max: float = 0.9
+    w_min: float = 0.4
+    c1_start: float = 2.5
+    c1_end: float = 0.5
+    c2_start: float = 0.5
+    c2_end: float = 2.5
+    v_clamp_frac: float = 0.2  # |particle velocity| <= this fraction of the bound range
+    cost_w1: float = 1.0  # weight of J1 (terminal position)
+    cost_w2: float = 1.0  # weight of J2 (lateral acceleration)
+    cost_w3: float = 1.0  # weight of J3 (yaw rate)
+    cost_w4: float = 1.0  # weight of J4 (side slip)
+    cost_w5: float = 1.0  # weight of J5 (steering)
+    penalty_scale: float = 100.0  # multiplies the adaptive penalty weights L_j
+    early_stop_tol: float = 1e-6  # relative gbest improvement counted as no progress
+    early_stop_patience: int = 10  # iterations without progress before stopping; 0 = never
+
+    # --- closed-loop controller (issue 4) ---------------------------------------------
+    replan_period_s: float = 1.0  # replan an active lane change at this period [s]
+    idm_time_gap_s: float = 1.5  # car following between lane changes (IDM) [s]
+    idm_min_gap_m: float = 2.0
+    idm_accel_mps2: float = 1.5
+    idm_decel_mps2: float = 2.0
+    idm_delta: float = 4.0
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))

@@ -1,0 +1,96 @@
+"""The planner's view of the world: vehicle states in the paper's form and in the road frame.
+
+These plain, frozen records are the contract between the simulator side (which fills them)
+and the numerical core (which reads them). No SUMO types cross this boundary.
+
+Conventions
+-----------
+- Positions are the vehicle's geometric centre [m] in the global frame.
+- Headings are mathematical: radians, counter-clockwise from the +x axis.
+- Frenet coordinates are relative to one reference path of the road: ``s`` arc length [m],
+  ``d`` lateral offset [m], positive to the left of the driving direction.
+- On a closed road the caller *unwraps* neighbours' ``s`` so that a vehicle ahead of the
+  ego has ``s > ego.s`` and one behind has ``s < ego.s`` (gaps never straddle the seam).
+- Lanes are numbered like SUMO lane indices: 0 is the rightmost lane. The paper's lane
+  number is the index + 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Eq. 2: X = [x, y, theta, v, a, kappa, psi_dot] plus the vehicle's footprint."""
+
+    x: float  # [m]
+    y: float  # [m]
+    heading: float  # theta [rad]
+    speed: float  # v [m/s]
+    accel: float  # a [m/s^2]
+    curvature: float  # kappa [1/m]
+    yaw_rate: float  # psi_dot [rad/s]
+    length: float = 5.0  # [m]
+    width: float = 1.8  # [m]
+
+
+@dataclass(frozen=True)
+class FrenetState:
+    """A vehicle in the road frame (eqs. 5-8): position, rates and accelerations."""
+
+    s: float  # [m]
+    d: float  # [m]
+    s_dot: float  # [m/s]
+    d_dot: float  # [m/s]
+    s_ddot: float = 0.0  # [m/s^2]
+    d_ddot: float = 0.0  # [m/s^2]
+
+
+@dataclass(frozen=True)
+class Agent:
+    """One vehicle as the planner sees it: global state, road-frame state and lane."""
+
+    state: VehicleState
+    frenet: FrenetState
+    lane: int  # lane index (0 = rightmost)
+    vid: str = ""
+
+
+@dataclass(frozen=True)
+class RoadInfo:
+    """What the planner needs of the road besides its reference path.
+
+    ``lane_offsets[k]`` is lane k's centre offset d [m] from the reference path.
+    ``r1`` is the paper's reference radius R1 [m]; on the ring it is the reference path's
+    radius (length / 2 pi), and the paper's polar angle of a vehicle is ``s / r1``.
+    ``goal_s`` is the arc length of the goal [m] (U_a's theta_goal * r1).
+    """
+
+    length: float  # reference path length [m]
+    closed: bool
+    r1: float  # [m]
+    lane_offsets: tuple[float, ...]  # [m]
+    lane_width: float  # [m]
+    goal_s: float  # [m]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Eq. 1: Xi = [X_ego, X_front, X_rear, X_adjacent] for one decision instant.
+
+    ``ref_curvature`` is the reference path's curvature at the ego's s [1/m] (positive for a
+    left curve). ``front``/``rear`` are the leader/follower in the ego's lane. The neighbour fields are
+    None when no such vehicle is within the sensing range; ``adjacent_leaders[k]`` and
+    ``adjacent_followers[k]`` are the leader and follower of the ego's position in lane k,
+    for every lane k other than the ego's (None when absent).
+    """
+
+    time: float  # [s]
+    ego: Agent
+    front: Agent | None
+    rear: Agent | None
+    adjacent_leaders: dict[int, Agent | None]
+    adjacent_followers: dict[int, Agent | None]
+    road: RoadInfo
+    ref_curvature: float  # [1/m]
