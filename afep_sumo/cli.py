@@ -1,0 +1,131 @@
+"""The ``afep-sumo`` command line: a thin layer over the library, config file first.
+
+Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the problem;
+nothing written); 1 a run or batch that failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from afep_sumo.errors import ConfigError, SimulationError
+
+#: Summary columns shown by ``run`` on the terminal, with their labels.
+SHOWN = (
+    ("controller", "controller"), ("lane_change_start_s", "lane change start [s]"),
+    ("lane_change_end_s", "lane change end [s]"), ("n_lane_changes", "lane changes"),
+    ("collisions", "collisions (own check)"), ("collisions_sumo", "collisions (SUMO)"),
+    ("min_gap_m", "min gap [m]"), ("min_ttc_s", "min TTC [s]"),
+    ("max_abs_lat_accel_mps2", "max |a_y| [m/s^2]"), ("max_abs_yaw_rate_radps", "max |yaw rate| [rad/s]"),
+    ("max_abs_steer_manoeuvre_deg", "max |manoeuvre steer| [deg]"),
+    ("limit_violations", "limit violations [steps]"), ("mean_speed_mps", "mean speed [m/s]"),
+    ("n_plans", "plans"), ("n_fallbacks", "fallbacks"), ("plan_time_median_ms", "plan time median [ms]"),
+    ("real_time_factor", "real-time factor"),
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad option as one line and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="afep-sumo", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run one scenario headless and write its reports")
+    r.add_argument("scenario", type=Path, help="scenario TOML file")
+    r.add_argument("--out", type=Path, help="run directory (default results/<scenario>)")
+    r.add_argument("--seed", type=int, help="override the scenario's seed")
+    r.add_argument("--controller", choices=("afep", "sumo"), default="afep",
+                   help="who drives the ego: the AFEP planner (default) or SUMO's own models")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. simulation.duration_s=5 (repeatable)")
+    r.add_argument("--gui", action="store_true", help="watch in sumo-gui (through traci)")
+    r.add_argument("--dump-config", action="store_true",
+                   help="print the effective scenario as TOML and exit")
+    r.add_argument("--quiet", action="store_true", help="no progress and no summary table")
+
+    b = sub.add_parser("build-net", help="regenerate the SUMO networks in sumo_nets/")
+    b.add_argument("--out", type=Path, default=None, help="output directory (default sumo_nets/)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args, argv)
+        if args.command == "build-net":
+            return _build_net(args)
+    except ConfigError as exc:
+        print(f"afep-sumo: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"afep-sumo: run failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("afep-sumo: interrupted", file=sys.stderr)
+        return 130
+    raise AssertionError(args.command)
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from afep_sumo.config import load_scenario
+
+    if args.seed is not None and not 0 <= args.seed < 2**31:
+        raise ConfigError("--seed", "", f"must be in [0, 2^31), got {args.seed}")
+    scenario = load_scenario(args.scenario, args.overrides)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    if args.dump_config:
+        sys.stdout.write(scenario.to_toml())
+        return 0
+    out = args.out if args.out is not None else Path("results") / scenario.name
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "exists and is not a directory")
+
+    from afep_sumo.runner import run
+
+    command = ["afep-sumo", *(argv if argv is not None else sys.argv[1:])]
+    result = run(scenario, out, controller=args.controller, gui=args.gui, command=command,
+                 progress=not args.quiet)
+    if not args.quiet:
+        print(format_summary(result.summary, f"{scenario.name} (seed {scenario.simulation.seed})"))
+        print(f"reports written to {out}/")
+    return 0
+
+
+def format_summary(summary: dict, title: str) -> str:
+    rows = []
+    for key, label in SHOWN:
+        value = summary.get(key, "")
+        if isinstance(value, float):
+            value = f"{value:.3f}" if abs(value) < 1e5 else f"{value:.3g}"
+        rows.append((label, str(value) if value != "" else "-"))
+    width = max(len(label) for label, _ in rows)
+    vwidth = max(len(v) for _, v in rows)
+    line = "+" + "-" * (width + 2) + "+" + "-" * (vwidth + 2) + "+"
+    out = [title, line]
+    out += [f"| {label:<{width}} | {value:>{vwidth}} |" for label, value in rows]
+    out.append(line)
+    return "\n".join(out)
+
+
+def _build_net(args: argparse.Namespace) -> int:
+    from afep_sumo.network import build_all
+
+    kwargs = {} if args.out is None else {"out_dir": args.out}
+    for path in build_all(**kwargs):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,529 @@
+"""Scenario files: TOML in, typed frozen objects out, strictly checked.
+
+A scenario names the network, lists the vehicles (role, paper lane, polar angle, speed, type),
+says how SUMO's human-driven vehicles (HDVs) behave, sets the simulation, and overrides planner
+coefficients (defaults live in :class:`afep_sumo.core.params.PlannerParams` only).
+
+Every problem raises :class:`~afep_sumo.errors.ConfigError` naming the file, the key path
+(``vehicles[2].lane``) and what is wrong. Unknown keys are refused with their path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.errors import ConfigError
+
+#: Where ``network = "ring"`` is looked up: the repository's committed networks.
+NETS_DIR = Path(__file__).resolve().parent.parent / "sumo_nets"
+
+ROLES = ("ego", "PV", "IV", "RV", "HDV")
+CAR_FOLLOWING_MODELS = ("Krauss", "KraussOrig1", "KraussPS", "IDM", "EIDM", "ACC")
+#: SUMO vType attributes accepted under ``[hdv.car_following]``, with their allowed range.
+CAR_FOLLOWING_PARAMS: dict[str, tuple[float, float]] = {
+    "sigma": (0.0, 1.0),
+    "tau": (0.01, 10.0),
+    "accel": (0.01, 20.0),
+    "decel": (0.01, 20.0),
+    "emergencyDecel": (0.01, 30.0),
+    "delta": (0.1, 10.0),
+    "stepping": (1.0, 100.0),
+    "speedDev": (0.0, 1.0),
+    "lcStrategic": (0.0, 100.0),
+    "lcCooperative": (0.0, 1.0),
+    "lcSpeedGain": (0.0, 100.0),
+    "lcKeepRight": (0.0, 100.0),
+    "lcAssertive": (0.0, 100.0),
+}
+
+
+@dataclass(frozen=True)
+class VehicleType:
+    """A vehicle type: footprint and SUMO limits."""
+
+    name: str
+    length_m: float = 5.0
+    width_m: float = 1.8
+    max_speed_mps: float = 13.89
+    min_gap_m: float = 2.5
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle at the start: the paper's tuple (lane, angle, speed) plus role and type.
+
+    ``lane`` is the paper's lane number (SUMO lane index + 1). ``angle_deg`` is the polar angle
+    of the vehicle's centre about the ring's centre, from the ray to Exit 2, positive in the
+    driving direction. ``desired_speed_mps`` (HDVs) is the speed it keeps when unobstructed;
+    0 means "its start speed" when ``[hdv].keep_initial_speed`` is true.
+    """
+
+    id: str
+    role: str
+    lane: int
+    angle_deg: float
+    speed_mps: float
+    vtype: str = "passenger"
+    desired_speed_mps: float = 0.0
+
+    @property
+    def lane_index(self) -> int:
+        return self.lane - 1
+
+
+@dataclass(frozen=True)
+class HdvBehaviour:
+    """How SUMO drives the human-driven vehicles."""
+
+    car_following_model: str = "Krauss"
+    car_following: tuple[tuple[str, float], ...] = (("sigma", 0.0), ("tau", 1.0))
+    lane_change: bool = False
+    keep_initial_speed: bool = True
+
+
+@dataclass(frozen=True)
+class Simulation:
+    step_length_s: float = 0.1
+    duration_s: float = 60.0
+    seed: int = 0
+    lateral_resolution_m: float = 0.5
+    collision_mingap_factor: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fully checked scenario. ``source`` is the file it came from (for messages)."""
+
+    name: str
+    source: str
+    network: Path
+    network_name: str
+    description: str
+    simulation: Simulation
+    hdv: HdvBehaviour
+    vtypes: dict[str, VehicleType]
+    vehicles: tuple[VehicleSpec, ...]
+    planner: PlannerParams
+    random: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ego(self) -> VehicleSpec:
+        return next(v for v in self.vehicles if v.role == "ego")
+
+    def vtype_of(self, vehicle: VehicleSpec) -> VehicleType:
+        return self.vtypes[vehicle.vtype]
+
+    def with_seed(self, seed: int) -> Scenario:
+        return replace(self, simulation=replace(self.simulation, seed=seed))
+
+    def to_toml(self) -> str:
+        return dump_toml(scenario_to_dict(self))
+
+    def digest(self) -> str:
+        """sha256 of the effective scenario (its TOML dump): the scenario hash of reports."""
+        return hashlib.sha256(self.to_toml().encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+
+
+class _Reader:
+    """Walks one table of the raw TOML, taking keys off it and checking them."""
+
+    def __init__(self, source: str, path: str, table: Any) -> None:
+        self.source = source
+        self.path = path
+        if not isinstance(table, dict):
+            raise ConfigError(source, path, f"must be a table, got {_kind(table)}")
+        self.table = dict(table)
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def error(self, name: str, problem: str) -> ConfigError:
+        return ConfigError(self.source, self.key(name), problem)
+
+    def number(
+        self, name: str, default: float, lo: float = -math.inf, hi: float = math.inf,
+        *, integer: bool = False, lo_open: bool = False,
+    ) -> Any:
+        if name not in self.table:
+            return default
+        value = self.table.pop(name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(name, f"must be a number, got {_kind(value)}")
+        if integer and not isinstance(value, int):
+            raise self.error(name, f"must be an integer, got {value!r}")
+        if not math.isfinite(value):
+            raise self.error(name, f"must be finite, got {value!r}")
+        if value < lo or value > hi or (lo_open and value == lo):
+            left = "(" if lo_open else "["
+            raise self.error(name, f"must be in {left}{lo:g}, {hi:g}], got {value!r}")
+        return int(value) if integer else float(value)
+
+    def string(self, name: str, default: str, choices: tuple[str, ...] | None = None) -> str:
+        if name not in self.table:
+            return default
+        value = self.table.pop(name)
+        if not isinstance(value, str):
+            raise self.error(name, f"must be a string, got {_kind(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(name, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def boolean(self, name: str, default: bool) -> bool:
+        if name not in self.table:
+            return default
+        value = self.table.pop(name)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, got {_kind(value)}")
+        return value
+
+    def sub(self, name: str) -> _Reader:
+        return _Reader(self.source, self.key(name), self.table.pop(name, {}))
+
+    def done(self) -> None:
+        if self.table:
+            name = sorted(self.table)[0]
+            raise self.error(name, "unknown key")
+
+
+def _kind(value: Any) -> str:
+    return {bool: "a boolean", str: "a string", int: "an integer", float: "a number",
+            list: "an array", dict: "a table"}.get(type(value), type(value).__name__)
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override (``--set``) and check a scenario file."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(source, "", "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(source, "", f"cannot read: {exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "", f"not valid TOML: {exc}") from None
+    for item in overrides:
+        apply_override(raw, item)
+    return parse_scenario(raw, source=source, base_dir=path.resolve().parent, default_name=path.stem)
+
+
+def apply_override(raw: dict[str, Any], item: str) -> None:
+    """Apply one ``section.key=value`` override in place (value parsed as TOML, else a string).
+
+    ``vehicles.<id>.<key>`` addresses a vehicle by its id.
+    """
+    if "=" not in item:
+        raise ConfigError("--set", item, "expected KEY=VALUE, e.g. simulation.duration_s=5")
+    key, text = (part.strip() for part in item.split("=", 1))
+    parts = key.split(".")
+    if len(parts) < 2 or not all(parts):
+        raise ConfigError("--set", key, "expected section.key, e.g. planner.alpha")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    node: Any = raw
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            match = [v for v in node if isinstance(v, dict) and v.get("id") == part]
+            if not match:
+                raise ConfigError("--set", key, f"no vehicle with id {part!r}")
+            node = match[0]
+            continue
+        if not isinstance(node, dict):
+            raise ConfigError("--set", key, f"{'.'.join(parts[:i])} is not a table")
+        node = node.setdefault(part, {})
+    if not isinstance(node, dict):
+        raise ConfigError("--set", key, f"{'.'.join(parts[:-1])} is not a table")
+    node[parts[-1]] = value
+
+
+def parse_scenario(
+    raw: dict[str, Any], *, source: str, base_dir: Path, default_name: str = "scenario"
+) -> Scenario:
+    top = _Reader(source, "", raw)
+
+    meta = top.sub("scenario")
+    name = meta.string("name", default_name)
+    if not name or any(c in name for c in "/\\ "):
+        raise meta.error("name", f"must be a non-empty name without spaces or slashes, got {name!r}")
+    description = meta.string("description", "")
+    network_name = meta.string("network", "ring")
+    network = _resolve_network(network_name, base_dir)
+    if network is None:
+        raise meta.error("network", f"no network {network_name!r} (looked in {NETS_DIR} and "
+                                    f"relative to the scenario file)")
+    meta.done()
+
+    simr = top.sub("simulation")
+    simulation = Simulation(
+        step_length_s=simr.number("step_length_s", 0.1, 0.001, 1.0),
+        duration_s=simr.number("duration_s", 60.0, 0.0, 86400.0, lo_open=True),
+        seed=simr.number("seed", 0, 0, 2**31 - 1, integer=True),
+        lateral_resolution_m=simr.number("lateral_resolution_m", 0.5, 0.0, 2.0),
+        collision_mingap_factor=simr.number("collision_mingap_factor", 0.0, 0.0, 2.0),
+    )
+    simr.done()
+
+    hdvr = top.sub("hdv")
+    model = hdvr.string("car_following_model", "Krauss", CAR_FOLLOWING_MODELS)
+    cfr = hdvr.sub("car_following")
+    cf_defaults = dict(HdvBehaviour().car_following)
+    car_following = []
+    for key in sorted(set(cfr.table) | set(cf_defaults)):
+        if key not in CAR_FOLLOWING_PARAMS:
+            raise cfr.error(key, "unknown key (car-following parameters: "
+                                 f"{', '.join(CAR_FOLLOWING_PARAMS)})")
+        lo, hi = CAR_FOLLOWING_PARAMS[key]
+        car_following.append((key, cfr.number(key, cf_defaults.get(key, 0.0), lo, hi)))
+    cfr.done()
+    hdv = HdvBehaviour(
+        car_following_model=model,
+        car_following=tuple(car_following),
+        lane_change=hdvr.boolean("lane_change", False),
+        keep_initial_speed=hdvr.boolean("keep_initial_speed", True),
+    )
+    hdvr.done()
+
+    vtypes = {"passenger": VehicleType("passenger")}
+    vtr = top.sub("vtypes")
+    for tname in list(vtr.table):
+        r = vtr.sub(tname)
+        base = vtypes.get(tname, VehicleType(tname))
+        vtypes[tname] = VehicleType(
+            name=tname,
+            length_m=r.number("length_m", base.length_m, 1.0, 30.0),
+            width_m=r.number("width_m", base.width_m, 0.5, 4.0),
+            max_speed_mps=r.number("max_speed_mps", base.max_speed_mps, 0.1, 70.0),
+            min_gap_m=r.number("min_gap_m", base.min_gap_m, 0.0, 20.0),
+        )
+        r.done()
+    vtr.done()
+
+    raw_vehicles = top.table.pop("vehicles", [])
+    if not isinstance(raw_vehicles, list):
+        raise ConfigError(source, "vehicles", f"must be an array of tables, got {_kind(raw_vehicles)}")
+    vehicles = []
+    for i, item in enumerate(raw_vehicles):
+        r = _Reader(source, f"vehicles[{i}]", item)
+        if "id" not in r.table:
+            raise r.error("id", "missing")
+        vid = r.string("id", "")
+        if not vid or any(c.isspace() for c in vid):
+            raise r.error("id", f"must be a non-empty name without spaces, got {vid!r}")
+        if "role" not in r.table:
+            raise r.error("role", f"missing (one of {', '.join(ROLES)})")
+        role = r.string("role", "HDV", ROLES)
+        for required in ("lane", "angle_deg", "speed_mps"):
+            if required not in r.table:
+                raise r.error(required, "missing")
+        vtype = r.string("vtype", "passenger")
+        if vtype not in vtypes:
+            raise r.error("vtype", f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
+        vehicles.append(VehicleSpec(
+            id=vid,
+            role=role,
+            lane=r.number("lane", 1, 1, 16, integer=True),
+            angle_deg=r.number("angle_deg", 0.0, -360.0, 360.0),
+            speed_mps=r.number("speed_mps", 0.0, 0.0, vtypes[vtype].max_speed_mps),
+            vtype=vtype,
+            desired_speed_mps=r.number("desired_speed_mps", 0.0, 0.0,
+                                       vtypes[vtype].max_speed_mps),
+        ))
+        r.done()
+    ids = [v.id for v in vehicles]
+    for i, vid in enumerate(ids):
+        if vid in ids[:i]:
+            raise ConfigError(source, f"vehicles[{i}].id", f"duplicate id {vid!r}")
+    n_ego = sum(v.role == "ego" for v in vehicles)
+    if n_ego != 1:
+        raise ConfigError(source, "vehicles", f"needs exactly one vehicle with role 'ego', found {n_ego}")
+
+    planner = _parse_planner(top.sub("planner"))
+    random = top.table.pop("random", {})
+    if not isinstance(random, dict):
+        raise ConfigError(source, "random", f"must be a table, got {_kind(random)}")
+    top.done()
+    return Scenario(
+        name=name, source=source, network=network, network_name=network_name,
+        description=description, simulation=simulation, hdv=hdv, vtypes=vtypes,
+        vehicles=tuple(vehicles), planner=planner, random=random,
+    )
+
+
+#: Bounds of the planner's parameters, checked on load; (lo, hi, lo_open).
+_PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
+    "goal_angle_deg": (0.0, 3600.0, True),
+    "desired_speed_mps": (0.0, 70.0, True),
+    "v_safe_mps": (0.0, 70.0, True),
+    "sigma0_m": (0.0, 1000.0, True),
+    "delta_theta_deg": (0.0, 180.0, True),
+    "min_gap_angle_deg": (0.0, 180.0, True),
+    "min_denominator_mps": (0.0, 100.0, True),
+    "wheelbase_m": (0.5, 10.0, False),
+    "lr_m": (0.1, 10.0, False),
+    "g_mps2": (0.1, 100.0, False),
+    "a_y_max_g": (0.0, 5.0, True),
+    "mu": (0.0, 5.0, True),
+    "beta_max_deg": (0.0, 90.0, True),
+    "delta_max_deg": (0.0, 90.0, True),
+    "accel_min_mps2": (-50.0, 0.0, False),
+    "accel_max_mps2": (0.0, 50.0, True),
+    "max_speed_mps": (0.0, 70.0, True),
+    "lc_duration_min_s": (0.1, 60.0, False),
+    "lc_duration_max_s": (0.1, 60.0, False),
+    "plan_samples": (3, 1000, False),
+    "n_particles": (1, 10000, False),
+    "n_iterations": (1, 100000, False),
+    "v_clamp_frac": (0.0, 10.0, True),
+    "replan_period_s": (0.0, 3600.0, True),
+    "idm_time_gap_s": (0.0, 10.0, True),
+    "idm_accel_mps2": (0.0, 20.0, True),
+    "idm_decel_mps2": (0.0, 20.0, True),
+    "early_stop_patience": (0, 100000, False),
+}
+_STEER_REFERENCES = ("road", "absolute")
+
+
+def _parse_planner(r: _Reader) -> PlannerParams:
+    defaults = PlannerParams()
+    values: dict[str, Any] = {}
+    for f in fields(PlannerParams):
+        default = getattr(defaults, f.name)
+        if isinstance(default, str):
+            values[f.name] = r.string(f.name, default, _STEER_REFERENCES)
+            continue
+        lo, hi, lo_open = _PLANNER_BOUNDS.get(f.name, (0.0, 1e9, False))
+        values[f.name] = r.number(f.name, default, lo, hi,
+                                  integer=isinstance(default, int), lo_open=lo_open)
+    r.done()
+    if values["lc_duration_min_s"] > values["lc_duration_max_s"]:
+        raise r.error("lc_duration_min_s", "must not exceed lc_duration_max_s")
+    if values["w_min"] > values["w_max"]:
+        raise r.error("w_min", "must not exceed w_max")
+    if values["lr_m"] >= values["wheelbase_m"]:
+        raise r.error("lr_m", "must be shorter than wheelbase_m")
+    return PlannerParams(**values)
+
+
+def _resolve_network(name: str, base_dir: Path) -> Path | None:
+    candidates = [NETS_DIR / f"{name}.net.xml", base_dir / name, Path(name)]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate.resolve()
+    return None
+
+
+def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:
+    """Checks that need the road: lanes that exist, vehicles that do not overlap at the start.
+
+    ``lane_radii[k]`` is the centre radius [m] of SUMO lane index k.
+    """
+    source = scenario.source
+    n_lanes = len(lane_radii)
+    for i, v in enumerate(scenario.vehicles):
+        if not 1 <= v.lane <= n_lanes:
+            raise ConfigError(source, f"vehicles[{i}].lane",
+                              f"lane {v.lane} does not exist (the network has lanes 1-{n_lanes})")
+    for i, a in enumerate(scenario.vehicles):
+        for j in range(i):
+            b = scenario.vehicles[j]
+            if a.lane != b.lane:
+                continue
+            gap_deg = abs((a.angle_deg - b.angle_deg + 180.0) % 360.0 - 180.0)
+            centre_distance = math.radians(gap_deg) * lane_radii[a.lane_index]
+            need = 0.5 * (scenario.vtypes[a.vtype].length_m + scenario.vtypes[b.vtype].length_m)
+            if centre_distance < need:
+                raise ConfigError(
+                    source, f"vehicles[{i}].angle_deg",
+                    f"{a.id} overlaps {b.id} at the start (centres {centre_distance:.2f} m apart "
+                    f"in lane {a.lane}, need at least {need:.2f} m)")
+
+
+# ---------------------------------------------------------------------------------------------
+# writing
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "scenario": {"name": s.name, "description": s.description, "network": s.network_name},
+        "simulation": {f.name: getattr(s.simulation, f.name) for f in fields(Simulation)},
+        "hdv": {
+            "car_following_model": s.hdv.car_following_model,
+            "lane_change": s.hdv.lane_change,
+            "keep_initial_speed": s.hdv.keep_initial_speed,
+            "car_following": dict(s.hdv.car_following),
+        },
+        "vtypes": {n: {f.name: getattr(t, f.name) for f in fields(VehicleType) if f.name != "name"}
+                   for n, t in sorted(s.vtypes.items())},
+        "planner": {f.name: getattr(s.planner, f.name) for f in fields(PlannerParams)},
+        "vehicles": [{f.name: getattr(v, f.name) for f in fields(VehicleSpec)} for v in s.vehicles],
+    }
+    if s.random:
+        out["random"] = s.random
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML")
+
+
+def _toml_key(key: str) -> str:
+    return key if key.replace("_", "").replace("-", "").isalnum() else _toml_value(key)
+
+
+def dump_toml(data: dict[str, Any]) -> str:
+    """Write nested dicts (tables) and lists of dicts (arrays of tables) as TOML."""
+    lines: list[str] = []
+
+    def table(prefix: str, body: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in body.items()
+                   if not isinstance(v, dict) and not _is_table_array(v)}
+        if prefix and (scalars or not body):
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        if scalars:
+            lines.append("")
+        for k, v in body.items():
+            name = f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k)
+            if isinstance(v, dict):
+                table(name, v)
+            elif _is_table_array(v):
+                for item in v:
+                    lines.append(f"[[{name}]]")
+                    for ik, iv in item.items():
+                        lines.append(f"{_toml_key(ik)} = {_toml_value(iv)}")
+                    lines.append("")
+
+    table("", data)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _is_table_array(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)

@@ -1,0 +1,81 @@
+"""Controllers of the ego vehicle: what the loop calls between observing and stepping.
+
+``sumo`` leaves the ego to SUMO's own car-following and lane-change models (the baseline) and
+only logs what the AFEP trigger would say; ``afep`` (:mod:`afep_sumo.afep`) drives it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.scene import Scene
+from afep_sumo.core.trigger import evaluate_trigger
+from afep_sumo.sim.adapter import Simulator
+
+#: Per-step ego columns a controller fills in trace.csv.
+EGO_COLUMNS: tuple[str, ...] = (
+    "u_a_current", "u_a_adjacent", "u_b", "u_c", "cond_b", "cond_c", "cond_a", "trigger",
+    "candidate_lane", "mode", "target_lane", "planned_x_m", "planned_y_m", "planned_heading_rad",
+    "planned_speed_mps",
+)
+
+
+@dataclass
+class ControllerLog:
+    """What a controller reports: one dict per step, events, and plan timings."""
+
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    plan_times_s: list[float] = field(default_factory=list)
+    step_times_s: list[float] = field(default_factory=list)
+    n_fallbacks: int = 0
+
+
+class Controller(ABC):
+    name: str = ""
+
+    def __init__(self, params: PlannerParams) -> None:
+        self.params = params
+        self.log = ControllerLog()
+
+    def setup(self, sim: Simulator, scene: Scene) -> None:
+        """Called once after insertion, before the first step."""
+
+    @abstractmethod
+    def step(self, scene: Scene, sim: Simulator) -> None:
+        """Decide on this step's scene and apply the decision to the simulator."""
+
+    @staticmethod
+    def trigger_columns(decision: Any) -> dict[str, Any]:
+        return {
+            "u_a_current": decision.u_a_current, "u_a_adjacent": decision.u_a_adjacent,
+            "u_b": decision.u_b, "u_c": decision.u_c, "cond_b": int(decision.cond_b),
+            "cond_c": int(decision.cond_c), "cond_a": int(decision.cond_a),
+            "trigger": int(decision.fire),
+            "candidate_lane": "" if decision.candidate_lane is None else decision.candidate_lane + 1,
+        }
+
+
+class SumoController(Controller):
+    """SUMO drives the ego; the AFEP fields are evaluated for the record only."""
+
+    name = "sumo"
+
+    def step(self, scene: Scene, sim: Simulator) -> None:
+        decision = evaluate_trigger(scene, self.params)
+        row = self.trigger_columns(decision)
+        row["mode"] = "sumo"
+        self.log.steps.append(row)
+
+
+def make_controller(name: str, params: PlannerParams, **kwargs: Any) -> Controller:
+    if name == "sumo":
+        return SumoController(params)
+    if name == "afep":
+        from afep_sumo.afep import AfepController
+
+        return AfepController(params, **kwargs)
+    raise ValueError(f"unknown controller {name!r} (afep or sumo)")

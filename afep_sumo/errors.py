@@ -1,0 +1,22 @@
+"""Exceptions the command line turns into exit codes.
+
+``ConfigError`` is bad input (exit code 2): it names the file, the key and the problem, and its
+``str()`` is the one line printed on stderr. ``SimulationError`` is a run that failed (exit 1).
+"""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A scenario file or option that cannot be used: one line naming file, key and problem."""
+
+    def __init__(self, source: str, key: str, problem: str) -> None:
+        self.source = source
+        self.key = key
+        self.problem = problem
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {problem}")
+
+
+class SimulationError(RuntimeError):
+    """SUMO or the controller failed during a run."""

@@ -1,0 +1,319 @@
+"""Everything the reports say about a run, computed once after the loop, vectorised.
+
+Input: the per-step snapshot of every vehicle (:class:`RunRecord`). Output: the trace (one row
+per vehicle per step, in the road frame too), the events and the one-row summary whose columns
+are :data:`afep_sumo.reports.SUMMARY_COLUMNS`.
+
+Definitions (also in ``docs/metrics.md``):
+- ``collisions``: contact events of the ego found by the product's own check (oriented
+  rectangles of the ego against every other vehicle, every step; a contact lasting several steps
+  counts once); ``collisions_sumo``: collision events involving the ego that SUMO reported.
+- ``min_gap_m``: smallest bumper-to-bumper gap along the lane between the ego and any vehicle that
+  shares its lateral space; ``min_ttc_s``: smallest gap / closing speed over such pairs.
+- ego dynamics (lateral acceleration and jerk, yaw rate, side slip, steering) from the executed
+  trajectory (finite differences of the positions SUMO reports), by the kinematic bicycle model
+  of :mod:`afep_sumo.core.dynamics`; ``limit_violations``: steps at which at least one of the
+  paper's four limits (eq. 18) is exceeded.
+- lane changes: switches of the lane whose centre is nearest to the ego; a change starts at
+  the last step the ego was within ``LANE_TOLERANCE_M`` of its old lane centre, and ends at the
+  first step it is within that of the new one.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from afep_sumo.config import Scenario
+from afep_sumo.controllers import EGO_COLUMNS, ControllerLog
+from afep_sumo.core.dynamics import global_trajectory_dynamics, limits
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.safety import bumper_gap_and_ttc, contact_onsets, rectangles_overlap
+from afep_sumo.core.scene import RoadInfo
+from afep_sumo.reports import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, rows_frame
+from afep_sumo.sim.adapter import Collision
+
+LANE_TOLERANCE_M = 0.1
+
+TRACE_COLUMNS: tuple[str, ...] = (
+    "time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps", "accel_mps2",
+    "curvature_1pm", "yaw_rate_radps", "s_m", "d_m", "angle_deg", "lane", "sumo_lane_index",
+    *EGO_COLUMNS,
+    "lat_accel_mps2", "lat_jerk_mps3", "slip_deg", "steer_deg", "steer_manoeuvre_deg",
+)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    scenario: Scenario
+    controller: str
+    road: RoadInfo
+    path: ReferencePath
+    centreline_offset: float
+    ids: tuple[str, ...]
+    roles: tuple[str, ...]
+    times: np.ndarray  # (T,)
+    snapshots: np.ndarray  # (T, N, 6)
+    sumo_collisions: list[Collision]
+    log: ControllerLog
+    wall_time_s: float
+    sumo_dir: Path
+    sumo_command: list[str]
+    ego_controlled: bool
+
+
+@dataclass
+class Reports:
+    trace: pd.DataFrame
+    events: pd.DataFrame
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def summary_frame(self) -> pd.DataFrame:
+        return rows_frame([self.summary], SUMMARY_COLUMNS)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Every vehicle over the run, arrays of shape (T, N)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    s: np.ndarray  # unwrapped over time
+    d: np.ndarray
+    kappa_r: np.ndarray
+    psi_r: np.ndarray
+    yaw_rate: np.ndarray
+    curvature: np.ndarray
+    angle_deg: np.ndarray
+    lane: np.ndarray
+    sumo_lane: np.ndarray
+
+
+def kinematics(rec: RunRecord) -> Kinematics:
+    snap = rec.snapshots
+    T, N = snap.shape[:2]
+    x, y, heading = snap[..., 0], snap[..., 1], snap[..., 2]
+    s_flat, d_flat = rec.path.to_frenet(np.stack([x.ravel(), y.ravel()], axis=1))
+    length = rec.path.length
+    s_wrapped = s_flat.reshape(T, N)
+    d = d_flat.reshape(T, N)
+    s = np.unwrap(s_wrapped * (2.0 * math.pi / length), axis=0) * (length / (2.0 * math.pi))
+    kappa_r = rec.path.curvature(s_wrapped.ravel()).reshape(T, N)
+    psi_r = rec.path.heading(s_wrapped.ravel()).reshape(T, N)
+    ratio = (1.0 - kappa_r * d) / (1.0 - kappa_r * rec.centreline_offset)
+    sumo_driven = np.ones(N, dtype=bool)
+    if rec.ego_controlled:
+        sumo_driven[rec.roles.index("ego")] = False
+    speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
+    accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
+    heading_u = np.unwrap(heading, axis=0)
+    if T > 1:
+        yaw_rate = np.gradient(heading_u, rec.times, axis=0)
+    else:
+        yaw_rate = np.zeros_like(heading)
+    lane_curv = kappa_r / np.maximum(1.0 - kappa_r * d, 1e-9)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        curvature = np.where(speed > 0.1, yaw_rate / speed, lane_curv)
+    angle = np.degrees(np.unwrap(np.arctan2(y, x), axis=0))
+    offsets = np.asarray(rec.road.lane_offsets)
+    lane = np.argmin(np.abs(d[..., None] - offsets), axis=-1)
+    return Kinematics(x=x, y=y, heading=heading, speed=speed, accel=accel, s=s, d=d,
+                      kappa_r=kappa_r, psi_r=psi_r, yaw_rate=yaw_rate, curvature=curvature,
+                      angle_deg=angle, lane=lane, sumo_lane=snap[..., 5].astype(int))
+
+
+def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
+                 offsets: np.ndarray) -> list[tuple[float, float, int, int]]:
+    """(start, end, from lane, to lane) of each switch of the nearest lane (see module doc)."""
+    out = []
+    switches = np.flatnonzero(lane[1:] != lane[:-1]) + 1
+    for k in switches:
+        a, b = int(lane[k - 1]), int(lane[k])
+        i = k - 1
+        while i > 0 and abs(d[i] - offsets[a]) > LANE_TOLERANCE_M:
+            i -= 1
+        j = k
+        while j < len(d) - 1 and abs(d[j] - offsets[b]) > LANE_TOLERANCE_M:
+            j += 1
+        out.append((float(times[i]), float(times[j]), a, b))
+    return out
+
+
+def ssm_min_ttc(sumo_dir: Path) -> float:
+    """Smallest TTC in SUMO's SSM output (inf when none or no file)."""
+    path = Path(sumo_dir) / "ssm.xml"
+    best = math.inf
+    if not path.exists():
+        return best
+    try:
+        for _, elem in ET.iterparse(path):
+            if elem.tag == "minTTC":
+                value = elem.get("value", "NA")
+                try:
+                    best = min(best, float(value))
+                except ValueError:
+                    pass
+            elif elem.tag == "conflict":
+                elem.clear()
+    except ET.ParseError:
+        return best
+    return best
+
+
+def _finite(value: float) -> float | str:
+    return float(value) if np.isfinite(value) else ""
+
+
+def build_reports(rec: RunRecord) -> Reports:
+    scenario = rec.scenario
+    params = scenario.planner
+    kin = kinematics(rec)
+    T, N = kin.x.shape
+    e = rec.roles.index("ego")
+    others = [i for i in range(N) if i != e]
+    specs = {v.id: v for v in scenario.vehicles}
+    lengths = np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids])
+    widths = np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids])
+    events: list[dict[str, Any]] = list(rec.log.events)
+
+    # --- own contact check and gaps ---------------------------------------------------------
+    n_contacts = 0
+    min_gap = math.inf
+    min_ttc = math.inf
+    if others:
+        o = np.array(others)
+        ego_xy = np.stack([kin.x[:, e], kin.y[:, e]], axis=-1)[:, None, :]
+        oth_xy = np.stack([kin.x[:, o], kin.y[:, o]], axis=-1)
+        overlap = rectangles_overlap(ego_xy, kin.heading[:, e:e + 1], lengths[e], widths[e],
+                                     oth_xy, kin.heading[:, o], lengths[o], widths[o])
+        n_contacts = contact_onsets(overlap)
+        before = np.vstack([np.zeros((1, len(o)), dtype=bool), overlap[:-1]])
+        for k, j in zip(*np.nonzero(overlap & ~before), strict=True):
+            events.append({"time_s": float(rec.times[k]), "vehicle": rec.ids[e],
+                           "event": "collision_own", "other": rec.ids[o[j]]})
+        length = rec.path.length
+        ds = (kin.s[:, o] - kin.s[:, e:e + 1] + 0.5 * length) % length - 0.5 * length
+        d_mid = 0.5 * (kin.d[:, o] + kin.d[:, e:e + 1])
+        ds = ds * (1.0 - kin.kappa_r[:, e:e + 1] * d_mid)
+        dd = kin.d[:, o] - kin.d[:, e:e + 1]
+        v_along = kin.speed * np.cos(kin.heading - kin.psi_r)
+        closing = np.where(ds > 0.0, v_along[:, e:e + 1] - v_along[:, o],
+                           v_along[:, o] - v_along[:, e:e + 1])
+        gap, ttc = bumper_gap_and_ttc(ds, dd, closing, lengths[e], widths[e], lengths[o],
+                                      widths[o])
+        min_gap = float(np.min(gap)) if gap.size else math.inf
+        min_ttc = float(np.min(ttc)) if ttc.size else math.inf
+
+    # --- SUMO's collisions involving the ego -------------------------------------------------
+    ego_id = rec.ids[e]
+    dt = scenario.simulation.step_length_s
+    last_seen: dict[tuple[str, str], float] = {}
+    n_sumo = 0
+    for c in rec.sumo_collisions:
+        if ego_id not in (c.collider, c.victim):
+            continue
+        pair = (c.collider, c.victim)
+        if pair not in last_seen or c.time - last_seen[pair] > 1.5 * dt:
+            n_sumo += 1
+            events.append({"time_s": c.time, "vehicle": ego_id, "event": "collision_sumo",
+                           "other": c.victim if c.collider == ego_id else c.collider,
+                           "reason": c.kind})
+        last_seen[pair] = c.time
+
+    # --- ego dynamics ------------------------------------------------------------------------
+    kappa_lane = kin.kappa_r[:, e] / np.maximum(1.0 - kin.kappa_r[:, e] * kin.d[:, e], 1e-9)
+    dyn = global_trajectory_dynamics(rec.times, kin.x[:, e], kin.y[:, e], params,
+                                     kappa_road=kappa_lane).dynamics
+    lim = limits(params)
+    steer_limited = dyn.steer_manoeuvre if lim.steer_road else dyn.steer_abs
+    v_x = np.maximum(np.abs(dyn.speed), 0.1)
+    violated = (
+        (np.abs(dyn.lat_accel) > lim.lat_accel * (1 + 1e-9))
+        | (np.abs(dyn.yaw_rate) * v_x > lim.yaw_accel * (1 + 1e-9))
+        | (np.abs(dyn.slip) > lim.slip * (1 + 1e-9))
+        | (np.abs(steer_limited) > lim.steer * (1 + 1e-9))
+    )
+
+    offsets = np.asarray(rec.road.lane_offsets)
+    changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
+    for start, end, a, b in changes:
+        events.append({"time_s": start, "vehicle": ego_id, "event": "lane_change_start",
+                       "target_lane": b + 1, "reason": f"from lane {a + 1}"})
+        events.append({"time_s": end, "vehicle": ego_id, "event": "lane_change_end",
+                       "target_lane": b + 1})
+
+    plan_ms = np.asarray(rec.log.plan_times_s) * 1e3
+    step_us = np.asarray(rec.log.step_times_s) * 1e6
+    sim_time = float(rec.times[-1] - rec.times[0])
+    summary = {
+        "scenario": scenario.name,
+        "seed": scenario.simulation.seed,
+        "controller": rec.controller,
+        "collisions": n_contacts,
+        "lane_change_start_s": changes[0][0] if changes else "",
+        "n_lane_changes": len(changes),
+        "min_gap_m": _finite(min_gap),
+        "min_ttc_s": _finite(min_ttc),
+        "max_abs_lat_accel_mps2": float(np.max(np.abs(dyn.lat_accel))),
+        "max_abs_lat_jerk_mps3": float(np.max(np.abs(dyn.lat_jerk))),
+        "max_abs_yaw_rate_radps": float(np.max(np.abs(dyn.yaw_rate))),
+        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(dyn.slip)))),
+        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(dyn.steer_abs)))),
+        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(dyn.steer_manoeuvre)))),
+        "limit_violations": int(np.count_nonzero(violated)),
+        "mean_speed_mps": float(np.mean(kin.speed[:, e])),
+        "n_plans": len(plan_ms),
+        "n_fallbacks": rec.log.n_fallbacks,
+        "plan_time_median_ms": float(np.median(plan_ms)) if plan_ms.size else "",
+        "plan_time_max_ms": float(np.max(plan_ms)) if plan_ms.size else "",
+        "sim_time_s": sim_time,
+        "wall_time_s": rec.wall_time_s,
+        "real_time_factor": sim_time / rec.wall_time_s if rec.wall_time_s > 0 else "",
+        "lane_change_end_s": changes[0][1] if changes else "",
+        "collisions_sumo": n_sumo,
+        "min_ttc_ssm_s": _finite(ssm_min_ttc(rec.sumo_dir)),
+        "max_abs_accel_mps2": float(np.max(np.abs(kin.accel[:, e]))),
+        "final_lane": int(kin.lane[-1, e]) + 1,
+        "controller_step_median_us": float(np.median(step_us)) if step_us.size else "",
+        "scenario_hash": scenario.digest(),
+        "schema_version": SCHEMA_VERSION,
+    }
+
+    # --- trace ---------------------------------------------------------------------------------
+    cols: dict[str, Any] = {
+        "time_s": np.repeat(rec.times, N),
+        "vehicle": np.tile(np.array(rec.ids, dtype=object), T),
+        "role": np.tile(np.array(rec.roles, dtype=object), T),
+        "x_m": kin.x.ravel(), "y_m": kin.y.ravel(), "heading_rad": kin.heading.ravel(),
+        "speed_mps": kin.speed.ravel(), "accel_mps2": kin.accel.ravel(),
+        "curvature_1pm": kin.curvature.ravel(), "yaw_rate_radps": kin.yaw_rate.ravel(),
+        "s_m": kin.s.ravel(), "d_m": kin.d.ravel(), "angle_deg": kin.angle_deg.ravel(),
+        "lane": (kin.lane + 1).ravel(), "sumo_lane_index": kin.sumo_lane.ravel(),
+    }
+    ego_rows = np.arange(T) * N + e
+    steps = pd.DataFrame(rec.log.steps, columns=list(EGO_COLUMNS))
+    for name in EGO_COLUMNS:
+        column = np.full(T * N, None, dtype=object)
+        values = steps[name].to_numpy(dtype=object)
+        column[ego_rows[: len(values)]] = values
+        cols[name] = column
+    for name, values in (("lat_accel_mps2", dyn.lat_accel), ("lat_jerk_mps3", dyn.lat_jerk),
+                         ("slip_deg", np.degrees(dyn.slip)),
+                         ("steer_deg", np.degrees(dyn.steer_abs)),
+                         ("steer_manoeuvre_deg", np.degrees(dyn.steer_manoeuvre))):
+        column = np.full(T * N, np.nan)
+        column[ego_rows] = values
+        cols[name] = column
+    trace = pd.DataFrame(cols, columns=list(TRACE_COLUMNS))
+
+    events.sort(key=lambda ev: ev["time_s"])
+    return Reports(trace=trace, events=rows_frame(events, EVENT_COLUMNS), summary=summary)

@@ -1,0 +1,96 @@
+"""Report files with a fixed schema, written atomically.
+
+Every file is written to a temporary name in its directory and renamed into place, and a run
+directory is assembled in a staging directory that replaces the old one only when complete, so
+an interrupted run never leaves a half-written CSV. Floats use one fixed format.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+SCHEMA_VERSION = 1
+FLOAT_FORMAT = "%.7g"
+
+#: summary.csv columns (BRIEF.md's, then the product's additions), in order.
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "scenario", "seed", "controller", "collisions", "lane_change_start_s", "n_lane_changes",
+    "min_gap_m", "min_ttc_s", "max_abs_lat_accel_mps2", "max_abs_lat_jerk_mps3",
+    "max_abs_yaw_rate_radps", "max_abs_slip_deg", "max_abs_steer_deg",
+    "max_abs_steer_manoeuvre_deg", "limit_violations", "mean_speed_mps", "n_plans",
+    "n_fallbacks", "plan_time_median_ms", "plan_time_max_ms", "sim_time_s", "wall_time_s",
+    "real_time_factor",
+    # additions
+    "lane_change_end_s", "collisions_sumo", "min_ttc_ssm_s", "max_abs_accel_mps2",
+    "final_lane", "controller_step_median_us", "scenario_hash", "schema_version",
+)
+
+#: events.csv columns.
+EVENT_COLUMNS: tuple[str, ...] = (
+    "time_s", "vehicle", "event", "other", "target_lane", "cost", "iterations", "evaluations",
+    "status", "reason",
+)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def csv_text(frame: pd.DataFrame) -> str:
+    return frame.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+
+
+def write_csv_atomic(path: Path, frame: pd.DataFrame) -> None:
+    write_text_atomic(path, csv_text(frame))
+
+
+def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def rows_frame(rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> pd.DataFrame:
+    """A frame with exactly these columns (missing values empty), from dict rows."""
+    frame = pd.DataFrame(list(rows), columns=list(columns))
+    return frame
+
+
+def staging_dir(final: Path) -> Path:
+    """A fresh staging directory beside ``final`` (same filesystem, so the swap is a rename)."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".staging", dir=final.parent))
+
+
+def publish_dir(staging: Path, final: Path) -> None:
+    """Replace ``final`` by the complete ``staging`` directory (old contents removed)."""
+    final = Path(final)
+    old = None
+    if final.exists():
+        old = final.parent / f".{final.name}.old-{os.getpid()}"
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(final, old)
+    os.replace(staging, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def discard_dir(staging: Path) -> None:
+    shutil.rmtree(staging, ignore_errors=True)

@@ -1,0 +1,105 @@
+"""The simulator boundary: plain records in and out, no TraCI objects.
+
+The loop talks to a :class:`Simulator`; :mod:`afep_sumo.sim.sumo` implements it on libsumo
+(or traci for the GUI) and tests may implement it with a fake. Positions crossing this
+boundary are vehicle *centres* and headings are mathematical (radians, counter-clockwise from
++x); the SUMO side converts from front bumpers and navigational degrees.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One vehicle at one instant, as SUMO reports it (converted to centre and math heading)."""
+
+    vid: str
+    x: float  # centre [m]
+    y: float  # centre [m]
+    heading: float  # [rad], CCW from +x
+    speed: float  # SUMO's speed [m/s] (centreline units for SUMO-driven vehicles)
+    accel: float  # [m/s^2]
+    edge: str
+    lane_index: int
+    lane_pos: float  # front bumper position on the lane [m], centreline units
+    length: float  # [m]
+    width: float  # [m]
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """Ids of the vehicles around one vehicle, by SUMO's own neighbour queries.
+
+    ``leaders[k]`` / ``followers[k]`` hold the nearest leader / follower id in the lane at
+    offset k from the vehicle's lane (k = 0 own lane, -1 right, +1 left), or None.
+    """
+
+    leaders: dict[int, str | None]
+    followers: dict[int, str | None]
+
+    def ids(self) -> set[str]:
+        return {v for v in (*self.leaders.values(), *self.followers.values()) if v is not None}
+
+
+@dataclass(frozen=True)
+class Collision:
+    """A collision SUMO reported in one step."""
+
+    time: float
+    collider: str
+    victim: str
+    kind: str
+
+
+class Simulator(ABC):
+    """What the loop needs of a traffic simulator."""
+
+    @property
+    @abstractmethod
+    def time(self) -> float:
+        """Simulated time [s]."""
+
+    @abstractmethod
+    def vehicle_ids(self) -> tuple[str, ...]:
+        """Ids of the vehicles in the network, in a stable order."""
+
+    @abstractmethod
+    def observe(self, vid: str) -> Observation:
+        """The state of one vehicle."""
+
+    @abstractmethod
+    def snapshot(self) -> NDArray[np.float64]:
+        """Every vehicle of :meth:`vehicle_ids`, one row each: centre x, centre y [m], heading
+        [rad], speed [m/s], acceleration [m/s^2], SUMO lane index (shape (n, 6))."""
+
+    @abstractmethod
+    def neighbours(self, vid: str, distance: float) -> Neighbours:
+        """Leaders and followers of one vehicle in its lane and the lanes beside it."""
+
+    @abstractmethod
+    def take_control(self, vid: str) -> None:
+        """Switch off SUMO's own speed and lane-change control of a vehicle."""
+
+    @abstractmethod
+    def move(self, vid: str, x: float, y: float, heading: float, speed: float) -> None:
+        """Place a controlled vehicle's centre at (x, y) with a heading and speed, this step."""
+
+    @abstractmethod
+    def step(self) -> list[Collision]:
+        """Advance one step; return the collisions SUMO detected in it."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop the simulation (safe to call twice)."""
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
