@@ -58,7 +58,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a bad option already reported in one line
+        return int(exc.code or 0)
     try:
         if args.command == "run":
             return _run(args, argv)
@@ -119,10 +122,14 @@ def format_summary(summary: dict, title: str) -> str:
 
 
 def _build_net(args: argparse.Namespace) -> int:
-    from afep_sumo.network import build_all
+    from afep_sumo.config import NETS_DIR
+    from afep_sumo.network import NetconvertError, build_all
 
-    kwargs = {} if args.out is None else {"out_dir": args.out}
-    for path in build_all(**kwargs):
+    try:
+        paths = build_all(args.out if args.out is not None else NETS_DIR)
+    except NetconvertError as exc:
+        raise SimulationError(str(exc)) from exc
+    for path in paths:
         print(path)
     return 0
 

@@ -191,7 +191,7 @@ class _Reader:
 
     def done(self) -> None:
         if self.table:
-            name = sorted(self.table)[0]
+            name = min(self.table)
             raise self.error(name, "unknown key")
 
 

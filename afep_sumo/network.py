@@ -62,7 +62,7 @@ __all__ = [
 
 _RING_PRIORITY = 3
 _EXIT_PRIORITY = 1
-_NETCONVERT_PRECISION = 3  # digits after the point in the net file [m]
+_NETCONVERT_PRECISION = 6  # digits after the point in the net file [m]
 # netconvert offsets each lane from the edge line perpendicular to the last segment. With a
 # 0.5 deg chord there, a lane 1.5 m off the centreline ends 1.5 m * sin(0.25 deg) = 6.5 mm beyond
 # the radial cut, and the inner lane's 0.1 m junction stub ran 1.6 cm backwards (measured). An

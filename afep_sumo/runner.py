@@ -39,6 +39,10 @@ from afep_sumo.sim.road import RoadGeometry, load_road
 from afep_sumo.sim.sumo import SumoSimulator, sumo_version
 
 CONTROLLERS = ("afep", "sumo")
+#: The reference path is fitted to SUMO's lane shape with this RMS tolerance [m]: the lane shape
+#: is exact to the net file's 1e-6 m, but its junction stubs carry tiny kinks that an
+#: interpolating spline turns into curvature spikes of a few per cent.
+REFERENCE_SMOOTHING_M = 1e-5
 
 
 @dataclass(frozen=True)
@@ -55,16 +59,21 @@ class Road:
     path: ReferencePath
     info: RoadInfo
 
+    @property
+    def centreline_offset(self) -> float:
+        """Offset d [m] of SUMO's edge centreline (the middle of the road, spreadType center)."""
+        return 0.5 * (self.info.lane_offsets[0] + self.info.lane_offsets[-1])
+
 
 def load_road_for(scenario: Scenario) -> Road:
     geometry = load_road(scenario.network)
-    check_against_road(scenario, tuple(geometry.lane_radii))
-    path = ReferencePath(geometry.reference, closed=True)
+    check_against_road(scenario, tuple(geometry.lane_radii_m))
+    path = ReferencePath(geometry.reference, closed=True, smoothing=REFERENCE_SMOOTHING_M)
     r1 = path.length / (2.0 * math.pi)
     info = RoadInfo(
         length=path.length, closed=True, r1=r1,
-        lane_offsets=tuple(float(d) for d in geometry.lane_offsets),
-        lane_width=float(geometry.lane_width),
+        lane_offsets=tuple(float(d) for d in geometry.lane_offsets_m),
+        lane_width=float(geometry.lane_width_m),
         goal_s=min(r1 * math.radians(scenario.planner.goal_angle_deg), path.length),
     )
     return Road(geometry=geometry, path=path, info=info)
@@ -115,7 +124,7 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
               progress: bool) -> RunRecord:
     sim_cfg = scenario.simulation
     dt = sim_cfg.step_length_s
-    n_steps = int(round(sim_cfg.duration_s / dt))
+    n_steps = round(sim_cfg.duration_s / dt)
     ego_controlled = controller_name == "afep"
     ego_id = scenario.ego.id
     sim = SumoSimulator(scenario, road.geometry, staging / "sumo", sim_cfg.seed,
@@ -123,7 +132,7 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
     rng = np.random.default_rng(sim_cfg.seed)
     controller: Controller = make_controller(controller_name, scenario.planner, path=road.path,
                                              rng=rng, dt=dt)
-    observer = Observer(road.path, road.info, float(road.geometry.centreline_offset), dt, ego_id,
+    observer = Observer(road.path, road.info, road.centreline_offset, dt, ego_id,
                         ego_controlled=ego_controlled)
     with sim:
         sim.start()
@@ -143,7 +152,7 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
                     scene = observer.scene(sim)
                 controller.step(scene, sim)
                 collisions.extend(sim.step())
-                if progress and k % report_every == 0:
+                if progress and k % report_every == 0 and sys.stderr.isatty():
                     print(f"\r{scenario.name}: t={sim.time:7.1f}s / {sim_cfg.duration_s:.1f}s",
                           end="", file=sys.stderr, flush=True)
             times[n_steps] = sim.time
@@ -154,13 +163,13 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
             raise SimulationError(f"run failed at t={sim.time:.1f}s: "
                                   f"{type(exc).__name__}: {exc}") from exc
         wall = time.perf_counter() - wall0
-        if progress:
+        if progress and sys.stderr.isatty():
             print(file=sys.stderr)
         command = sim.command_line()
     roles = {v.id: v.role for v in scenario.vehicles}
     return RunRecord(
         scenario=scenario, controller=controller_name, road=road.info, path=road.path,
-        centreline_offset=float(road.geometry.centreline_offset), ids=ids,
+        centreline_offset=road.centreline_offset, ids=ids,
         roles=tuple(roles[i] for i in ids), times=times, snapshots=snapshots,
         sumo_collisions=collisions, log=controller.log, wall_time_s=wall,
         sumo_dir=staging / "sumo", sumo_command=command, ego_controlled=ego_controlled,

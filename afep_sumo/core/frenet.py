@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, splev, splprep
 from scipy.spatial import cKDTree
 
 __all__ = ["ReferencePath", "unwrap_s"]
@@ -108,6 +108,26 @@ def _xy(z: ComplexArray) -> FloatArray:
     return np.ascontiguousarray(z).view(np.float64).reshape(-1, 2)
 
 
+def _smoothing_spline(u: FloatArray, knots: FloatArray, closed: bool, smoothing: float):
+    """A smoothing cubic spline r(u) through noisy points and its derivative, as callables
+    returning arrays of shape (..., 2) like CubicSpline's."""
+    tck, _ = splprep([knots[:, 0], knots[:, 1]], u=u, k=3, s=knots.shape[0] * smoothing**2,
+                     per=1 if closed else 0, quiet=2)
+    period = float(u[-1] - u[0])
+
+    def wrap(uu: ArrayLike) -> FloatArray:
+        uu = np.asarray(uu, dtype=float)
+        return (uu - u[0]) % period + u[0] if closed else uu
+
+    def r(uu: ArrayLike) -> FloatArray:
+        return np.stack(splev(wrap(uu), tck), axis=-1)
+
+    def dr(uu: ArrayLike) -> FloatArray:
+        return np.stack(splev(wrap(uu), tck, der=1), axis=-1)
+
+    return r, dr
+
+
 class ReferencePath:
     """A smooth reference path with arc-length parameterisation and its Frenet frame.
 
@@ -123,6 +143,10 @@ class ReferencePath:
     lookup_margin : float
         Half-width [m] of the band around the path covered by the look-up grid of
         :meth:`to_frenet`; farther points take a k-d tree search (slower, same answer).
+    smoothing : float
+        Expected RMS error of the points [m]. 0 interpolates them; a positive value fits a
+        smoothing spline (FITPACK, residual sum of squares ``N * smoothing**2``) instead, which
+        keeps the curvature of rounded coordinates (SUMO writes 1 mm) free of noise.
 
     Notes
     -----
@@ -167,7 +191,11 @@ class ReferencePath:
         *,
         sample_spacing: float = 0.25,
         lookup_margin: float = 10.0,
+        smoothing: float = 0.0,
     ) -> None:
+        if not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing)
+                and smoothing >= 0.0):
+            raise ValueError(f"smoothing must be a finite number >= 0, got {smoothing!r}")
         if not isinstance(closed, (bool, np.bool_)):
             raise ValueError(f"closed must be a bool, got {closed!r}")  # noqa: TRY004
         for name, val in (("sample_spacing", sample_spacing), ("lookup_margin", lookup_margin)):
@@ -196,8 +224,11 @@ class ReferencePath:
         knots = np.vstack([pts, pts[:1]]) if closed else pts
         seg = np.hypot(*np.diff(knots, axis=0).T)
         u = np.concatenate(([0.0], np.cumsum(seg)))
-        r_u = CubicSpline(u, knots, axis=0, bc_type="periodic" if closed else "not-a-knot")
-        dr_u = r_u.derivative()
+        if smoothing > 0.0:
+            r_u, dr_u = _smoothing_spline(u, knots, closed, smoothing)
+        else:
+            r_u = CubicSpline(u, knots, axis=0, bc_type="periodic" if closed else "not-a-knot")
+            dr_u = r_u.derivative()
 
         def speed(uu: FloatArray) -> FloatArray:
             return np.hypot(*np.moveaxis(dr_u(uu), -1, 0))

@@ -132,6 +132,15 @@ class RoadGeometry:
     segments: tuple[tuple[LaneSegment, ...], ...]
 
 
+def _monotone(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Drop points that do not advance counter-clockwise: netconvert's offset of a lane at a
+    junction stub can step back by a few millimetres, a kink a spline would amplify."""
+    ang = np.unwrap(np.radians(_polar_deg(points, centre)))
+    keep = np.concatenate(([True], ang[1:] > np.maximum.accumulate(ang)[:-1]))
+    keep &= ang < ang[0] + 2.0 * math.pi  # nor past the start of the loop
+    return points[keep]
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=float)
     a.setflags(write=False)
@@ -295,7 +304,8 @@ def load_road(net_path: str | os.PathLike[str]) -> RoadGeometry:
                 sumo_length_m=float(lane.getLength()), shape=_frozen(shape),
                 angles_deg=_frozen(ang), offsets_m=_frozen(_cumulative_length(shape))))
         segments.append(tuple(segs))
-        polylines.append(_frozen(_roll_to_angle_zero(loop, centre)))
+        rolled = _monotone(_roll_to_angle_zero(loop, centre)[:-1], centre)
+        polylines.append(_frozen(np.vstack([rolled, rolled[:1]])))
 
     radii = tuple(float(np.mean(np.hypot(*(p[:-1] - centre).T))) for p in polylines)
     offsets = tuple(radii[0] - r for r in radii)  # left of CCW travel = towards the centre

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import shutil
-import sys
 from pathlib import Path
 from types import ModuleType
 from xml.sax.saxutils import quoteattr
@@ -19,28 +17,13 @@ import numpy as np
 
 from afep_sumo.config import Scenario, VehicleSpec
 from afep_sumo.errors import SimulationError
+from afep_sumo.network import find_sumo_binary
 from afep_sumo.sim.adapter import Collision, Neighbours, Observation, Simulator
 from afep_sumo.sim.road import RoadGeometry, angle_to_edge_pos, ring_route
 
 #: Colours of the paper's figures: SV red, PV blue, IV purple, RV green; other HDVs grey.
 ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,160,0",
                 "HDV": "160,160,160"}
-
-
-def find_binary(name: str) -> str:
-    """Path of a SUMO binary (``sumo``, ``sumo-gui``, ``netconvert``) from the eclipse-sumo wheel."""
-    found = shutil.which(name) or shutil.which(name, path=str(Path(sys.executable).parent))
-    if found:
-        return found
-    try:
-        import sumo  # the eclipse-sumo wheel
-
-        candidate = Path(sumo.SUMO_HOME) / "bin" / name
-        if candidate.exists():
-            return str(candidate)
-    except ImportError:
-        pass
-    raise SimulationError(f"cannot find the SUMO binary {name!r}: install the eclipse-sumo wheel")
 
 
 def sumo_version() -> str:
@@ -93,7 +76,7 @@ class SumoSimulator(Simulator):
         out = self.outputs
         ego = self.scenario.ego.id
         cmd = [
-            find_binary("sumo-gui") if self.gui else "sumo",
+            find_sumo_binary("sumo-gui") if self.gui else "sumo",
             "--net-file", str(self.scenario.network),
             "--route-files", str(out / "routes.rou.xml"),
             "--step-length", repr(sim.step_length_s),
@@ -130,7 +113,7 @@ class SumoSimulator(Simulator):
             raise SimulationError(f"SUMO did not start: {exc}") from exc
         t = self._traci
         t.simulationStep()  # inserts the vehicles departing at 0
-        self._time = t.simulation.getTime()
+        self._time = self._state_time()
         ids = tuple(t.vehicle.getIDList())
         missing = [v.id for v in self.scenario.vehicles if v.id not in ids]
         if missing:
@@ -143,7 +126,8 @@ class SumoSimulator(Simulator):
             vt = self.scenario.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
             if v.role != "ego":
-                t.vehicle.setMaxSpeed(v.id, max(self._desired_speed(v), 0.01))
+                desired = self._desired_speed(v) * self.centreline_units(v.lane_index)
+                t.vehicle.setMaxSpeed(v.id, max(desired, 0.01))
                 if not self.scenario.hdv.lane_change:
                     t.vehicle.setLaneChangeMode(v.id, 0)
 
@@ -158,6 +142,7 @@ class SumoSimulator(Simulator):
     # -- queries ----------------------------------------------------------------------------
     @property
     def time(self) -> float:
+        """Time of the current state [s] (0 at insertion), as SUMO's outputs label it."""
         return self._time
 
     def vehicle_ids(self) -> tuple[str, ...]:
@@ -226,7 +211,7 @@ class SumoSimulator(Simulator):
     def step(self) -> list[Collision]:
         t = self._api()
         t.simulationStep()
-        self._time = t.simulation.getTime()
+        self._time = self._state_time()
         collisions = [Collision(self._time, c.collider, c.victim, c.type)
                       for c in t.simulation.getCollisions()]
         if t.simulation.getMinExpectedNumber() < len(self._ids) and set(
@@ -236,10 +221,21 @@ class SumoSimulator(Simulator):
         return collisions
 
     # -- helpers ----------------------------------------------------------------------------
+    def _state_time(self) -> float:
+        """Time of the state the vehicles are in: SUMO's clock has already moved on by one step
+        (the state after the step at time t is labelled t in SUMO's own outputs)."""
+        t = self._api()
+        return round(t.simulation.getTime() - self.scenario.simulation.step_length_s, 9)
+
     def _api(self) -> ModuleType:
         if self._traci is None:
             raise SimulationError("the simulation is not running")
         return self._traci
+
+    def centreline_units(self, lane_index: int) -> float:
+        """SUMO speed per ground speed on a lane: lane positions are in centreline units."""
+        radii = self.road.lane_radii_m
+        return 0.5 * (radii[0] + radii[-1]) / radii[lane_index]
 
     def _desired_speed(self, v: VehicleSpec) -> float:
         if v.desired_speed_mps > 0.0:
@@ -251,7 +247,7 @@ class SumoSimulator(Simulator):
     def _routes_xml(self) -> str:
         s = self.scenario
         top_speed = max(t.max_speed_mps for t in s.vtypes.values())
-        laps = int(math.ceil(s.simulation.duration_s * top_speed / self.road.length_m)) + 2
+        laps = math.ceil(s.simulation.duration_s * top_speed / self.road.reference_length_m) + 2
         cf = " ".join(f"{k}={quoteattr(repr(val))}" for k, val in s.hdv.car_following)
         lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
         for name, vt in sorted(s.vtypes.items()):
@@ -266,14 +262,15 @@ class SumoSimulator(Simulator):
             lines.append(f'  <route id="ring_from_{edge}" edges="{edges}"/>')
         for v in s.vehicles:
             vt = s.vtype_of(v)
-            radius = self.road.lane_radii[v.lane_index]
+            radius = self.road.lane_radii_m[v.lane_index]
             front_deg = v.angle_deg + math.degrees(0.5 * vt.length_m / radius)
             edge, pos = angle_to_edge_pos(self.road, v.lane_index, front_deg)
             kind = "ego" if v.role == "ego" else "hdv"
             lines.append(
                 f'  <vehicle id={quoteattr(v.id)} type="{kind}_{v.vtype}" route="ring_from_{edge}" '
                 f'depart="0" departLane="{v.lane_index}" departPos="{pos:.6f}" '
-                f'departSpeed="{v.speed_mps!r}" insertionChecks="none" '
+                f'departSpeed="{v.speed_mps * self.centreline_units(v.lane_index):.6f}" '
+                f'insertionChecks="none" '
                 f'color="{ego_colour(v.role)}"/>')
         lines.append("</routes>")
         return "\n".join(lines) + "\n"

@@ -161,8 +161,10 @@ def test_lanes_run_counter_clockwise(nets, name):
         for lane in _ring_lanes(nets[name], k):
             _, ang = _polar(lane.getShape())
             step = np.diff(np.unwrap(np.radians(ang)))
-            if lane.getID().startswith(":"):  # junction stubs have no length: never backwards
-                assert np.all(step >= 0.0), lane.getID()
+            if lane.getID().startswith(":"):
+                # junction stubs are 0.1 m long; netconvert's offset of the inner lane leaves
+                # them at most a few mm out of step (1e-4 rad = 7 mm at 70 m), never more
+                assert np.all(step >= -1e-4), lane.getID()
             else:
                 assert np.all(step > 0.0), lane.getID()
 

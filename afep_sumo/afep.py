@@ -1,0 +1,243 @@
+"""The AFEP controller: the paper's planner driving the ego inside SUMO.
+
+Every step, on the scene the observer built:
+
+1. evaluate the fields U_a, U_b, U_c and the lane-change trigger (eq. 24);
+2. in *keep-lane* mode: follow the lane centre and the leader (IDM with a safe time gap), and
+   when the trigger fires, plan the lane change with IPSO (eqs. 15-23); a plan that finds no
+   candidate within the limits and safety gaps is a fallback: stay in the lane, retry later;
+3. in *lane-change* mode: follow the plan; replan at ``replan_period_s`` and at once when the
+   situation changes (the target lane's leader or follower changes, or a leader brakes hard);
+   a replan that fails aborts the change back to the nearest lane centre;
+4. inject the pose the plan gives for the *next* step with ``moveToXY`` and ``setSpeed``
+   (SUMO applies remote poses after the other vehicles have moved in that step).
+
+The ego's own kinematic state (s, d and their rates) is kept here, so plans start exactly
+where the previous motion ended; the neighbours come from the scene.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from afep_sumo.controllers import Controller
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.planner import Plan, idm_acceleration, plan_lane_change
+from afep_sumo.core.scene import Agent, FrenetState, Scene
+from afep_sumo.core.trigger import evaluate_trigger
+from afep_sumo.sim.adapter import Simulator
+
+#: Lateral tracking of the lane centre in keep-lane mode: critically damped, this bandwidth.
+LANE_KEEP_OMEGA_RADPS = 1.0
+#: After a failed plan (fallback), wait this long before the trigger may plan again [s].
+RETRY_AFTER_FALLBACK_S = 0.5
+#: Hardest braking the ego may use when a leader forces it (an emergency, beyond comfort).
+EMERGENCY_DECEL_MPS2 = 7.5
+
+
+@dataclass
+class EgoMotion:
+    """The ego's road-frame state kept by the controller between steps."""
+
+    s: float
+    d: float
+    v: float  # ground speed [m/s]
+    a: float  # tangential acceleration [m/s^2]
+    d_dot: float
+    d_ddot: float
+
+
+class AfepController(Controller):
+    """Drives the ego with the AFEP planner. See the module docstring for the loop."""
+
+    name = "afep"
+
+    def __init__(self, params: PlannerParams, *, path: ReferencePath,
+                 rng: np.random.Generator, dt: float) -> None:
+        super().__init__(params)
+        self.path = path
+        self.rng = rng
+        self.dt = dt
+        self.mode = "keep_lane"
+        self.lane = 0
+        self.plan: Plan | None = None
+        self.motion: EgoMotion | None = None
+        self.ego_id = ""
+        self._next_replan = math.inf
+        self._retry_after = -math.inf
+        self._plan_context: tuple[Any, ...] = ()
+
+    # ------------------------------------------------------------------------------------
+    def setup(self, sim: Simulator, scene: Scene) -> None:
+        ego = scene.ego
+        self.ego_id = ego.vid
+        sim.take_control(ego.vid)
+        self.lane = ego.lane
+        self.motion = EgoMotion(s=ego.frenet.s, d=ego.frenet.d, v=ego.state.speed, a=0.0,
+                                d_dot=0.0, d_ddot=0.0)
+
+    def step(self, scene: Scene, sim: Simulator) -> None:
+        started = time.perf_counter()
+        plan_time = 0.0
+        assert self.motion is not None
+        scene = self._with_own_state(scene)
+        t = scene.time
+        decision = evaluate_trigger(scene, self.params)
+        row = self.trigger_columns(decision)
+
+        if self.mode == "lane_change" and self.plan is not None:
+            if t >= self.plan.t0 + self.plan.duration - 1e-9:
+                self._event(t, "lane_change_done", target_lane=self.plan.target_lane + 1)
+                self.lane = self.plan.target_lane
+                self.mode, self.plan = "keep_lane", None
+            elif t >= self._next_replan or self._situation_changed(scene):
+                plan_time += self._replan(scene)
+        elif decision.fire and decision.target_lane is not None and t >= self._retry_after:
+            self._event(t, "trigger", target_lane=decision.target_lane + 1,
+                        reason=f"u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
+                               f"u_a={decision.u_a_current:.3g}>{decision.u_a_adjacent:.3g}")
+            plan_time += self._start_lane_change(scene, decision.target_lane)
+
+        if self.mode == "lane_change" and self.plan is not None:
+            pose = self._follow_plan(t + self.dt)
+        else:
+            pose = self._keep_lane(scene)
+        self.log.step_times_s.append(time.perf_counter() - started - plan_time)
+        x, y, heading, speed = pose
+        sim.move(self.ego_id, x, y, heading, speed)
+        row.update({"mode": self.mode, "target_lane": (self.plan.target_lane + 1
+                                                       if self.plan is not None else ""),
+                    "planned_x_m": x, "planned_y_m": y, "planned_heading_rad": heading,
+                    "planned_speed_mps": speed})
+        self.log.steps.append(row)
+
+    # ------------------------------------------------------------------------------------
+    def _with_own_state(self, scene: Scene) -> Scene:
+        """The scene with the ego's rates from the controller's own state (exact continuity)."""
+        m = self.motion
+        assert m is not None
+        f = scene.ego.frenet
+        kappa = scene.ref_curvature
+        scale = max(1.0 - kappa * m.d, 1e-9)
+        along = math.sqrt(max(m.v * m.v - m.d_dot * m.d_dot, 0.0))
+        frenet = FrenetState(s=f.s, d=f.d, s_dot=along / scale, d_dot=m.d_dot,
+                             s_ddot=m.a / scale, d_ddot=m.d_ddot)
+        state = replace(scene.ego.state, speed=m.v, accel=m.a)
+        ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
+        return replace(scene, ego=ego)
+
+    def _plan(self, scene: Scene, target: int) -> tuple[Plan, float]:
+        started = time.perf_counter()
+        plan = plan_lane_change(scene, target, self.path, self.params, self.rng)
+        elapsed = time.perf_counter() - started
+        self.log.plan_times_s.append(elapsed)
+        opt = plan.optimiser
+        self._event(scene.time, "plan" if not plan.fallback else "fallback",
+                    target_lane=target + 1, reason=plan.reason,
+                    cost=opt.cost if opt is not None else "",
+                    iterations=opt.iterations if opt is not None else "",
+                    evaluations=opt.evaluations if opt is not None else "",
+                    status=opt.status if opt is not None else "")
+        if plan.fallback:
+            self.log.n_fallbacks += 1
+        return plan, elapsed
+
+    def _start_lane_change(self, scene: Scene, target: int) -> float:
+        plan, elapsed = self._plan(scene, target)
+        if plan.fallback or plan.kind != "lane_change":
+            self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
+            return elapsed
+        self.mode, self.plan = "lane_change", plan
+        self._next_replan = scene.time + self.params.replan_period_s
+        self._plan_context = self._context(scene, target)
+        return elapsed
+
+    def _replan(self, scene: Scene) -> float:
+        assert self.plan is not None
+        target = self.plan.target_lane
+        plan, elapsed = self._plan(scene, target)
+        if plan.fallback or plan.kind != "lane_change":
+            # abort: back to (or stay in) the lane the ego is nearest to
+            self._event(scene.time, "abort", target_lane=scene.ego.lane + 1, reason=plan.reason)
+            self.lane = scene.ego.lane
+            self.mode, self.plan = "keep_lane", None
+            self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
+            return elapsed
+        self.plan = plan
+        self._next_replan = scene.time + self.params.replan_period_s
+        self._plan_context = self._context(scene, target)
+        return elapsed
+
+    @staticmethod
+    def _context(scene: Scene, target: int) -> tuple[Any, ...]:
+        lead = scene.adjacent_leaders.get(target) if target != scene.ego.lane else scene.front
+        fol = scene.adjacent_followers.get(target) if target != scene.ego.lane else scene.rear
+        return (lead.vid if lead else None, fol.vid if fol else None,
+                scene.front.vid if scene.front else None)
+
+    def _situation_changed(self, scene: Scene) -> bool:
+        assert self.plan is not None
+        if self._context(scene, self.plan.target_lane) != self._plan_context:
+            return True
+        m = self.motion
+        assert m is not None
+        for leader in (scene.front, scene.adjacent_leaders.get(self.plan.target_lane)):
+            if leader is not None and self._idm(m, leader, scene) < -self.params.idm_decel_mps2:
+                return True
+        return False
+
+    # ------------------------------------------------------------------------------------
+    def _idm(self, m: EgoMotion, leader: Agent | None, scene: Scene) -> float:
+        if leader is None:
+            return idm_acceleration(m.v, self.params.desired_speed_mps, math.inf, 0.0,
+                                    self.params)
+        scale = 1.0 - scene.ref_curvature * 0.5 * (m.d + leader.frenet.d)
+        gap = ((leader.frenet.s - scene.ego.frenet.s) * scale
+               - 0.5 * (leader.state.length + scene.ego.state.length))
+        return idm_acceleration(m.v, self.params.desired_speed_mps, gap,
+                                m.v - leader.state.speed, self.params)
+
+    def _keep_lane(self, scene: Scene) -> tuple[float, float, float, float]:
+        """One step of lane keeping: IDM behind the leader, critically damped centring."""
+        m = self.motion
+        assert m is not None
+        p = self.params
+        dt = self.dt
+        a = self._idm(m, scene.front, scene)
+        a = min(max(a, -EMERGENCY_DECEL_MPS2), p.accel_max_mps2)
+        v_new = max(m.v + a * dt, 0.0)
+        a = (v_new - m.v) / dt
+        dist = 0.5 * (m.v + v_new) * dt
+        w = LANE_KEEP_OMEGA_RADPS
+        d_lane = scene.road.lane_offsets[self.lane]
+        d_ddot = -2.0 * w * m.d_dot - w * w * (m.d - d_lane)
+        d_dot = m.d_dot + d_ddot * dt
+        d_new = m.d + d_dot * dt
+        d_step = d_new - m.d
+        along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
+        kappa = float(self.path.curvature(m.s % self.path.length)[0])
+        s_new = m.s + along / max(1.0 - kappa * 0.5 * (m.d + d_new), 1e-9)
+        self.motion = EgoMotion(s=s_new, d=d_new, v=v_new, a=a, d_dot=d_dot, d_ddot=d_ddot)
+        along_rate = math.sqrt(max(v_new * v_new - d_dot * d_dot, 0.0))
+        heading = float(self.path.frenet_heading_to_global(
+            np.array([s_new]), np.array([d_new]), np.array([along_rate]),
+            np.array([d_dot]))[0]) if v_new > 1e-6 else float(self.path.heading(s_new)[0])
+        xy = self.path.to_global(np.array([s_new]), np.array([d_new]))[0]
+        return float(xy[0]), float(xy[1]), heading, v_new
+
+    def _follow_plan(self, t: float) -> tuple[float, float, float, float]:
+        plan = self.plan
+        assert plan is not None
+        x, y, heading, speed, accel = plan.pose_at(t)
+        s, _, _, d, d_dot, d_ddot = plan.frenet_at(t)
+        self.motion = EgoMotion(s=s, d=d, v=speed, a=accel, d_dot=d_dot, d_ddot=d_ddot)
+        return x, y, heading, speed
+
+    def _event(self, t: float, event: str, **fields: Any) -> None:
+        self.log.events.append({"time_s": t, "vehicle": self.ego_id, "event": event, **fields})

@@ -1,0 +1,798 @@
+"""The lane-change planner: quintic candidates (eqs. 15-17) chosen by IPSO (eqs. 19-23) under the
+dynamics limits (eq. 18) and the cost of eq. 22, with a keep-lane fallback.
+
+Decision variables (one particle): ``[T_lc, v_end]``, the lane-change duration [s] in
+``[lc_duration_min_s, lc_duration_max_s]`` and the end speed along the reference [m/s] in
+``[max(0, v0 - lc_end_speed_delta_mps), min(max_speed_mps, v0 + lc_end_speed_delta_mps)]``.
+
+Candidate trajectory (time from the plan start, the ego's geometric centre):
+
+- lateral quintic ``d(t)``: ``d(0), d_dot(0), d_ddot(0)`` of the ego, ``d(T) =
+  lane_offsets[target]``, ``d_dot(T) = d_ddot(T) = 0``;
+- longitudinal quintic ``s(t)`` of :func:`afep_sumo.core.quintic.longitudinal_boundary`:
+  ``s(T) = s0 + (s_dot0 + v_end) T / 2``, ``s_dot(T) = v_end``, ``s_ddot(T) = 0``.
+
+Cost (eq. 22) ``J = sum_i cost_w_i J_i``:
+``J1 = (s(T) - s0) / x_te_max`` with ``x_te_max = max_speed_mps * lc_duration_max_s`` (the
+longest distance any candidate can cover, so ``J1`` is in [0, 1]; a shorter manoeuvre is
+preferred), ``J2 = max|a_y| / a_y_max``, ``J3 = max_t |psi_dot| / psi_dot_max(t)`` (the
+yaw-rate limit depends on the speed, so the ratio is taken per sample), ``J4 = max|beta| /
+beta_max``, ``J5 = max|delta_ref| / delta_max``.
+
+Constraints ``G`` (feasible where <= 0), in :attr:`LaneChangeProblem.constraint_names` order:
+the four eq. 18 margins of :func:`afep_sumo.core.dynamics.limit_margins`; ``accel_max`` /
+``accel_min`` (tangential acceleration within ``[accel_min_mps2, accel_max_mps2]``);
+``speed_max`` (ground speed <= ``max_speed_mps``); ``speed_min`` (no reversing, ``s_dot >= 0``);
+and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (front, rear and
+the adjacent lanes' leaders and followers) are predicted at constant ``s_dot`` on their lane
+centre. While a neighbour shares the ego's lateral space, ``|d_ego - d_j| < (w_ego + w_j)/2 +
+lateral_clearance``, the bumper gap along the neighbour's lane centre,
+``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2`` (``kappa_0`` the reference curvature at the
+ego), must stay at least ``safety_gap_m + safety_time_gap_s * v_behind`` (``v_behind`` the
+ground speed of whichever is behind, fixed by the order at the plan start). The gap margin is
+``(required - gap) / (safety_gap_m + safety_time_gap_s max(v_ego, v_j, 1 m/s))`` (ground
+speeds at the plan start), clipped below at -1 (-1 also when never laterally shared).
+Neighbours that cannot come near within ``lc_duration_max_s`` (bounding the ego's speed by
+``1.2 max(v0, v_end_max)``) or whose lane is laterally far from the manoeuvre are dropped.
+
+The optimiser sees the dynamics and acceleration limits tightened by ``limit_tightening``
+(2 % by default) because it checks ``plan_samples`` samples only; the chosen plan is then
+verified on the dense output trajectory (``sample_dt_s``) against the untightened limits, and
+a plan that fails there is replaced by the fallback.
+
+Fallback (:func:`keep_lane_plan`): a lateral quintic back to the centre of the ego's current
+lane over ``lc_duration_max_s`` and IDM car following (``idm_*`` params) of the predicted
+front vehicle, integrated with piecewise-constant acceleration.
+
+The hot path (:meth:`LaneChangeProblem.cost`) evaluates the whole swarm with one matrix product
+for all six Frenet profiles (the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis`
+times powers of ``T`` and ``v_end``), writes every per-sample quantity into one
+``(n, rows, n_samples)`` array and reduces it with a single ``max``; the monotone maps
+(``atan``) are applied after the reduction. The steering relative to the road uses
+``atan a - atan b = atan((a - b) / (1 + a b))``, exact while ``|wheelbase kappa| < ~8`` (any
+sharper candidate already violates the side-slip limit).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afep_sumo.core import dynamics as dyn
+from afep_sumo.core import quintic
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.ipso import OptimiseResult, optimise
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.scene import Agent, Scene
+
+__all__ = [
+    "BASE_CONSTRAINTS",
+    "LaneChangeProblem",
+    "Plan",
+    "Trajectory",
+    "keep_lane_plan",
+    "plan_lane_change",
+]
+
+FloatArray = NDArray[np.float64]
+
+BASE_CONSTRAINTS: tuple[str, ...] = dyn.LIMIT_NAMES + (
+    "accel_max", "accel_min", "speed_max", "speed_min",
+)
+_N_BASE = len(BASE_CONSTRAINTS)
+_KAPPA_TABLE_DS = 0.25  # spacing of the reference-curvature table [m]
+_CONST_KAPPA_RTOL = 1e-4  # a curvature table this flat (relative) is treated as constant
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Trajectory:
+    """Time-stamped samples of a plan (all arrays of shape (N,)).
+
+    ``t`` is absolute [s] (from ``scene.time``); ``s, d`` Frenet [m]; ``x, y`` global position
+    of the geometric centre [m]; ``heading`` [rad]; ``speed`` [m/s]; ``accel`` tangential
+    [m/s^2]; ``curvature`` [1/m]; ``yaw_rate`` [rad/s]; ``slip``, ``steer_abs``,
+    ``steer_manoeuvre`` [rad]; ``lat_accel`` [m/s^2]; ``lat_jerk`` [m/s^3].
+    """
+
+    t: FloatArray
+    s: FloatArray
+    d: FloatArray
+    x: FloatArray
+    y: FloatArray
+    heading: FloatArray
+    speed: FloatArray
+    accel: FloatArray
+    curvature: FloatArray
+    yaw_rate: FloatArray
+    slip: FloatArray
+    steer_abs: FloatArray
+    steer_manoeuvre: FloatArray
+    lat_accel: FloatArray
+    lat_jerk: FloatArray
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned trajectory: a lane change or the keep-lane fallback.
+
+    Attributes
+    ----------
+    kind : str
+        ``"lane_change"`` or ``"keep_lane"``.
+    target_lane : int
+        The lane the plan ends in.
+    t0 : float
+        Plan start (``scene.time``) [s].
+    duration : float
+        Lateral manoeuvre time ``T`` [s] (lane change: ``T_lc``; keep lane: the return time).
+    horizon : float
+        Time covered by :attr:`trajectory` [s].
+    fallback : bool
+        True for the safe fallback.
+    reason : str
+        Why the fallback was taken ("" for a lane change).
+    optimiser : OptimiseResult or None
+        The IPSO result behind the plan (also kept when it failed and the fallback was used).
+    lat_coeffs : ndarray of shape (6,)
+        Lateral quintic ``d(t - t0)`` (eq. 15, ``t_s = 0``).
+    lon_coeffs : ndarray of shape (6,) or None
+        Longitudinal quintic ``s(t - t0)``; None for keep-lane plans (IDM profile instead).
+    lon_knots : ndarray of shape (4, N) or None
+        Keep-lane plans: rows ``t - t0, s, s_dot, s_ddot`` at the knots; the acceleration is
+        constant between knots, so ``s`` is piecewise quadratic.
+    trajectory : Trajectory
+        Samples of the plan.
+    path : ReferencePath
+        The reference the Frenet coordinates refer to.
+    """
+
+    kind: str
+    target_lane: int
+    t0: float
+    duration: float
+    horizon: float
+    fallback: bool
+    reason: str
+    optimiser: OptimiseResult | None
+    lat_coeffs: FloatArray
+    lon_coeffs: FloatArray | None
+    lon_knots: FloatArray | None
+    trajectory: Trajectory
+    path: ReferencePath = field(repr=False, compare=False)
+
+    @property
+    def end_speed(self) -> float:
+        """``s_dot`` at the end of the lateral manoeuvre (lane change: ``v_end``) [m/s]."""
+        return float(self._lon(np.array([self.duration]))[1][0])
+
+    def _lat(self, tr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        tc = np.minimum(tr, self.duration)
+        d, dd, ddd, _ = quintic.evaluate(self.lat_coeffs, tc)
+        after = tr > self.duration
+        return d[0], np.where(after, 0.0, dd[0]), np.where(after, 0.0, ddd[0])
+
+    def _lon(self, tr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if self.lon_coeffs is not None:
+            T = self.duration
+            tc = np.minimum(tr, T)
+            s, sd, sdd, _ = quintic.evaluate(self.lon_coeffs, tc)
+            s, sd, sdd = s[0], sd[0], sdd[0]
+            after = tr > T
+            s = np.where(after, s + sd * (tr - T), s)
+            return s, sd, np.where(after, 0.0, sdd)
+        kt, ks, kv, ka = self.lon_knots  # type: ignore[misc]
+        i = np.clip(np.searchsorted(kt, tr, side="right") - 1, 0, kt.size - 1)
+        tau = tr - kt[i]
+        last = i == kt.size - 1
+        a = np.where(last, 0.0, ka[i])
+        return ks[i] + kv[i] * tau + 0.5 * a * tau * tau, kv[i] + a * tau, a
+
+    def pose_at(self, t: float) -> tuple[float, float, float, float, float]:
+        """Exact pose of the plan at absolute time ``t``.
+
+        After the lateral manoeuvre ``d`` holds the end offset; after the end of the
+        longitudinal profile ``s`` continues at the end speed.
+
+        Parameters
+        ----------
+        t : float
+            Absolute time [s], ``>= t0``.
+
+        Returns
+        -------
+        x, y : float
+            Global position of the geometric centre [m].
+        heading : float
+            Direction of travel [rad].
+        speed : float
+            Ground speed [m/s].
+        accel : float
+            Tangential acceleration [m/s^2].
+        """
+        if not math.isfinite(t) or t < self.t0 - 1e-9:
+            raise ValueError(f"t must be finite and >= t0 = {self.t0}, got {t!r}")
+        tr = np.array([max(t - self.t0, 0.0)])
+        d, dd, ddd = self._lat(tr)
+        s, sd, sdd = self._lon(tr)
+        kr = self.path.curvature(s)
+        om = 1.0 - kr * d
+        u = sd * om
+        u_dot = sdd * om - kr * sd * dd
+        v = float(np.hypot(u[0], dd[0]))
+        acc = float((u[0] * u_dot[0] + dd[0] * ddd[0]) / v) if v > 1e-9 else float(sdd[0])
+        xy = self.path.to_global(s, d)[0]
+        heading = float(self.path.frenet_heading_to_global(s, d, sd, dd)[0])
+        return float(xy[0]), float(xy[1]), heading, v, acc
+
+
+# ----------------------------------------------------------------------------- helpers
+def _neighbours(scene: Scene) -> list[Agent]:
+    """Front, rear and every adjacent lane's leader and follower, without duplicates."""
+    out: list[Agent] = []
+    seen: set[object] = set()
+    cands = [scene.front, scene.rear, *scene.adjacent_leaders.values(),
+             *scene.adjacent_followers.values()]
+    for a in cands:
+        if a is None:
+            continue
+        key: object = a.vid if a.vid else id(a)
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(a)
+    return out
+
+
+def _finite(name: str, *vals: float) -> None:
+    for v in vals:
+        if not math.isfinite(v):
+            raise ValueError(f"{name} must be finite, got {v!r}")
+
+
+def _check_lane(scene: Scene, lane: int, name: str) -> None:
+    n = len(scene.road.lane_offsets)
+    if not isinstance(lane, (int, np.integer)) or isinstance(lane, bool) or not 0 <= lane < n:
+        raise ValueError(f"{name} must be a lane index in [0, {n - 1}], got {lane!r}")
+
+
+def _profiles_to_trajectory(
+    t_abs: FloatArray,
+    s: FloatArray, sd: FloatArray, sdd: FloatArray, sddd: FloatArray,
+    d: FloatArray, dd: FloatArray, ddd: FloatArray, dddd: FloatArray,
+    path: ReferencePath, params: PlannerParams,
+) -> tuple[Trajectory, dyn.DynamicsProfile]:
+    kr = path.curvature(s)
+    prof = dyn.frenet_dynamics(sd, sdd, sddd, d, dd, ddd, dddd, kr, params)
+    xy = path.to_global(s, d)
+    heading = np.unwrap(path.frenet_heading_to_global(s, d, sd, dd))
+    traj = Trajectory(
+        t=t_abs, s=s, d=d, x=xy[:, 0], y=xy[:, 1], heading=heading, speed=prof.speed,
+        accel=prof.accel, curvature=prof.curvature, yaw_rate=prof.yaw_rate, slip=prof.slip,
+        steer_abs=prof.steer_abs, steer_manoeuvre=prof.steer_manoeuvre,
+        lat_accel=prof.lat_accel, lat_jerk=prof.lat_jerk,
+    )
+    return traj, prof
+
+
+def _time_grid(horizon: float, dt: float) -> FloatArray:
+    n = max(math.ceil(horizon / dt - 1e-9), 1)
+    return np.linspace(0.0, horizon, n + 1)
+
+
+# ----------------------------------------------------------------------------- the problem
+class LaneChangeProblem:
+    """The lane-change optimisation problem of one decision instant (see module docstring).
+
+    Parameters
+    ----------
+    scene : Scene
+        The decision instant (ego and predicted neighbours).
+    target_lane : int
+        Lane index to change into (not the ego's lane).
+    path : ReferencePath
+        The reference of the scene's Frenet coordinates.
+    params : PlannerParams
+    limit_tightening : float
+        Fraction by which the optimiser tightens the eq. 18 and acceleration limits, in [0, 0.5).
+    lateral_clearance_m : float
+        Added to the half widths in the lateral-overlap test [m].
+    v_floor_mps : float
+        ``eps`` of the yaw-rate limit ``mu g / max(v, eps)`` [m/s].
+
+    Attributes
+    ----------
+    lower, upper : ndarray of shape (2,)
+        Bounds of ``[T_lc, v_end]``.
+    constraint_names : tuple of str
+        Names of the columns of ``G``.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        target_lane: int,
+        path: ReferencePath,
+        params: PlannerParams,
+        *,
+        limit_tightening: float = 0.02,
+        lateral_clearance_m: float = 0.3,
+        v_floor_mps: float = 0.1,
+    ) -> None:
+        _check_lane(scene, target_lane, "target_lane")
+        if target_lane == scene.ego.lane:
+            raise ValueError(f"target_lane must differ from the ego's lane {scene.ego.lane}")
+        if not (0.0 <= limit_tightening < 0.5):
+            raise ValueError(f"limit_tightening must be in [0, 0.5), got {limit_tightening!r}")
+        if not (math.isfinite(lateral_clearance_m) and lateral_clearance_m >= 0):
+            raise ValueError(f"lateral_clearance_m must be >= 0, got {lateral_clearance_m!r}")
+        p = params
+        t_min, t_max = p.lc_duration_min_s, p.lc_duration_max_s
+        if not (math.isfinite(t_min) and math.isfinite(t_max) and 0 < t_min <= t_max):
+            raise ValueError("lc_duration_min_s and lc_duration_max_s must satisfy "
+                             f"0 < min <= max, got {t_min!r}, {t_max!r}")
+        if not (isinstance(p.plan_samples, int) and p.plan_samples >= 3):
+            raise ValueError(f"plan_samples must be an integer >= 3, got {p.plan_samples!r}")
+        lim = dyn.limits(p)
+        ego = scene.ego
+        fr = ego.frenet
+        _finite("ego Frenet state", fr.s, fr.d, fr.s_dot, fr.d_dot, fr.s_ddot, fr.d_ddot)
+        self.scene = scene
+        self.path = path
+        self.params = p
+        self.target_lane = int(target_lane)
+        self.s0 = float(fr.s)
+        self.v0 = v0 = float(fr.s_dot)
+        self.a0 = a0 = float(fr.s_ddot)
+        self.d0 = d0 = float(fr.d)
+        self.d1 = d1 = float(scene.road.lane_offsets[target_lane])
+        self.lat_state = (d0, float(fr.d_dot), float(fr.d_ddot))
+        self.v_floor = float(v_floor_mps)
+
+        v_lo = max(0.0, v0 - p.lc_end_speed_delta_mps)
+        v_hi = min(p.max_speed_mps, v0 + p.lc_end_speed_delta_mps)
+        v_lo = min(v_lo, v_hi)  # v0 above max speed + delta: the box shrinks to one speed
+        self.lower = np.array([t_min, v_lo])
+        self.upper = np.array([t_max, v_hi])
+
+        # Basis and the (8, 3 * 2 * n) matrix giving d, d_dot, d_ddot, s-s0, s_dot, s_ddot.
+        basis = quintic.QuinticBasis.on_grid(p.plan_samples)
+        self.basis = basis
+        n = basis.n_samples
+        self.n_samples = n
+        H = basis.table  # (4, 6, n)
+        B = np.zeros((8, 6, n))
+        dd0, ddd0 = self.lat_state[1], self.lat_state[2]
+        for r in range(3):
+            # columns 0..4 <-> T^-2..T^2 (index p + 2); 5..7 <-> v T^-1, v, v T (index 6 + p)
+            B[2 - r, r] += d0 * H[r, 0] + d1 * H[r, 3]
+            B[3 - r, r] += dd0 * H[r, 1]
+            B[4 - r, r] += ddd0 * H[r, 2]
+            B[3 - r, 3 + r] += v0 * (H[r, 1] + 0.5 * H[r, 3])
+            B[4 - r, 3 + r] += a0 * H[r, 2]
+            B[7 - r, 3 + r] += 0.5 * H[r, 3] + H[r, 4]
+        # Time-major (6 n, 8): profiles come out as (6, n, K), each (n, K) block contiguous,
+        # so the later ufuncs run on contiguous memory and reduce over the leading axis.
+        self._Bt = np.ascontiguousarray(B.reshape(8, 6 * n).T)
+        self._tau = basis.tau
+
+        # Reference curvature along the reachable s range.
+        s_reach = 1.5 * max(v0, v_hi, 1.0) * t_max + 20.0
+        self._kt_lo = -10.0
+        s_tab = np.arange(self._kt_lo, s_reach + _KAPPA_TABLE_DS, _KAPPA_TABLE_DS)
+        k_tab = path.curvature(self.s0 + s_tab)
+        if float(np.ptp(k_tab)) <= _CONST_KAPPA_RTOL * float(np.max(np.abs(k_tab))) + 1e-12:
+            self._kr_const: float | None = float(np.mean(k_tab))
+        else:
+            self._kr_const = None
+        self._k_tab = k_tab
+        self._k_dtab = np.append(np.diff(k_tab), 0.0)
+        self._k_inv_ds = 1.0 / _KAPPA_TABLE_DS
+        self._k_imax = float(k_tab.size - 1) - 1e-9
+
+        # Limits (tightened for the optimiser) as scale / offset of the reduced rows.
+        keep = 1.0 - limit_tightening
+        self._yaw_scale = 1.0 / (lim.yaw_accel * keep)
+        self._steer_road = lim.steer_road
+        self._wb = p.wheelbase_m
+        self._wb2 = p.wheelbase_m**2
+        # slip and steer rows: atan of the (already scaled) maxima, over the limit
+        self._atan_scale = np.array([[p.lr_m], [1.0 if lim.steer_road else p.wheelbase_m]])
+        self._atan_div = 1.0 / np.array([[lim.slip * keep], [lim.steer * keep]])
+        if not (p.accel_max_mps2 > 0 > p.accel_min_mps2):
+            raise ValueError("accel_min_mps2 < 0 < accel_max_mps2 is required, got "
+                             f"{p.accel_min_mps2!r}, {p.accel_max_mps2!r}")
+        if not p.max_speed_mps > 0:
+            raise ValueError(f"max_speed_mps must be > 0, got {p.max_speed_mps!r}")
+
+        # Neighbours: predicted at constant s_dot on their lane centre.
+        kr0 = float(scene.ref_curvature)
+        _finite("scene.ref_curvature", kr0)
+        half_w_e = 0.5 * ego.state.width
+        half_l_e = 0.5 * ego.state.length
+        v_cap = 1.2 * max(v0, v_hi)
+        v_e_ground = max(float(ego.state.speed), 0.0)
+        d_band = (min(d0, d1), max(d0, d1))
+        names: list[str] = []
+        rows = []
+        for j, a in enumerate(_neighbours(scene)):
+            _finite("neighbour Frenet state", a.frenet.s, a.frenet.s_dot, a.state.speed)
+            lane_ok = isinstance(a.lane, (int, np.integer)) and \
+                0 <= a.lane < len(scene.road.lane_offsets)
+            dj = float(scene.road.lane_offsets[a.lane]) if lane_ok else float(a.frenet.d)
+            thr = half_w_e + 0.5 * a.state.width + lateral_clearance_m
+            if dj < d_band[0] - thr - 1.0 or dj > d_band[1] + thr + 1.0:
+                continue  # laterally out of reach of the manoeuvre
+            fj = 1.0 - kr0 * dj
+            ds0 = float(a.frenet.s) - self.s0
+            ahead = ds0 >= 0.0
+            hl = half_l_e + 0.5 * a.state.length
+            vj = float(a.frenet.s_dot)
+            vj_ground = max(float(a.state.speed), 0.0)
+            gap0 = abs(ds0) * fj - hl
+            if ahead:
+                worst = gap0 - max(0.0, v_cap - vj) * fj * t_max
+                need = p.safety_gap_m + p.safety_time_gap_s * v_cap
+            else:
+                worst = gap0 - max(vj, 0.0) * fj * t_max
+                need = p.safety_gap_m + p.safety_time_gap_s * vj_ground
+            if worst > need:
+                continue  # cannot come near within the longest manoeuvre
+            sgn = 1.0 if ahead else -1.0
+            norm = max(p.safety_gap_m + p.safety_time_gap_s * max(v_e_ground, vj_ground, 1.0), 1e-6)
+            rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
+                         p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
+                         p.safety_time_gap_s if ahead else 0.0, 1.0 / norm))
+            names.append(f"gap[{a.vid or f'#{j}'}]")
+        self.constraint_names: tuple[str, ...] = BASE_CONSTRAINTS + tuple(names)
+        self.n_neighbours = nj = len(rows)
+        if nj:
+            arr = np.array(rows).T[:, :, None]  # (8, J, 1): broadcast as (n, J, K)
+            self._g_base = arr[0]
+            self._g_slope = arr[1][None] * basis.tau[:, None, None]  # (n, J, 1)
+            self._g_c = arr[2]
+            self._g_d = arr[3]
+            self._g_thr = arr[4]
+            self._g_r0 = arr[5]
+            self._g_lead = arr[6]
+            self._g_inv = arr[7]
+        n_rows = 8 + nj
+        # Row scale / offset mapping the reduced maxima to constraint values.
+        scale = np.ones(n_rows)
+        off = np.zeros(n_rows)
+        scale[0], off[0] = 1.0 / (lim.lat_accel * keep), -1.0
+        scale[1], off[1] = self._yaw_scale, -1.0
+        off[2] = off[3] = -1.0  # slip, steer: atan(scaled max) / limit - 1 (below)
+        scale[4], off[4] = 1.0 / (p.accel_max_mps2 * keep), -1.0
+        scale[5], off[5] = 1.0 / (-p.accel_min_mps2 * keep), -1.0
+        scale[6], off[6] = 1.0 / p.max_speed_mps, -1.0
+        scale[7] = 1.0 / max(p.max_speed_mps, 1.0)
+        self._row_scale = scale[:, None]
+        self._row_off = off[:, None]
+        self._n_rows = n_rows
+        # Objective: J = c1 T (v0 + v_end) + G[:, :4] @ wv + const.
+        x_te_max = p.max_speed_mps * t_max
+        self.x_te_max = x_te_max
+        self._j1 = 0.5 * p.cost_w1 / x_te_max
+        self._wv = keep * np.array([p.cost_w2, p.cost_w3, p.cost_w4, p.cost_w5])
+        self._wc = float(self._wv.sum())
+
+    # ------------------------------------------------------------------ evaluation
+    def profiles(self, X: FloatArray) -> FloatArray:
+        """Frenet profiles of a swarm on the sample grid (time-major).
+
+        Parameters
+        ----------
+        X : ndarray of shape (K, 2)
+            ``[T_lc, v_end]`` per candidate.
+
+        Returns
+        -------
+        ndarray of shape (6, n, K)
+            ``d, d_dot, d_ddot, s - s0, s_dot, s_ddot`` at ``t = tau T``: ``out[q, j, k]`` is
+            profile q of candidate k at sample j.
+        """
+        k = X.shape[0]
+        pc = np.empty((8, k))
+        T = X[:, 0]
+        np.divide(1.0, T, out=pc[1])
+        np.multiply(pc[1], pc[1], out=pc[0])
+        pc[2] = 1.0
+        pc[3] = T
+        np.multiply(T, T, out=pc[4])
+        np.multiply(X[:, 1], pc[1:4], out=pc[5:])
+        return (self._Bt @ pc).reshape(6, self.n_samples, k)
+
+    def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Eq. 22 objective and the constraint values of a swarm in one pass.
+
+        Parameters
+        ----------
+        X : ndarray of shape (K, 2)
+            ``[T_lc, v_end]`` per candidate (inside the bounds).
+
+        Returns
+        -------
+        J : ndarray of shape (K,)
+        G : ndarray of shape (K, m)
+            Columns in :attr:`constraint_names` order; feasible where <= 0.
+        """
+        k = X.shape[0]
+        d, w, wd, sig, sd, sdd = self.profiles(X)  # each (n, K)
+        # Q[j, r, k]: per-sample quantity r of candidate k; one max over the samples at the end.
+        Q = np.empty((self.n_samples, self._n_rows, k))
+        if self._kr_const is not None:
+            kr: float | FloatArray = self._kr_const
+        else:
+            idx = sig * self._k_inv_ds
+            idx -= self._kt_lo * self._k_inv_ds
+            np.clip(idx, 0.0, self._k_imax, out=idx)
+            i0 = idx.astype(np.intp)
+            idx -= i0
+            kr = self._k_tab[i0] + idx * self._k_dtab[i0]
+        om = kr * d
+        np.subtract(1.0, om, out=om)
+        u = sd * om
+        u_dot = sdd * om
+        krsd = kr * sd
+        u_dot -= krsd * w
+        dsq = u * u
+        dsq += w * w
+        np.maximum(dsq, 1e-12, out=dsq)
+        v = np.sqrt(dsq, out=Q[:, 6])
+        yaw = u * wd
+        yaw -= w * u_dot
+        yaw /= dsq
+        np.add(yaw, krsd, out=Q[:, 1])
+        yaw = Q[:, 1]
+        kap = np.divide(yaw, v, out=Q[:, 2])
+        np.multiply(v, yaw, out=Q[:, 0])
+        if self._steer_road:
+            a = kap * self._wb
+            b = kr / om
+            num = b * self._wb
+            np.subtract(a, num, out=num)
+            a *= b
+            a *= self._wb
+            a += 1.0
+            np.divide(num, a, out=Q[:, 3])
+        else:
+            Q[:, 3] = kap
+        at = u * u_dot
+        at += w * wd
+        np.divide(at, v, out=Q[:, 4])
+        np.negative(Q[:, 4], out=Q[:, 5])
+        np.negative(sd, out=Q[:, 7])
+        if self.n_neighbours:
+            # (n, J, K): bumper gap, required gap, normalised margin where laterally shared.
+            gap = self._g_slope * X[:, 0]
+            gap += self._g_base
+            gap -= self._g_c * sig[:, None, :]
+            req = self._g_lead * v[:, None, :]
+            req += self._g_r0
+            req -= gap
+            Qs = Q[:, 8:]
+            np.multiply(req, self._g_inv, out=Qs)
+            far = d[:, None, :] - self._g_d
+            np.abs(far, out=far)
+            np.copyto(Qs, -1e3, where=far >= self._g_thr)
+        np.abs(Q[:, :4], out=Q[:, :4])
+        M = Q.max(axis=0)  # (R, K)
+        # |psi_dot| max(v, eps) = max(|a_y|, eps |psi_dot|) per sample, so per candidate too.
+        np.maximum(M[0], self.v_floor * M[1], out=M[1])
+        M *= self._row_scale
+        ang = np.arctan(M[2:4] * self._atan_scale)
+        ang *= self._atan_div
+        M[2:4] = ang
+        M += self._row_off
+        if self.n_neighbours:
+            np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
+        J = X[:, 0] * (X[:, 1] + self.v0)
+        J *= self._j1
+        J += self._wv @ M[:4]
+        J += self._wc
+        return J, M.T
+    def cost_one(self, x: FloatArray) -> tuple[float, FloatArray]:
+        """The cost of one candidate ``x`` of shape (2,) (reference for tests and baselines)."""
+        J, G = self.cost(np.asarray(x, dtype=float).reshape(1, 2))
+        return float(J[0]), G[0]
+
+
+# ----------------------------------------------------------------------------- planners
+def _violation_reason(names: tuple[str, ...], G: FloatArray) -> str:
+    bad = [nm for nm, g in zip(names, G, strict=True) if g > 0.0]
+    lim = [nm for nm in bad if not nm.startswith("gap[")]
+    gap = [nm for nm in bad if nm.startswith("gap[")]
+    parts = []
+    if lim:
+        parts.append("no candidate meets the limits: " + ", ".join(lim))
+    if gap:
+        parts.append("target gap closed: " + ", ".join(gap))
+    return "; ".join(parts) if parts else "no feasible candidate"
+
+
+def plan_lane_change(
+    scene: Scene,
+    target_lane: int,
+    path: ReferencePath,
+    params: PlannerParams,
+    rng: np.random.Generator,
+    *,
+    adaptive: bool = True,
+    early_stop: bool = True,
+    sample_dt_s: float = 0.1,
+    limit_tightening: float = 0.02,
+) -> Plan:
+    """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
+
+    Parameters
+    ----------
+    scene : Scene
+    target_lane : int
+    path : ReferencePath
+    params : PlannerParams
+    rng : numpy.random.Generator
+        The optimiser's randomness.
+    adaptive : bool
+        IPSO (True) or standard PSO (False).
+    early_stop : bool
+        The optimiser's early-stopping rule.
+    sample_dt_s : float
+        Spacing of the output trajectory samples [s].
+    limit_tightening : float
+        See :class:`LaneChangeProblem`.
+
+    Returns
+    -------
+    Plan
+        ``kind="lane_change"`` when a feasible candidate exists (and passes the dense check),
+        else :func:`keep_lane_plan` with ``fallback=True``, the reason, and the optimiser result.
+    """
+    if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
+        raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
+    prob = LaneChangeProblem(scene, target_lane, path, params,
+                             limit_tightening=limit_tightening)
+    res = optimise(prob.cost, prob.lower, prob.upper, rng, params, adaptive=adaptive,
+                   early_stop=early_stop)
+    if not res.feasible:
+        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
+                            reason=_violation_reason(prob.constraint_names, res.constraints))
+        return replace(fb, optimiser=res)
+    T, v_end = float(res.x[0]), float(res.x[1])
+    b_lat = np.array([prob.d0, prob.lat_state[1], prob.lat_state[2], prob.d1, 0.0, 0.0])
+    lat = quintic.solve_coefficients(0.0, T, b_lat)
+    lon = quintic.solve_coefficients(
+        0.0, T, quintic.longitudinal_boundary(prob.s0, prob.v0, prob.a0, v_end, T)[0])
+    tr = _time_grid(T, sample_dt_s)
+    d, dd, ddd, dddd = (x[0] for x in quintic.evaluate(lat, tr))
+    s, sd, sdd, sddd = (x[0] for x in quintic.evaluate(lon, tr))
+    traj, prof = _profiles_to_trajectory(scene.time + tr, s, sd, sdd, sddd, d, dd, ddd, dddd,
+                                         path, params)
+    # Dense verification against the untightened limits.
+    marg = dyn.limit_margins(prof, params, v_floor_mps=prob.v_floor)
+    extra = np.array([
+        prof.accel.max() / params.accel_max_mps2 - 1.0,
+        prof.accel.min() / params.accel_min_mps2 - 1.0,
+        prof.speed.max() / params.max_speed_mps - 1.0,
+        -sd.min() / max(params.max_speed_mps, 1.0),
+    ])
+    dense = np.concatenate([marg, extra])
+    if np.any(dense > 1e-9) or not np.all(np.isfinite(dense)):
+        bad = [nm for nm, g in zip(BASE_CONSTRAINTS, dense, strict=True) if not g <= 1e-9]
+        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
+                            reason="limits violated between samples: " + ", ".join(bad))
+        return replace(fb, optimiser=res)
+    return Plan(
+        kind="lane_change", target_lane=int(target_lane), t0=float(scene.time), duration=T,
+        horizon=T, fallback=False, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,
+        lon_knots=None, trajectory=traj, path=path,
+    )
+
+
+def _idm_accel(v: float, v_des: float, gap: float, dv: float, p: PlannerParams) -> float:
+    """IDM acceleration [m/s^2] (``gap`` bumper gap [m], ``dv = v - v_leader`` [m/s])."""
+    free = 1.0 - (max(v, 0.0) / max(v_des, 1e-3)) ** p.idm_delta
+    if math.isinf(gap):
+        return p.idm_accel_mps2 * free
+    s_star = p.idm_min_gap_m + max(
+        0.0, v * p.idm_time_gap_s + v * dv / (2.0 * math.sqrt(p.idm_accel_mps2 * p.idm_decel_mps2))
+    )
+    return p.idm_accel_mps2 * (free - (s_star / max(gap, 0.1)) ** 2)
+
+
+def keep_lane_plan(
+    scene: Scene,
+    path: ReferencePath,
+    params: PlannerParams,
+    horizon_s: float | None = None,
+    *,
+    reason: str = "keep lane",
+    fallback: bool = True,
+    sample_dt_s: float = 0.1,
+) -> Plan:
+    """The safe fallback: back to the current lane centre, IDM following of the front vehicle.
+
+    Lateral: quintic from the ego's ``d, d_dot, d_ddot`` to the centre of ``scene.ego.lane``
+    (at rest) over ``lc_duration_max_s``. Longitudinal: IDM (``idm_*``, desired speed
+    ``min(desired_speed_mps, max_speed_mps)``) behind ``scene.front`` predicted at constant
+    speed, in metres along the lane centre (arc-length factor ``1 - kappa_0 d_lane``),
+    acceleration clipped to ``[accel_min_mps2, accel_max_mps2]``, constant over each
+    ``sample_dt_s`` step and never reversing.
+
+    Parameters
+    ----------
+    scene : Scene
+    path : ReferencePath
+    params : PlannerParams
+    horizon_s : float, optional
+        Time covered by the samples [s]; default ``lc_duration_max_s``.
+    reason : str
+        Stored in the plan.
+    fallback : bool
+        Stored in the plan (True: this plan replaces a lane change).
+    sample_dt_s : float
+        Step of the IDM integration and of the samples [s].
+
+    Returns
+    -------
+    Plan
+        ``kind="keep_lane"``.
+    """
+    p = params
+    horizon = p.lc_duration_max_s if horizon_s is None else float(horizon_s)
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon_s must be a finite number > 0, got {horizon_s!r}")
+    if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
+        raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
+    _check_lane(scene, scene.ego.lane, "scene.ego.lane")
+    ego = scene.ego
+    fr = ego.frenet
+    _finite("ego Frenet state", fr.s, fr.d, fr.s_dot, fr.d_dot, fr.s_ddot, fr.d_ddot)
+    T_ret = p.lc_duration_max_s
+    d_lane = float(scene.road.lane_offsets[ego.lane])
+    lat = quintic.solve_coefficients(
+        0.0, T_ret, np.array([fr.d, fr.d_dot, fr.d_ddot, d_lane, 0.0, 0.0]))
+
+    tr = _time_grid(horizon, sample_dt_s)
+    dt = float(tr[1] - tr[0])
+    kr0 = float(scene.ref_curvature)
+    f = max(1.0 - kr0 * d_lane, 1e-3)
+    v_des = min(p.desired_speed_mps, p.max_speed_mps)
+    front = scene.front
+    s = np.empty(tr.size)
+    v = np.empty(tr.size)
+    a = np.zeros(tr.size)
+    s[0] = fr.s
+    v[0] = max(fr.s_dot, 0.0)
+    for k in range(tr.size - 1):
+        vm = v[k] * f
+        if front is not None:
+            sf = front.frenet.s + front.frenet.s_dot * tr[k]
+            gap = (sf - s[k]) * f - 0.5 * (ego.state.length + front.state.length)
+            dv = vm - front.frenet.s_dot * f
+        else:
+            gap, dv = math.inf, 0.0
+        acc = min(max(_idm_accel(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
+        acc /= f
+        if v[k] + acc * dt < 0.0:
+            acc = -v[k] / dt
+        a[k] = acc
+        v[k + 1] = v[k] + acc * dt
+        s[k + 1] = s[k] + v[k] * dt + 0.5 * acc * dt * dt
+    knots = np.vstack([tr, s, v, a])
+
+    # Samples: d from the quintic (held after T_ret); s from the knots; jerk of s is 0.
+    tc = np.minimum(tr, T_ret)
+    d, dd, ddd, dddd = (x[0] for x in quintic.evaluate(lat, tc))
+    after = tr > T_ret
+    dd, ddd, dddd = (np.where(after, 0.0, x) for x in (dd, ddd, dddd))
+    traj, _ = _profiles_to_trajectory(scene.time + tr, s, v, a, np.zeros_like(s),
+                                      d, dd, ddd, dddd, path, params)
+    return Plan(
+        kind="keep_lane", target_lane=int(ego.lane), t0=float(scene.time), duration=T_ret,
+        horizon=float(tr[-1]), fallback=fallback, reason=reason, optimiser=None,
+        lat_coeffs=lat, lon_coeffs=None, lon_knots=knots, trajectory=traj, path=path,
+    )

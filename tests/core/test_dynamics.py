@@ -1,0 +1,132 @@
+"""Vehicle dynamics and the eq. 18 limits: analytic circles and Frenet vs global trajectories."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from afep_sumo.core import dynamics as dyn
+from afep_sumo.core import quintic
+from afep_sumo.core.params import PlannerParams
+
+P = PlannerParams()
+
+
+def _circle_profile(R: float, d: float, v: float, n: int = 5) -> dyn.DynamicsProfile:
+    """Constant offset d on a CCW reference circle of radius R, ground speed v."""
+    s_dot = v / (1.0 - d / R)
+    z = np.zeros(n)
+    return dyn.frenet_dynamics(z + s_dot, z, z, z + d, z, z, z, 1.0 / R, P)
+
+
+@pytest.mark.parametrize("d", [-1.5, 0.0, 1.5])
+def test_circle_at_constant_offset(d):
+    R, v = 67.0, 5.0
+    prof = _circle_profile(R, d, v)
+    r = R - d  # d > 0 is towards the centre of a left curve
+    np.testing.assert_allclose(prof.curvature, 1.0 / r, rtol=1e-12)
+    np.testing.assert_allclose(prof.speed, v, rtol=1e-12)
+    np.testing.assert_allclose(prof.yaw_rate, v / r, rtol=1e-12)
+    np.testing.assert_allclose(prof.lat_accel, v * v / r, rtol=1e-12)
+    np.testing.assert_allclose(prof.accel, 0.0, atol=1e-12)
+    np.testing.assert_allclose(prof.lat_jerk, 0.0, atol=1e-12)
+    np.testing.assert_allclose(prof.steer_abs, math.atan(P.wheelbase_m / r), rtol=1e-12)
+    np.testing.assert_allclose(prof.steer_manoeuvre, 0.0, atol=1e-14)
+    np.testing.assert_allclose(prof.slip, math.atan(P.lr_m / r), rtol=1e-12)
+
+
+def test_limit_margins_on_a_circle_and_the_steering_reference():
+    R, d, v = 65.5, 0.0, 10.0
+    prof = _circle_profile(R, d, v)
+    g = dyn.limit_margins(prof, P)
+    assert g.shape == (4,)
+    ay = v * v / R
+    assert g[0] == pytest.approx(ay / (P.a_y_max_g * P.g_mps2) - 1.0)
+    assert g[1] == pytest.approx((v / R) * v / (P.mu * P.g_mps2) - 1.0)
+    assert g[2] == pytest.approx(math.atan(P.lr_m / R) / math.radians(P.beta_max_deg) - 1.0)
+    assert g[3] == pytest.approx(-1.0)  # no manoeuvre steering
+    g_abs = dyn.limit_margins(prof, replace(P, steer_reference="absolute"))
+    # Following the 65.5 m lane needs atan(2.7 / 65.5) = 2.36 deg > 2 deg (BRIEF).
+    assert math.degrees(math.atan(P.wheelbase_m / R)) == pytest.approx(2.36, abs=0.01)
+    assert g_abs[3] == pytest.approx(math.atan(P.wheelbase_m / R) / math.radians(2.0) - 1.0)
+    assert g_abs[3] > 0
+    with pytest.raises(ValueError, match="steer_reference"):
+        dyn.limit_margins(prof, replace(P, steer_reference="wheel"))
+
+
+def test_yaw_rate_limit_uses_the_speed_floor():
+    z = np.zeros(3)
+    # Nearly at rest on a tight curve: the limit mu g / max(v, eps) uses eps.
+    prof = dyn.frenet_dynamics(z + 0.01, z, z, z, z, z, z, 0.5, P)
+    g = dyn.limit_margins(prof, P, v_floor_mps=0.1)
+    assert g[1] == pytest.approx(0.01 * 0.5 * 0.1 / (P.mu * P.g_mps2) - 1.0)
+
+
+def _lane_change_on_circle(R: float, dt: float):
+    """A lane change (3 m outwards in 6 s) with a speed change, in Frenet and global form."""
+    t = np.arange(0.0, 6.0 + dt / 2, dt)
+    lat = quintic.solve_coefficients(0.0, 6.0, np.array([1.5, 0.0, 0.0, -1.5, 0.0, 0.0]))
+    lon = quintic.solve_coefficients(
+        0.0, 6.0, quintic.longitudinal_boundary(0.0, 5.0, 0.3, 6.0, 6.0)[0])
+    d = quintic.evaluate(lat, t)
+    s = quintic.evaluate(lon, t)
+    phi = s[0][0] / R
+    r = R - d[0][0]
+    return t, s, d, r * np.cos(phi), r * np.sin(phi)
+
+
+def test_frenet_dynamics_match_the_global_finite_differences():
+    R = 67.0
+    t, s, d, x, y = _lane_change_on_circle(R, 0.005)
+    prof = dyn.frenet_dynamics(s[1][0], s[2][0], s[3][0], d[0][0], d[1][0], d[2][0], d[3][0],
+                               1.0 / R, P)
+    kroad = dyn.offset_curvature(1.0 / R, d[0][0])
+    tr = dyn.global_trajectory_dynamics(t, x, y, P, kappa_road=kroad)
+    g = tr.dynamics
+    inner = slice(5, -5)
+    for name, rel in (("speed", 1e-6), ("accel", 1e-4), ("curvature", 1e-4),
+                      ("lat_accel", 1e-4), ("yaw_rate", 1e-4), ("steer_abs", 1e-4),
+                      ("steer_manoeuvre", 1e-4), ("slip", 1e-4), ("lat_jerk", 1e-3)):
+        ref = getattr(prof, name)[inner]
+        np.testing.assert_allclose(getattr(g, name)[inner], ref,
+                                   atol=rel * np.abs(ref).max(), err_msg=name)
+    # Heading: tangent of the circle plus the Frenet heading offset.
+    psi = s[0][0] / R + np.pi / 2 + np.arctan2(d[1][0], s[1][0] * (1.0 - d[0][0] / R))
+    np.testing.assert_allclose(tr.heading, psi, atol=1e-5)
+    np.testing.assert_allclose(dyn.limit_margins(g, P)[:3], dyn.limit_margins(prof, P)[:3],
+                               atol=1e-5)
+    # The manoeuvre is outwards (a right turn relative to the road): negative manoeuvre steer.
+    assert prof.steer_manoeuvre.min() < 0
+
+
+def test_global_dynamics_without_road_curvature():
+    t = np.linspace(0.0, 2.0, 201)
+    x, y = 10.0 * t, np.zeros_like(t)
+    g = dyn.global_trajectory_dynamics(t, x, y, P).dynamics
+    np.testing.assert_allclose(g.speed, 10.0)
+    np.testing.assert_allclose(g.curvature, 0.0, atol=1e-12)
+    np.testing.assert_allclose(g.steer_manoeuvre, g.steer_abs)
+    with pytest.raises(ValueError, match="increasing"):
+        dyn.global_trajectory_dynamics(t[::-1], x, y, P)
+    with pytest.raises(ValueError, match="shape"):
+        dyn.global_trajectory_dynamics(t, x[:-1], y, P)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    s_dot=st.floats(0.0, 20.0), d=st.floats(-3.0, 3.0), d_dot=st.floats(-2.0, 2.0),
+    s_ddot=st.floats(-5.0, 5.0), d_ddot=st.floats(-3.0, 3.0), kr=st.floats(-0.05, 0.05),
+)
+def test_frenet_dynamics_are_finite(s_dot, d, d_dot, s_ddot, d_ddot, kr):
+    a = np.array([1.0])
+    prof = dyn.frenet_dynamics(a * s_dot, a * s_ddot, a * 0.1, a * d, a * d_dot, a * d_ddot,
+                               a * 0.1, kr, P)
+    for name in ("speed", "accel", "curvature", "lat_accel", "lat_jerk", "yaw_rate", "slip",
+                 "steer_abs", "steer_manoeuvre"):
+        assert np.all(np.isfinite(getattr(prof, name))), name
+    assert np.all(np.isfinite(dyn.limit_margins(prof, P)))

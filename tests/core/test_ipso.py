@@ -1,0 +1,194 @@
+"""IPSO (eqs. 19-23) and standard PSO: schedule, penalty weights, search, budgets, seeds."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from afep_sumo.core import ipso
+from afep_sumo.core.params import PlannerParams
+
+P = PlannerParams()
+LO, HI = np.array([-5.0, -5.0]), np.array([5.0, 5.0])
+
+
+def sphere(X):
+    return ((X - np.array([1.5, -2.0])) ** 2).sum(axis=1), np.zeros((X.shape[0], 0))
+
+
+def rosenbrock(X):
+    x, y = X[:, 0], X[:, 1]
+    return (1.0 - x) ** 2 + 100.0 * (y - x * x) ** 2, np.zeros((X.shape[0], 0))
+
+
+def test_schedule_matches_eq19():
+    T = 50.0
+    w, c1, c2 = ipso.ipso_schedule(np.array([0.0, T / 2, T]), T, P)
+    np.testing.assert_allclose(w, [P.w_max, P.w_max - 0.75 * (P.w_max - P.w_min), P.w_min])
+    np.testing.assert_allclose(c1, [P.c1_start, 0.5 * (P.c1_start + P.c1_end), P.c1_end])
+    np.testing.assert_allclose(c2, [P.c2_start, 0.5 * (P.c2_start + P.c2_end), P.c2_end])
+    t = np.linspace(0, T, 11)
+    w, _, _ = ipso.ipso_schedule(t, T, P)
+    assert np.all(np.diff(w) < 0)
+    with pytest.raises(ValueError, match="T must"):
+        ipso.ipso_schedule(0.0, 0.0, P)
+
+
+def test_adaptive_weights_sum_to_one_and_penalty():
+    G = np.array([[0.5, -1.0, 2.0], [-0.1, -2.0, 1.0], [1.5, -0.5, -3.0]])
+    L = ipso.adaptive_weights(G)
+    np.testing.assert_allclose(L, np.array([2.0, 0.0, 3.0]) / 5.0)
+    assert L.sum() == pytest.approx(1.0)
+    pen = ipso.penalty(G, L, 100.0)
+    np.testing.assert_allclose(pen, 100.0 * np.array([0.5 * 0.4 + 2.0 * 0.6, 0.6, 1.5 * 0.4]))
+    np.testing.assert_array_equal(ipso.adaptive_weights(-np.abs(G)), np.zeros(3))
+
+
+@pytest.mark.parametrize("adaptive", [True, False])
+@pytest.mark.parametrize("fun,xstar", [(sphere, [1.5, -2.0]), (rosenbrock, [1.0, 1.0])])
+def test_finds_the_minimum(fun, xstar, adaptive):
+    res = ipso.optimise(fun, LO, HI, np.random.default_rng(7), P, adaptive=adaptive,
+                        n_iterations=300, early_stop=False)
+    np.testing.assert_allclose(res.x, xstar, atol=2e-2)
+    assert res.feasible
+    assert res.status == "max_iterations"
+    assert res.iterations == 300
+    assert res.evaluations == P.n_particles * 301
+    assert res.history.shape == (301,)
+    assert np.all(np.diff(res.history) <= 0)  # unconstrained: the best never gets worse
+
+
+def test_constrained_optimum_on_the_boundary_is_feasible():
+    # min (x-1.5)^2 + (y+2)^2 s.t. x + y >= 1: optimum (2.25, -1.25), J = 1.125.
+    def fun(X):
+        J, _ = sphere(X)
+        return J, (1.0 - X[:, 0] - X[:, 1])[:, None]
+
+    res = ipso.optimise(fun, LO, HI, np.random.default_rng(3), P, n_iterations=200,
+                        early_stop=False)
+    assert res.feasible
+    assert res.constraints[0] <= 0
+    assert res.cost == pytest.approx(1.125, abs=5e-3)
+    np.testing.assert_allclose(res.x, [2.25, -1.25], atol=0.05)
+
+
+def test_feasible_beats_infeasible_and_infeasible_everywhere():
+    # The feasible region x >= 4 is far from the unconstrained minimum at 1.5.
+    def fun(X):
+        J, _ = sphere(X)
+        return J, (4.0 - X[:, 0])[:, None]
+
+    res = ipso.optimise(fun, LO, HI, np.random.default_rng(0), P)
+    assert res.feasible and res.x[0] >= 4.0 - 1e-12
+
+    def never(X):
+        J, _ = sphere(X)
+        return J, np.ones((X.shape[0], 2))
+
+    res = ipso.optimise(never, LO, HI, np.random.default_rng(0), P)
+    assert not res.feasible
+    assert res.status == "max_iterations" and res.iterations == P.n_iterations
+
+
+def test_seed_repeatability():
+    a = ipso.optimise(rosenbrock, LO, HI, np.random.default_rng(11), P)
+    b = ipso.optimise(rosenbrock, LO, HI, np.random.default_rng(11), P)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.history, b.history)
+    assert a.iterations == b.iterations
+
+    first = []
+
+    def record(X):
+        if not first:
+            first.append(X.copy())
+        return rosenbrock(X)
+
+    ipso.optimise(record, LO, HI, np.random.default_rng(12), P)
+    swarm12 = first.pop()
+    ipso.optimise(record, LO, HI, np.random.default_rng(13), P)
+    assert not np.array_equal(swarm12, first.pop())
+
+
+def test_one_call_per_iteration_bounds_and_velocity_clamp():
+    seen = []
+
+    def fun(X):
+        seen.append(X.copy())
+        return rosenbrock(X)
+
+    res = ipso.optimise(fun, LO, HI, np.random.default_rng(5), P, n_iterations=40,
+                        early_stop=False)
+    assert len(seen) == res.iterations + 1 == 41
+    swarm = np.stack(seen)
+    assert swarm.shape == (41, P.n_particles, 2)
+    assert np.all(swarm >= LO) and np.all(swarm <= HI)
+    steps = np.abs(np.diff(swarm, axis=0))
+    assert np.all(steps <= P.v_clamp_frac * (HI - LO) + 1e-12)
+
+
+def test_early_stopping_rule():
+    flat = replace(P, early_stop_patience=7)
+
+    def const(X):
+        return np.ones(X.shape[0]), np.zeros((X.shape[0], 0))
+
+    res = ipso.optimise(const, LO, HI, np.random.default_rng(0), flat)
+    assert res.status == "converged"
+    assert res.iterations == 7
+    never = replace(P, early_stop_patience=0)
+    res = ipso.optimise(const, LO, HI, np.random.default_rng(0), never)
+    assert res.status == "max_iterations" and res.iterations == P.n_iterations
+    res = ipso.optimise(const, LO, HI, np.random.default_rng(0), flat, early_stop=False)
+    assert res.status == "max_iterations"
+
+
+def test_callback_sees_every_iteration_and_can_stop():
+    calls = []
+
+    def cb(it, x, cost, feasible):
+        calls.append((it, cost, feasible))
+        return it == 5
+
+    res = ipso.optimise(sphere, LO, HI, np.random.default_rng(0), P, callback=cb)
+    assert [c[0] for c in calls] == list(range(6))
+    assert res.status == "callback" and res.iterations == 5
+
+
+def test_standard_pso_uses_the_given_constants():
+    # With w = c1 = c2 = 0 and zero initial pull the particles never move after clamping.
+    seen = []
+
+    def fun(X):
+        seen.append(X.copy())
+        return sphere(X)
+
+    ipso.optimise(fun, LO, HI, np.random.default_rng(0), P, adaptive=False,
+                  constants=ipso.PSOConstants(0.0, 0.0, 0.0), n_iterations=3, early_stop=False)
+    # x1 = x0 + v1 with v1 = 0: the swarm stays where it started.
+    np.testing.assert_array_equal(seen[1], seen[0])
+    np.testing.assert_array_equal(seen[3], seen[0])
+
+
+def test_nan_costs_never_win():
+    def fun(X):
+        J, G = sphere(X)
+        J = np.where(X[:, 0] > 0, np.nan, J)
+        return J, G
+
+    res = ipso.optimise(fun, LO, HI, np.random.default_rng(0), P)
+    assert np.isfinite(res.cost) and res.x[0] <= 0
+
+
+def test_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="upper"):
+        ipso.optimise(sphere, HI, LO, rng, P)
+    with pytest.raises(ValueError, match="n_particles"):
+        ipso.optimise(sphere, LO, HI, rng, P, n_particles=0)
+    with pytest.raises(ValueError, match="rng"):
+        ipso.optimise(sphere, LO, HI, 42, P)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="cost must return"):
+        ipso.optimise(lambda X: (X, X), LO, HI, rng, P)

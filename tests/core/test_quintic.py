@@ -1,0 +1,106 @@
+"""Quintic trajectories (eqs. 15-17): boundary matrix, closed-form solve, fast basis path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from afep_sumo.core import quintic
+
+
+def _random_problems(rng: np.random.Generator, k: int):
+    ts = rng.uniform(-1.0, 3.0, k)
+    te = ts + rng.uniform(0.5, 8.0, k)
+    b = rng.normal(scale=[3.0, 2.0, 1.0, 3.0, 2.0, 1.0], size=(k, 6))
+    return ts, te, b
+
+
+def test_boundary_matrix_rows_match_eq17():
+    m = quintic.boundary_matrix(0.5, 2.0)
+    t = 2.0
+    assert m.shape == (6, 6)
+    np.testing.assert_allclose(m[3], [1, t, t**2, t**3, t**4, t**5])
+    np.testing.assert_allclose(m[4], [0, 1, 2 * t, 3 * t**2, 4 * t**3, 5 * t**4])
+    np.testing.assert_allclose(m[5], [0, 0, 2, 6 * t, 12 * t**2, 20 * t**3])
+    batch = quintic.boundary_matrix(np.array([0.5, 1.0]), np.array([2.0, 3.0]))
+    assert batch.shape == (2, 6, 6)
+    np.testing.assert_allclose(batch[0], m)
+
+
+def test_hermite_coefficients_are_the_inverse_of_m01():
+    np.testing.assert_allclose(quintic.HERMITE_COEFFS,
+                               np.linalg.inv(quintic.boundary_matrix(0.0, 1.0)), atol=1e-12)
+
+
+def test_solve_matches_linalg_solve_and_satisfies_the_boundary_conditions():
+    rng = np.random.default_rng(1)
+    ts, te, b = _random_problems(rng, 200)
+    a = quintic.solve_coefficients(ts, te, b)
+    m = quintic.boundary_matrix(ts, te)
+    ref = np.linalg.solve(m, b[..., None])[..., 0]
+    np.testing.assert_allclose(a, ref, rtol=1e-7, atol=1e-7)
+    # Boundary conditions through the evaluation (not through M).
+    for t, cols in ((ts, slice(0, 3)), (te, slice(3, 6))):
+        pos, vel, acc, _ = quintic.evaluate(a, t[:, None])
+        got = np.stack([pos[:, 0], vel[:, 0], acc[:, 0]], axis=1)
+        np.testing.assert_allclose(got, b[:, cols], atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    dur=st.floats(0.2, 20.0),
+    b=st.lists(st.floats(-50.0, 50.0), min_size=6, max_size=6),
+)
+def test_boundary_conditions_hold_from_zero(dur, b):
+    a = quintic.solve_coefficients(0.0, dur, np.array(b))
+    assert a.shape == (6,)
+    pos, vel, acc, _ = quintic.evaluate(a, np.array([0.0, dur]))
+    got = np.array([pos[0, 0], vel[0, 0], acc[0, 0], pos[0, 1], vel[0, 1], acc[0, 1]])
+    scale = 1.0 + np.abs(b).max()
+    np.testing.assert_allclose(got, b, atol=1e-9 * scale)
+
+
+def test_evaluate_derivatives_against_finite_differences():
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(3, 6))
+    t = np.linspace(0.0, 2.0, 2001)
+    pos, vel, acc, jerk = quintic.evaluate(a, t)
+    for f, df in ((pos, vel), (vel, acc), (acc, jerk)):
+        np.testing.assert_allclose(np.gradient(f, t, axis=1)[:, 1:-1], df[:, 1:-1],
+                                   rtol=1e-4, atol=1e-4)
+
+
+def test_basis_fast_path_equals_direct_evaluation():
+    rng = np.random.default_rng(3)
+    _, te, b = _random_problems(rng, 40)
+    dur = te  # t_s = 0
+    basis = quintic.QuinticBasis.on_grid(25)
+    prof = basis.profiles(b, dur)
+    a = quintic.solve_coefficients(0.0, dur, b)
+    direct = quintic.evaluate(a, basis.times(dur))
+    assert prof.shape == (4, 40, 25)
+    for r in range(4):
+        np.testing.assert_allclose(prof[r], direct[r], rtol=1e-9, atol=1e-9)
+
+
+def test_longitudinal_boundary_end_position():
+    b = quintic.longitudinal_boundary(10.0, 5.0, 0.5, 3.0, 4.0)
+    np.testing.assert_allclose(b, [[10.0, 5.0, 0.5, 10.0 + 4.0 * 4.0, 3.0, 0.0]])
+    a = quintic.solve_coefficients(0.0, 4.0, b)
+    pos, vel, acc, _ = quintic.evaluate(a, np.array([4.0]))
+    assert pos[0, 0] == pytest.approx(26.0)
+    assert vel[0, 0] == pytest.approx(3.0)
+    assert acc[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_bad_arguments_raise():
+    with pytest.raises(ValueError, match="t_e"):
+        quintic.solve_coefficients(1.0, 1.0, np.zeros(6))
+    with pytest.raises(ValueError, match="b must"):
+        quintic.solve_coefficients(0.0, 1.0, np.zeros(5))
+    with pytest.raises(ValueError, match="n_samples"):
+        quintic.QuinticBasis.on_grid(1)
+    with pytest.raises(ValueError, match="duration"):
+        quintic.QuinticBasis.on_grid(5).profiles(np.zeros(6), 0.0)

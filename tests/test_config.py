@@ -1,0 +1,183 @@
+"""Scenario files and options: good ones load, bad ones are refused cleanly through the CLI."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from afep_sumo.cli import main
+from afep_sumo.config import dump_toml, load_scenario
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = sorted((REPO / "scenarios").glob("*.toml"))
+
+GOOD = """
+[scenario]
+name = "t"
+network = "ring"
+
+[simulation]
+duration_s = 1.0
+
+[[vehicles]]
+id = "SV"
+role = "ego"
+lane = 2
+angle_deg = 0.0
+speed_mps = 5.0
+
+[[vehicles]]
+id = "PV"
+role = "PV"
+lane = 2
+angle_deg = 10.0
+speed_mps = 2.0
+"""
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_shipped_scenarios_load_and_round_trip(path: Path) -> None:
+    scenario = load_scenario(path)
+    again = tomllib.loads(scenario.to_toml())
+    assert again["scenario"]["name"] == scenario.name
+    assert len(again["vehicles"]) == len(scenario.vehicles)
+    assert sum(v.role == "ego" for v in scenario.vehicles) == 1
+
+
+def test_paper_case_tuples() -> None:
+    c1 = {v.id: (v.lane, v.angle_deg, v.speed_mps) for v in load_scenario(
+        REPO / "scenarios/case1.toml").vehicles}
+    assert c1 == {"SV": (2, 0.0, 5.0), "PV": (2, 10.0, 2.0), "IV": (1, 2.0, 1.5),
+                  "RV": (1, -6.0, 3.5)}
+    c2 = {v.id: (v.lane, v.angle_deg, v.speed_mps) for v in load_scenario(
+        REPO / "scenarios/case2.toml").vehicles}
+    assert c2 == {"SV": (2, 0.0, 5.0), "PV": (2, 10.0, 2.0), "IV": (1, 2.0, 12.5),
+                  "RV": (1, -6.0, 6.0)}
+
+
+def test_traffic_has_twenty_hdvs_in_both_lanes() -> None:
+    s = load_scenario(REPO / "scenarios/traffic.toml")
+    hdvs = [v for v in s.vehicles if v.role != "ego"]
+    assert len(hdvs) >= 20
+    assert {v.lane for v in hdvs} == {1, 2}
+
+
+def test_defaults_come_from_planner_params(tmp_path: Path) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text(GOOD)
+    s = load_scenario(f)
+    assert s.planner == PlannerParams()
+    assert s.simulation.step_length_s == 0.1
+
+
+def test_set_overrides_and_dump(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text(GOOD)
+    s = load_scenario(f, ["planner.alpha=0.5", "vehicles.PV.speed_mps=3", "scenario.name=u"])
+    assert s.planner.alpha == 0.5
+    assert s.vehicles[1].speed_mps == 3.0
+    assert s.name == "u"
+    assert main(["run", str(f), "--set", "simulation.seed=7", "--dump-config"]) == 0
+    dumped = tomllib.loads(capsys.readouterr().out)
+    assert dumped["simulation"]["seed"] == 7
+    assert dumped["planner"]["alpha"] == PlannerParams().alpha
+
+
+def test_dump_toml_round_trip() -> None:
+    data = {"a": {"x": 1, "y": [1.5, 2.0], "s": 'q"uote', "t": {"k": True}},
+            "v": [{"id": "a", "n": 1}, {"id": "b", "n": 2}]}
+    assert tomllib.loads(dump_toml(data)) == data
+
+
+# (replace this text, with this, expected key in the message, expected words)
+BAD_EDITS = [
+    ('duration_s = 1.0', 'duration_s = -1.0', "simulation.duration_s", "must be in"),
+    ('duration_s = 1.0', 'duration_s = "long"', "simulation.duration_s", "must be a number"),
+    ('duration_s = 1.0', 'duration_s = 1.0\nstep = 0.1', "simulation.step", "unknown key"),
+    ('network = "ring"', 'network = "nowhere"', "scenario.network", "no network"),
+    ('role = "PV"', 'role = "truck"', "vehicles[1].role", "must be one of"),
+    ('lane = 2\nangle_deg = 10.0', 'lane = 3\nangle_deg = 10.0', "vehicles[1].lane",
+     "does not exist"),
+    ('angle_deg = 10.0', 'angle_deg = 1.0', "vehicles[1].angle_deg", "overlaps"),
+    ('speed_mps = 2.0', 'speed_mps = -2.0', "vehicles[1].speed_mps", "must be in"),
+    ('id = "PV"', 'id = "SV"', "vehicles[1].id", "duplicate"),
+    ('role = "PV"', 'role = "ego"', "vehicles", "exactly one"),
+    ('speed_mps = 2.0', 'speed_mps = 2.0\ncolour = "red"', "vehicles[1].colour", "unknown key"),
+    ('[simulation]', '[planner]\nalpha = true\n[simulation]', "planner.alpha",
+     "must be a number"),
+    ('[simulation]', '[planner]\nn_particles = 2.5\n[simulation]', "planner.n_particles",
+     "integer"),
+    ('[simulation]', '[planner]\nsteer_reference = "wheel"\n[simulation]',
+     "planner.steer_reference", "must be one of"),
+    ('[simulation]', '[planner]\nlc_duration_min_s = 9.0\n[simulation]',
+     "planner.lc_duration_min_s", "must not exceed"),
+    ('[simulation]', '[hdv.car_following]\nsigma = 2.0\n[simulation]',
+     "hdv.car_following.sigma", "must be in"),
+    ('[simulation]', '[hdv.car_following]\nwobble = 1.0\n[simulation]',
+     "hdv.car_following.wobble", "unknown key"),
+    ('[simulation]', '[hdv]\ncar_following_model = "Magic"\n[simulation]',
+     "hdv.car_following_model", "must be one of"),
+    ('speed_mps = 2.0', 'speed_mps = 2.0\nvtype = "bus"', "vehicles[1].vtype",
+     "no vehicle type"),
+    ('[scenario]', '[scenari]\nx = 1\n[scenario]', "scenari", "unknown key"),
+    ('name = "t"', 'name = "a b"', "scenario.name", "without spaces"),
+    ('duration_s = 1.0', 'duration_s = 1.0\nseed = -3', "simulation.seed", "must be in"),
+]
+
+
+def _run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    code = main(args)
+    err = capsys.readouterr().err
+    return code, err
+
+
+@pytest.mark.parametrize("old,new,key,words", BAD_EDITS, ids=[e[2] + ":" + e[3] for e in BAD_EDITS])
+def test_bad_scenario_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str,
+                              new: str, key: str, words: str) -> None:
+    assert old in GOOD
+    f = tmp_path / "bad.toml"
+    f.write_text(GOOD.replace(old, new, 1))
+    out = tmp_path / "out"
+    code, err = _run_cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(f) in lines[0] and key in lines[0] and words in lines[0], lines[0]
+    assert "Traceback" not in err
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["bad.toml"]  # nothing written
+
+
+def test_not_toml_and_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "broken.toml"
+    f.write_text("[scenario\nname = 1")
+    code, err = _run_cli(["run", str(f)], capsys)
+    assert code == 2 and "not valid TOML" in err and str(f) in err
+    code, err = _run_cli(["run", str(tmp_path / "absent.toml")], capsys)
+    assert code == 2 and "no such file" in err
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--set", "planner.alpha"], "expected KEY=VALUE"),
+    (["--set", "vehicles.XX.speed_mps=3"], "no vehicle with id"),
+    (["--set", "planner.nonsense=3"], "unknown key"),
+    (["--seed", "-1"], "--seed"),
+    (["--controller", "magic"], "invalid choice"),
+])
+def test_bad_options_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                             args: list[str], words: str) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text(GOOD)
+    code, err = _run_cli(["run", str(f), "--out", str(tmp_path / "o"), *args], capsys)
+    assert code == 2
+    assert words in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_config_error_names_file_key_problem() -> None:
+    e = ConfigError("a.toml", "simulation.seed", "must be an integer")
+    assert str(e) == "a.toml: simulation.seed: must be an integer"

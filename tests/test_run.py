@@ -1,0 +1,94 @@
+"""Headless runs on real SUMO through libsumo: reports, start positions, determinism."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from afep_sumo.cli import main
+from afep_sumo.config import load_scenario
+from afep_sumo.metrics import TRACE_COLUMNS
+from afep_sumo.reports import EVENT_COLUMNS, SUMMARY_COLUMNS
+from afep_sumo.sim.road import load_road
+
+REPO = Path(__file__).resolve().parents[1]
+CASE1 = REPO / "scenarios" / "case1.toml"
+
+pytestmark = pytest.mark.sumo
+
+
+@pytest.fixture(scope="module")
+def case1_sumo(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "case1"
+    code = main(["run", str(CASE1), "--controller", "sumo", "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=3"])
+    assert code == 0
+    return out
+
+
+def test_run_writes_every_report(case1_sumo: Path) -> None:
+    names = {p.name for p in case1_sumo.iterdir()}
+    assert {"trace.csv", "summary.csv", "events.csv", "run.json", "sumo"} <= names
+    assert {"fcd.xml", "collisions.xml", "ssm.xml"} <= {p.name for p in
+                                                        (case1_sumo / "sumo").iterdir()}
+    summary = pd.read_csv(case1_sumo / "summary.csv")
+    assert list(summary.columns) == list(SUMMARY_COLUMNS)
+    assert len(summary) == 1
+    row = summary.iloc[0]
+    assert row["scenario"] == "case1" and row["controller"] == "sumo"
+    assert row["sim_time_s"] == pytest.approx(3.0)
+    assert row["collisions"] == 0 and row["collisions_sumo"] == 0
+    assert row["real_time_factor"] > 0
+    trace = pd.read_csv(case1_sumo / "trace.csv")
+    assert list(trace.columns) == list(TRACE_COLUMNS)
+    assert len(trace) == 4 * 31  # four vehicles, t = 0.0 ... 3.0
+    assert list(pd.read_csv(case1_sumo / "events.csv").columns) == list(EVENT_COLUMNS)
+    meta = json.loads((case1_sumo / "run.json").read_text())
+    assert meta["seed"] == 0 and len(meta["scenario_hash"]) == 64
+    assert meta["versions"]["sumo"].startswith("SUMO 1.28")
+    assert "--seed" in meta["sumo_command"]
+
+
+def test_vehicles_start_where_the_scenario_puts_them(case1_sumo: Path) -> None:
+    scenario = load_scenario(CASE1)
+    road = load_road(scenario.network)
+    trace = pd.read_csv(case1_sumo / "trace.csv")
+    first = trace[trace.time_s == trace.time_s.min()].set_index("vehicle")
+    assert first.time_s.iloc[0] == pytest.approx(0.0)
+    for v in scenario.vehicles:
+        row = first.loc[v.id]
+        radius = road.lane_radii_m[v.lane_index]
+        want = radius * np.array([math.cos(math.radians(v.angle_deg)),
+                                  math.sin(math.radians(v.angle_deg))])
+        # the vehicle's body is a chord of its lane: its centre lies a sagitta inside
+        assert math.hypot(row.x_m - want[0], row.y_m - want[1]) < 0.5, v.id
+        assert row.lane == v.lane
+        assert row.sumo_lane_index == v.lane_index
+        assert row.angle_deg == pytest.approx(v.angle_deg, abs=math.degrees(0.5 / radius))
+        assert row.speed_mps == pytest.approx(v.speed_mps, rel=0.01)
+
+
+def test_same_seed_same_trace(case1_sumo: Path, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    assert main(["run", str(CASE1), "--controller", "sumo", "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=3"]) == 0
+    assert (out / "trace.csv").read_bytes() == (case1_sumo / "trace.csv").read_bytes()
+    assert (out / "events.csv").read_bytes() == (case1_sumo / "events.csv").read_bytes()
+
+
+def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(CASE1.read_text())
+    out = tmp_path / "out"
+    # a vehicle placed on a lane the network lacks is refused before SUMO starts
+    code = main(["run", str(scenario), "--out", str(out), "--quiet", "--set",
+                 "vehicles.PV.lane=5"])
+    assert code == 2
+    assert "vehicles[1].lane" in capsys.readouterr().err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
