@@ -132,9 +132,10 @@ class AfepController(Controller):
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
         return replace(scene, ego=ego)
 
-    def _plan(self, scene: Scene, target: int) -> tuple[Plan, float]:
+    def _plan(self, scene: Scene, target: int,
+              params: PlannerParams | None = None) -> tuple[Plan, float]:
         started = time.perf_counter()
-        plan = plan_lane_change(scene, target, self.path, self.params, self.rng)
+        plan = plan_lane_change(scene, target, self.path, params or self.params, self.rng)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
         opt = plan.optimiser
@@ -154,6 +155,8 @@ class AfepController(Controller):
             self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
             return elapsed
         self.mode, self.plan = "lane_change", plan
+        self._event(scene.time, "lane_change_begin", target_lane=target + 1,
+                    reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
         return elapsed
@@ -161,7 +164,11 @@ class AfepController(Controller):
     def _replan(self, scene: Scene) -> float:
         assert self.plan is not None
         target = self.plan.target_lane
-        plan, elapsed = self._plan(scene, target)
+        # A replan may not push the end of the change later: the remaining time bounds T.
+        remaining = max(self.plan.t0 + self.plan.duration - scene.time, self.dt)
+        bounds = replace(self.params, lc_duration_max_s=remaining,
+                         lc_duration_min_s=min(self.params.lc_duration_min_s, remaining))
+        plan, elapsed = self._plan(scene, target, bounds)
         if plan.fallback or plan.kind != "lane_change":
             # abort: back to (or stay in) the lane the ego is nearest to
             self._event(scene.time, "abort", target_lane=scene.ego.lane + 1, reason=plan.reason)
@@ -221,15 +228,12 @@ class AfepController(Controller):
         d_new = m.d + d_dot * dt
         d_step = d_new - m.d
         along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
-        kappa = float(self.path.curvature(m.s % self.path.length)[0])
+        kappa = self.path.frame_at(m.s)[3]
         s_new = m.s + along / max(1.0 - kappa * 0.5 * (m.d + d_new), 1e-9)
         self.motion = EgoMotion(s=s_new, d=d_new, v=v_new, a=a, d_dot=d_dot, d_ddot=d_ddot)
         along_rate = math.sqrt(max(v_new * v_new - d_dot * d_dot, 0.0))
-        heading = float(self.path.frenet_heading_to_global(
-            np.array([s_new]), np.array([d_new]), np.array([along_rate]),
-            np.array([d_dot]))[0]) if v_new > 1e-6 else float(self.path.heading(s_new)[0])
-        xy = self.path.to_global(np.array([s_new]), np.array([d_new]))[0]
-        return float(xy[0]), float(xy[1]), heading, v_new
+        x, y, heading = self.path.pose_at(s_new, d_new, along_rate, d_dot)
+        return x, y, heading, v_new
 
     def _follow_plan(self, t: float) -> tuple[float, float, float, float]:
         plan = self.plan

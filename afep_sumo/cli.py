@@ -54,6 +54,15 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("build-net", help="regenerate the SUMO networks in sumo_nets/")
     b.add_argument("--out", type=Path, default=None, help="output directory (default sumo_nets/)")
+
+    from afep_sumo import batch, bench_optimizers, plots
+
+    batch.add_arguments(sub.add_parser(
+        "batch", help="run every scenario x seed x controller, in parallel, into one table"))
+    bench_optimizers.add_arguments(sub.add_parser(
+        "bench-optimizers", help="compare IPSO with PSO, a GA and SQP on captured problems"))
+    plots.add_arguments(sub.add_parser(
+        "plot", help="draw the figures of a run, batch or bench-optimizers directory"))
     return p
 
 
@@ -67,6 +76,15 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args, argv)
         if args.command == "build-net":
             return _build_net(args)
+        if args.command == "batch":
+            from afep_sumo.batch import command
+            return command(args)
+        if args.command == "bench-optimizers":
+            from afep_sumo.bench_optimizers import command
+            return command(args)
+        if args.command == "plot":
+            from afep_sumo.plots import command
+            return command(args)
     except ConfigError as exc:
         print(f"afep-sumo: {exc}", file=sys.stderr)
         return 2

@@ -352,9 +352,10 @@ def parse_scenario(
         raise ConfigError(source, "vehicles", f"needs exactly one vehicle with role 'ego', found {n_ego}")
 
     planner = _parse_planner(top.sub("planner"))
-    random = top.table.pop("random", {})
-    if not isinstance(random, dict):
-        raise ConfigError(source, "random", f"must be a table, got {_kind(random)}")
+    from afep_sumo.randomize import parse_random  # here: randomize imports this module
+
+    random = parse_random(top.table.pop("random", {}), source=source,
+                          vehicles=tuple(vehicles), vtypes=vtypes)
     top.done()
     return Scenario(
         name=name, source=source, network=network, network_name=network_name,

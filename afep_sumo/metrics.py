@@ -245,6 +245,13 @@ def build_reports(rec: RunRecord) -> Reports:
 
     offsets = np.asarray(rec.road.lane_offsets)
     changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
+    # A controller that decides lane changes marks their start itself (the decision instant,
+    # before the first visible lateral motion): use its mark when one precedes the switch.
+    begins = [ev["time_s"] for ev in rec.log.events if ev["event"] == "lane_change_begin"]
+    for i, (start, end, a, b) in enumerate(changes):
+        marks = [t for t in begins if t <= start + 1e-9 and (i == 0 or t > changes[i - 1][1])]
+        if marks:
+            changes[i] = (max(marks), end, a, b)
     for start, end, a, b in changes:
         events.append({"time_s": start, "vehicle": ego_id, "event": "lane_change_start",
                        "target_lane": b + 1, "reason": f"from lane {a + 1}"})

@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 
-from afep_sumo.core.frenet import ReferencePath, unwrap_s
+from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
-from afep_sumo.sim.adapter import Observation, Simulator
+from afep_sumo.sim.adapter import Simulator
 
 
 class Observer:
@@ -52,74 +52,102 @@ class Observer:
         self.ego_id = ego_id
         self.ego_controlled = ego_controlled
         self.sensing_range = sensing_range
-        self._lane_offsets = np.asarray(road.lane_offsets)
         self._prev_heading: dict[str, tuple[float, float]] = {}
-        self._ego_s: float | None = None
+        self._last_s: dict[str, float] = {}
+        self._dims: dict[str, tuple[float, float]] = {}
+        self._index: dict[str, int] | None = None
+        self._ego_kappa = 0.0
 
     def lane_of(self, d: float) -> int:
         """Index of the lane whose centre is nearest to offset d."""
-        return int(np.argmin(np.abs(self._lane_offsets - d)))
+        offsets = self.road.lane_offsets
+        return min(range(len(offsets)), key=lambda k: abs(offsets[k] - d))
 
-    def scene(self, sim: Simulator) -> Scene:
-        ego_obs = sim.observe(self.ego_id)
+    def scene(self, sim: Simulator, snapshot: np.ndarray | None = None) -> Scene:
+        """The scene of the current step; ``snapshot`` is this step's
+        :meth:`Simulator.snapshot` when the caller already has it."""
+        if snapshot is None:
+            snapshot = sim.snapshot()
+        if self._index is None:
+            self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
         nb = sim.neighbours(self.ego_id, self.sensing_range)
-        ids = sorted(nb.ids())
-        observations = [ego_obs] + [sim.observe(v) for v in ids]
-        agents = self._agents(observations, sim.time)
-        by_id = {a.vid: a for a in agents}
+        ids = [self.ego_id, *sorted(nb.ids())]
+        agents = self._agents(sim, ids, snapshot, sim.time)
         ego = agents[0]
         lane = ego.lane
         n_lanes = len(self.road.lane_offsets)
-        # SUMO's lane offsets (+1 left, -1 right) are relative to the lane SUMO has the ego in;
-        # the scene's lanes are by the ego's own lateral offset. Map by the neighbours' lanes.
+        # SUMO's neighbour lists say which vehicles are near; which of them leads or follows
+        # in which lane is decided here, by the scene's own lanes and arc lengths (SUMO can
+        # list a vehicle exactly alongside as a follower while its centre is ahead).
+        near = agents[1:]
         leaders: dict[int, Agent | None] = {}
         followers: dict[int, Agent | None] = {}
         for k in range(n_lanes):
             if k == lane:
                 continue
-            leaders[k] = self._nearest(by_id, nb.leaders.values(), k, ego, ahead=True)
-            followers[k] = self._nearest(by_id, nb.followers.values(), k, ego, ahead=False)
-        front = self._nearest(by_id, (*nb.leaders.values(), *nb.followers.values()), lane, ego,
-                              ahead=True)
-        rear = self._nearest(by_id, (*nb.leaders.values(), *nb.followers.values()), lane, ego,
-                             ahead=False)
+            leaders[k] = self._nearest(near, k, ego, ahead=True)
+            followers[k] = self._nearest(near, k, ego, ahead=False)
+        front = self._nearest(near, lane, ego, ahead=True)
+        rear = self._nearest(near, lane, ego, ahead=False)
         return Scene(
             time=sim.time, ego=ego, front=front, rear=rear,
             adjacent_leaders=leaders, adjacent_followers=followers, road=self.road,
-            ref_curvature=float(self.path.curvature(ego.frenet.s % self.path.length)[0]),
+            ref_curvature=self._ego_kappa,
         )
 
     # ------------------------------------------------------------------------------------
-    def _agents(self, observations: list[Observation], time: float) -> list[Agent]:
-        xy = np.array([[o.x, o.y] for o in observations])
-        s, d = self.path.to_frenet(xy)
-        ego_s = float(s[0])
-        if self._ego_s is not None:
-            ego_s = float(unwrap_s(ego_s, self._ego_s, self.path.length))
-        self._ego_s = ego_s
-        s = unwrap_s(s, ego_s, self.path.length)
-        s[0] = ego_s
-        psi = self.path.heading(s % self.path.length)
-        kappa_r = self.path.curvature(s % self.path.length)
+    def _locate(self, vid: str, x: float, y: float, near_s: float | None) -> tuple[float, float]:
+        """(s, d) of a vehicle; s continuous over time for a tracked vehicle, else near
+        ``near_s`` (the ego's s) across the seam."""
+        length = self.path.length
+        last = self._last_s.get(vid)
+        if last is not None:
+            s, d = self.path.project_at(x, y, last)
+        else:
+            s_a, d_a = self.path.to_frenet(np.array([[x, y]]))
+            s, d = float(s_a[0]), float(d_a[0])
+            if near_s is not None:
+                s += length * round((near_s - s) / length)
+        self._last_s[vid] = s
+        return s, d
+
+    def _agents(self, sim: Simulator, ids: list[str], snapshot: np.ndarray,
+                time: float) -> list[Agent]:
+        assert self._index is not None
+        length = self.path.length
         agents = []
-        for i, o in enumerate(observations):
-            scale = 1.0 - kappa_r[i] * d[i]
-            speed, accel = o.speed, o.accel
+        ego_s = 0.0
+        seen = set()
+        for i, vid in enumerate(ids):
+            seen.add(vid)
+            x, y, heading, speed, accel, _ = snapshot[self._index[vid]].tolist()
+            dims = self._dims.get(vid)
+            if dims is None:
+                dims = self._dims[vid] = sim.dimensions(vid)
+            s, d = self._locate(vid, x, y, None if i == 0 else ego_s)
+            if i == 0:
+                ego_s = s
+            else:  # the arc length of a neighbour as seen from the ego (never across the seam)
+                s += length * round((ego_s - s) / length)
+            _, _, psi, kappa_r = self.path.frame_at(s)
+            if i == 0:
+                self._ego_kappa = kappa_r
+            scale = 1.0 - kappa_r * d
             if i > 0 or not self.ego_controlled:
-                ratio = scale / (1.0 - kappa_r[i] * self.centreline_offset)
+                ratio = scale / (1.0 - kappa_r * self.centreline_offset)
                 speed, accel = speed * ratio, accel * ratio
-            yaw_rate, curvature = self._turning(o.vid, o.heading, speed, time,
-                                                kappa_r[i] / scale if scale > 1e-9 else 0.0)
-            err = o.heading - psi[i]
-            state = VehicleState(o.x, o.y, o.heading, speed, accel, curvature, yaw_rate,
-                                 o.length, o.width)
+            yaw_rate, curvature = self._turning(vid, heading, speed, time,
+                                                kappa_r / scale if scale > 1e-9 else 0.0)
+            err = heading - psi
+            state = VehicleState(x, y, heading, speed, accel, curvature, yaw_rate, *dims)
             frenet = FrenetState(
-                s=float(s[i]), d=float(d[i]),
+                s=s, d=d,
                 s_dot=speed * math.cos(err) / max(scale, 1e-9), d_dot=speed * math.sin(err),
                 s_ddot=accel * math.cos(err) / max(scale, 1e-9), d_ddot=accel * math.sin(err),
             )
-            agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(float(d[i])),
-                                vid=o.vid))
+            agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
+        for vid in [v for v in self._last_s if v not in seen]:  # lost from sight: forget
+            del self._last_s[vid]
         return agents
 
     def _turning(self, vid: str, heading: float, speed: float, time: float,
@@ -134,14 +162,11 @@ class Observer:
         return yaw_rate, curvature
 
     @staticmethod
-    def _nearest(by_id: dict[str, Agent], candidates, lane: int, ego: Agent, *,
+    def _nearest(candidates: list[Agent], lane: int, ego: Agent, *,
                  ahead: bool) -> Agent | None:
         best: Agent | None = None
         best_ds = math.inf
-        for vid in candidates:
-            if vid is None or vid not in by_id:
-                continue
-            a = by_id[vid]
+        for a in candidates:
             if a.lane != lane:
                 continue
             ds = a.frenet.s - ego.frenet.s

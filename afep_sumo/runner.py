@@ -149,7 +149,7 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
                 times[k] = sim.time
                 snapshots[k] = sim.snapshot()
                 if k:
-                    scene = observer.scene(sim)
+                    scene = observer.scene(sim, snapshots[k])
                 controller.step(scene, sim)
                 collisions.extend(sim.step())
                 if progress and k % report_every == 0 and sys.stderr.isatty():

@@ -179,6 +179,7 @@ class ReferencePath:
         "_t0",
         "_t1",
         "_tab",
+        "_tab_py",
         "_tree",
         "_z0",
         "_z1",
@@ -279,6 +280,7 @@ class ReferencePath:
         self._tab = np.ascontiguousarray(
             np.stack([c[0], c[1], c[2], c[3], 3.0 * c[0], 2.0 * c[1], 6.0 * c[0]])
         )
+        self._tab_py = [tuple(complex(v) for v in col) for col in self._tab.T]
         self._n_int = n_int
         self._h = length / n_int
         self._inv_h = n_int / length
@@ -430,6 +432,66 @@ class ReferencePath:
                 for k in range(2, len(out)):
                     out[k] = np.where(ext, 0.0, out[k])
         return tuple(out)
+
+    def frame_at(self, s: float) -> tuple[float, float, float, float]:
+        """Fast scalar path: ``(x_p, y_p, psi, kappa)`` at one arc length ``s``.
+
+        The same spline as :meth:`position`, :meth:`heading` and :meth:`curvature`, evaluated
+        in plain Python (a few microseconds, against tens for the array methods on one point):
+        the per-step controller calls this.
+        """
+        length = self._length
+        sw = s % length if self._closed else min(max(s, 0.0), length)
+        i = min(max(int(sw * self._inv_h), 0), self._n_int - 1)
+        t = sw - i * self._h
+        c0, c1, c2, c3, b3, b2, b6 = self._tab_py[i]
+        p = ((c0 * t + c1) * t + c2) * t + c3
+        dp = (b3 * t + b2) * t + c2
+        sp = abs(dp)
+        kappa = (dp.conjugate() * (b6 * t + b2)).imag / (sp * sp * sp)
+        if not self._closed and s != sw:  # straight continuation beyond the ends
+            p += (s - sw) * dp / sp
+            kappa = 0.0
+        return p.real, p.imag, math.atan2(dp.imag, dp.real), kappa
+
+    def project_at(self, x: float, y: float, s_hint: float,
+                   iterations: int = 3) -> tuple[float, float]:
+        """Fast scalar eq. 5: ``(s, d)`` of the point (x, y) by Newton steps from ``s_hint``.
+
+        For a point whose foot point is within a few metres of ``s_hint`` (a vehicle seen one
+        step earlier) this takes a few microseconds; when the steps have not converged
+        (a poor hint) it falls back to :meth:`to_frenet`. ``s`` is returned near ``s_hint``
+        (not wrapped), so a tracked vehicle keeps a continuous arc length across the seam.
+        """
+        q = complex(x, y)
+        s = s_hint
+        d = 0.0
+        step = math.inf
+        for _ in range(iterations):
+            xp, yp, psi, kappa = self.frame_at(s)
+            t = complex(math.cos(psi), math.sin(psi))
+            e = (q - complex(xp, yp)) * t.conjugate()  # (along, left) in the local frame
+            d = e.imag
+            step = e.real / max(1.0 - kappa * d, 1e-6)
+            s += step
+            if abs(step) < 1e-7:
+                break
+        if abs(step) > 1e-4 or not math.isfinite(s):
+            s_a, d_a = self.to_frenet(np.array([[x, y]]))
+            s_w = float(s_a[0])
+            if self._closed:
+                s_w += self._length * round((s_hint - s_w) / self._length)
+            return s_w, float(d_a[0])
+        return s, d
+
+    def pose_at(self, s: float, d: float, s_dot: float = 1.0,
+                d_dot: float = 0.0) -> tuple[float, float, float]:
+        """Fast scalar eq. 7: global ``(x, y, theta)`` of the Frenet state ``(s, d, s_dot, d_dot)``."""
+        xp, yp, psi, kappa = self.frame_at(s)
+        sin_p, cos_p = math.sin(psi), math.cos(psi)
+        theta = psi + math.atan2(d_dot, (1.0 - kappa * d) * s_dot) if (s_dot or d_dot) else psi
+        theta = math.atan2(math.sin(theta), math.cos(theta))
+        return xp - d * sin_p, yp + d * cos_p, theta
 
     def _frame(self, s: FloatArray, with_rate: bool) -> tuple[ComplexArray | FloatArray, ...]:
         """p, unit tangent t (complex), kappa[, dkappa/ds] at s."""

@@ -63,7 +63,7 @@ class PlannerParams:
 
     # --- lane-change trajectory (eqs. 15-17) and its decision variables -----------------
     lc_duration_min_s: float = 2.0
-    lc_duration_max_s: float = 8.0
+    lc_duration_max_s: float = 20.0  # long: |manoeuvre steer| <= 2 deg at 2 m/s needs ~37 m
     lc_end_speed_delta_mps: float = 3.0  # v_end in [v0 - delta, v0 + delta]
     plan_samples: int = 25  # time samples per candidate trajectory
     safety_gap_m: float = 2.0  # bumper gap kept to predicted neighbours along a plan [m]

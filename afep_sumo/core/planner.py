@@ -191,11 +191,29 @@ class Plan:
         a = np.where(last, 0.0, ka[i])
         return ks[i] + kv[i] * tau + 0.5 * a * tau * tau, kv[i] + a * tau, a
 
-    def pose_at(self, t: float) -> tuple[float, float, float, float, float]:
-        """Exact pose of the plan at absolute time ``t``.
+    def frenet_at(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """Road-frame state of the plan at absolute time ``t``:
+        ``(s, s_dot, s_ddot, d, d_dot, d_ddot)`` [m, m/s, m/s^2].
 
         After the lateral manoeuvre ``d`` holds the end offset; after the end of the
         longitudinal profile ``s`` continues at the end speed.
+        """
+        tr = max(t - self.t0, 0.0)
+        T = self.duration
+        d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, min(tr, T))
+        if tr > T:
+            dd = ddd = 0.0
+        if self.lon_coeffs is not None:
+            s, sd, sdd = quintic.evaluate_at(self.lon_coeffs, min(tr, T))
+            if tr > T:
+                s, sdd = s + sd * (tr - T), 0.0
+        else:
+            s_a, sd_a, sdd_a = self._lon(np.array([tr]))
+            s, sd, sdd = float(s_a[0]), float(sd_a[0]), float(sdd_a[0])
+        return s, sd, sdd, d, dd, ddd
+
+    def pose_at(self, t: float) -> tuple[float, float, float, float, float]:
+        """Exact pose of the plan at absolute time ``t`` (see :meth:`frenet_at`).
 
         Parameters
         ----------
@@ -215,18 +233,16 @@ class Plan:
         """
         if not math.isfinite(t) or t < self.t0 - 1e-9:
             raise ValueError(f"t must be finite and >= t0 = {self.t0}, got {t!r}")
-        tr = np.array([max(t - self.t0, 0.0)])
-        d, dd, ddd = self._lat(tr)
-        s, sd, sdd = self._lon(tr)
-        kr = self.path.curvature(s)
+        s, sd, sdd, d, dd, ddd = self.frenet_at(t)
+        xp, yp, psi, kr = self.path.frame_at(s)
         om = 1.0 - kr * d
         u = sd * om
         u_dot = sdd * om - kr * sd * dd
-        v = float(np.hypot(u[0], dd[0]))
-        acc = float((u[0] * u_dot[0] + dd[0] * ddd[0]) / v) if v > 1e-9 else float(sdd[0])
-        xy = self.path.to_global(s, d)[0]
-        heading = float(self.path.frenet_heading_to_global(s, d, sd, dd)[0])
-        return float(xy[0]), float(xy[1]), heading, v, acc
+        v = math.hypot(u, dd)
+        acc = (u * u_dot + dd * ddd) / v if v > 1e-9 else sdd
+        heading = psi + math.atan2(dd, u) if v > 1e-9 else psi
+        heading = math.atan2(math.sin(heading), math.cos(heading))
+        return xp - d * math.sin(psi), yp + d * math.cos(psi), heading, v, acc
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -292,7 +308,7 @@ class LaneChangeProblem:
     scene : Scene
         The decision instant (ego and predicted neighbours).
     target_lane : int
-        Lane index to change into (not the ego's lane).
+        Lane index to change into (the ego's own lane when finishing a change).
     path : ReferencePath
         The reference of the scene's Frenet coordinates.
     params : PlannerParams
@@ -323,8 +339,8 @@ class LaneChangeProblem:
         v_floor_mps: float = 0.1,
     ) -> None:
         _check_lane(scene, target_lane, "target_lane")
-        if target_lane == scene.ego.lane:
-            raise ValueError(f"target_lane must differ from the ego's lane {scene.ego.lane}")
+        # target_lane may equal scene.ego.lane: a replan after the ego has crossed the lane
+        # boundary finishes the change into the lane it is now nearest to.
         if not (0.0 <= limit_tightening < 0.5):
             raise ValueError(f"limit_tightening must be in [0, 0.5), got {limit_tightening!r}")
         if not (math.isfinite(lateral_clearance_m) and lateral_clearance_m >= 0):
@@ -692,7 +708,7 @@ def plan_lane_change(
     )
 
 
-def _idm_accel(v: float, v_des: float, gap: float, dv: float, p: PlannerParams) -> float:
+def idm_acceleration(v: float, v_des: float, gap: float, dv: float, p: PlannerParams) -> float:
     """IDM acceleration [m/s^2] (``gap`` bumper gap [m], ``dv = v - v_leader`` [m/s])."""
     free = 1.0 - (max(v, 0.0) / max(v_des, 1e-3)) ** p.idm_delta
     if math.isinf(gap):
@@ -775,7 +791,7 @@ def keep_lane_plan(
             dv = vm - front.frenet.s_dot * f
         else:
             gap, dv = math.inf, 0.0
-        acc = min(max(_idm_accel(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
+        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
         acc /= f
         if v[k] + acc * dt < 0.0:
             acc = -v[k] / dt

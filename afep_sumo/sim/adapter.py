@@ -75,6 +75,10 @@ class Simulator(ABC):
         """The state of one vehicle."""
 
     @abstractmethod
+    def dimensions(self, vid: str) -> tuple[float, float]:
+        """Length and width of a vehicle [m]."""
+
+    @abstractmethod
     def snapshot(self) -> NDArray[np.float64]:
         """Every vehicle of :meth:`vehicle_ids`, one row each: centre x, centre y [m], heading
         [rad], speed [m/s], acceleration [m/s^2], SUMO lane index (shape (n, 6))."""

@@ -125,11 +125,14 @@ class SumoSimulator(Simulator):
         for v in self.scenario.vehicles:
             vt = self.scenario.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
-            if v.role != "ego":
-                desired = self._desired_speed(v) * self.centreline_units(v.lane_index)
-                t.vehicle.setMaxSpeed(v.id, max(desired, 0.01))
-                if not self.scenario.hdv.lane_change:
-                    t.vehicle.setLaneChangeMode(v.id, 0)
+            if v.role == "ego":
+                # SUMO's own model drives the baseline ego at the planner's desired speed
+                desired = self.scenario.planner.desired_speed_mps
+            else:
+                desired = self._desired_speed(v)
+            t.vehicle.setMaxSpeed(v.id, max(desired * self.centreline_units(v.lane_index), 0.01))
+            if v.role != "ego" and not self.scenario.hdv.lane_change:
+                t.vehicle.setLaneChangeMode(v.id, 0)
 
     def close(self) -> None:
         if self._traci is not None:
@@ -166,6 +169,9 @@ class SumoSimulator(Simulator):
             length=length,
             width=width,
         )
+
+    def dimensions(self, vid: str) -> tuple[float, float]:
+        return self._dims[vid]
 
     def snapshot(self) -> np.ndarray:
         v = self._api().vehicle

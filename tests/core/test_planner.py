@@ -228,9 +228,9 @@ def test_keep_lane_plan_follows_the_front_vehicle():
 def test_bad_arguments():
     sc = case1_scene()
     with pytest.raises(ValueError, match="target_lane"):
-        LaneChangeProblem(sc, 1, PATH, P)
-    with pytest.raises(ValueError, match="target_lane"):
         LaneChangeProblem(sc, 2, PATH, P)
+    with pytest.raises(ValueError, match="target_lane"):
+        LaneChangeProblem(sc, -1, PATH, P)
     with pytest.raises(ValueError, match="steer_reference"):
         LaneChangeProblem(sc, 0, PATH, replace(P, steer_reference="x"))
     with pytest.raises(ValueError, match="sample_dt_s"):

@@ -1,0 +1,883 @@
+"""``afep-sumo plot DIR``: the paper's figures, drawn from the CSVs of a run, batch or bench.
+
+A *run* directory (``trace.csv`` + ``summary.csv``) gives the figures of the paper's Figs. 1-5
+for that run:
+
+- ``trajectories.png``: every vehicle on the ring (SV red, PV blue, IV purple, RV green), the
+  lane-change start marked (Figs. 1a-4a);
+- ``fields.png``: U_a (eq. 9), U_b (eq. 10) and U_c (eq. 14) as maps over the road around the
+  ego at the moment of the lane change (panels b-d), evaluated by
+  :func:`afep_sumo.core.fields.field_maps` on the scene rebuilt from the trace
+  (:func:`scene_from_trace`, eqs. 1-2 and 5-6);
+- ``dynamics.png``: the ego's speed, acceleration, steering angle and yaw rate over the lane
+  change with the limits of eq. 18 drawn;
+- ``snapshots.png`` (Case 3, or with ``--snapshots``): the road around the ego at several
+  times (Fig. 5).
+
+A *batch* directory (``runs.csv``) gives ``batch_distributions.png`` (minimum gap, minimum TTC and
+maximum lateral acceleration per controller) and ``batch_rates.png`` (collision and lane-change
+rates with Wilson 95 % intervals). A *bench-optimizers* directory (``optimizers.csv``) gives
+``optimizers.png`` (Fig. 6: time to target per method).
+
+Every figure has a fixed size in pixels (:data:`FIGURE_SIZES` at :data:`DPI`), is rendered by
+matplotlib's Agg canvas (no display, no pyplot state) and written atomically. matplotlib is the
+optional ``plot`` extra; it is imported only inside the plotting functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+from afep_sumo.config import Scenario, load_scenario
+from afep_sumo.core.frenet import unwrap_s
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
+from afep_sumo.errors import ConfigError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+    from afep_sumo.runner import Road
+
+DPI = 100
+#: Figure sizes in inches; at :data:`DPI` the PNG is exactly (100 w) x (100 h) pixels.
+FIGURE_SIZES: dict[str, tuple[float, float]] = {
+    "trajectories": (8.0, 8.0),
+    "fields": (15.0, 5.0),
+    "dynamics": (12.0, 8.0),
+    "snapshots": (16.0, 4.0),
+    "batch_distributions": (14.0, 5.0),
+    "batch_rates": (12.0, 5.0),
+    "optimizers": (8.0, 5.0),
+}
+#: The paper's colours (Fig. 5): SV red, PV blue, IV purple, RV green; other traffic grey.
+ROLE_COLOURS: dict[str, str] = {"ego": "red", "PV": "blue", "IV": "purple", "RV": "green",
+                                "HDV": "grey"}
+ROLE_LABELS: dict[str, str] = {"ego": "SV", "PV": "PV", "IV": "IV", "RV": "RV", "HDV": "HDV"}
+#: Range of the observer's neighbour queries [m] (``afep_sumo.observer.Observer``'s default).
+SENSING_RANGE_M = 100.0
+#: Times of the Case 3 snapshots, as in the paper's Fig. 5 [s].
+SNAPSHOT_TIMES_S: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0, 50.0)
+#: Seconds shown before the lane-change start and after its end in ``dynamics.png``.
+DYNAMICS_MARGIN_S = 3.0
+#: Window of the field maps around the ego, along s [m].
+FIELD_WINDOW_S_M = (-30.0, 60.0)
+#: Below this speed the yaw-rate limit mu g / v is drawn at this floor [m/s] (as the metrics).
+YAW_LIMIT_SPEED_FLOOR_MPS = 0.1
+Z95 = 1.959963984540054  # two-sided 95 % normal quantile
+
+BAD_DIR = "{}: not a run, batch or bench-optimizers directory"
+NO_MATPLOTLIB = ("afep-sumo plot: matplotlib is not installed; install the 'plot' extra "
+                 "(pip install 'afep-sumo[plot]')")
+
+
+# --------------------------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare this subcommand's arguments on its subparser."""
+    parser.add_argument("directory", type=Path,
+                        help="a run, batch or bench-optimizers directory; PNGs are written into it")
+    parser.add_argument("--snapshots", action="store_true",
+                        help="also draw the road snapshots of Fig. 5 for a run (default: Case 3 "
+                             "only)")
+
+
+def command(args: argparse.Namespace) -> int:
+    """Run the subcommand; return the exit code (0 ok, 1 failed, 2 bad input)."""
+    directory = Path(args.directory)
+    kind = detect_kind(directory)
+    if kind is None:
+        print(BAD_DIR.format(directory), file=sys.stderr)
+        return 2
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        print(NO_MATPLOTLIB, file=sys.stderr)
+        return 2
+    if kind == "run":
+        paths = plot_run(directory, snapshots=True if args.snapshots else None)
+    elif kind == "batch":
+        paths = plot_batch(directory)
+    else:
+        paths = plot_bench(directory)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def detect_kind(directory: Path) -> str | None:
+    """``"run"`` (trace.csv + summary.csv), ``"batch"`` (runs.csv), ``"bench"`` (optimizers.csv).
+
+    None for anything else (also a missing directory or a plain file).
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        return None
+    if (directory / "trace.csv").is_file() and (directory / "summary.csv").is_file():
+        return "run"
+    if (directory / "runs.csv").is_file():
+        return "batch"
+    if (directory / "optimizers.csv").is_file():
+        return "bench"
+    return None
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+
+
+def read_table(path: Path, required: Sequence[str]) -> pd.DataFrame:
+    """Read a CSV and check it has ``required`` columns (ConfigError naming the file if not)."""
+    path = Path(path)
+    try:
+        frame = pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(str(path), "", f"cannot be read as CSV ({exc})") from exc
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise ConfigError(str(path), missing[0], "missing column")
+    return frame
+
+
+@dataclass(frozen=True)
+class RunData:
+    """The reports of one run directory, as read back from its files."""
+
+    run_dir: Path
+    trace: pd.DataFrame
+    events: pd.DataFrame
+    summary: dict[str, Any]
+    scenario: Scenario
+
+    @property
+    def ego(self) -> pd.DataFrame:
+        """The ego's trace rows, in time order."""
+        return self.trace[self.trace["role"] == "ego"].sort_values("time_s")
+
+
+_TRACE_REQUIRED = ("time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps",
+                   "accel_mps2", "curvature_1pm", "yaw_rate_radps", "s_m", "d_m", "lane",
+                   "u_b", "trigger")
+
+
+def load_run(run_dir: Path) -> RunData:
+    """Read trace.csv, events.csv, summary.csv and scenario.toml of a run directory."""
+    run_dir = Path(run_dir)
+    trace = read_table(run_dir / "trace.csv", _TRACE_REQUIRED)
+    events_path = run_dir / "events.csv"
+    events = (read_table(events_path, ("time_s", "event")) if events_path.is_file()
+              else pd.DataFrame(columns=["time_s", "vehicle", "event"]))
+    summary = read_table(run_dir / "summary.csv", ()).iloc[0].to_dict()
+    scenario = load_scenario(run_dir / "scenario.toml")
+    return RunData(run_dir=run_dir, trace=trace, events=events, summary=summary,
+                   scenario=scenario)
+
+
+# --------------------------------------------------------------------------------------------
+# the scene at one instant, rebuilt from the trace (eqs. 1-2, 5-6)
+# --------------------------------------------------------------------------------------------
+
+
+def _rows_at(trace: pd.DataFrame, time_s: float) -> pd.DataFrame:
+    times = np.unique(trace["time_s"].to_numpy(dtype=float))
+    if times.size == 0:
+        raise ValueError("trace must not be empty")
+    t = times[int(np.argmin(np.abs(times - time_s)))]
+    if abs(t - time_s) > 1e-6 * max(1.0, abs(time_s)) + 1e-9:
+        raise ValueError(f"time_s {time_s!r} is not a step of the trace (nearest {t!r})")
+    return trace[trace["time_s"] == t]
+
+
+def scene_from_trace(trace: pd.DataFrame, time_s: float, scenario: Scenario, road: Road, *,
+                     sensing_range_m: float = SENSING_RANGE_M) -> Scene:
+    """The planner's :class:`Scene` at one step of a run, rebuilt from its trace rows.
+
+    The ego and the others are taken from the trace (global state X of eq. 2, road frame of
+    eqs. 5-6 with ``s_dot = v cos(theta - psi) / (1 - kappa d)``, ``d_dot = v sin(theta - psi)``
+    as the observer computes them); each other vehicle's ``s`` is unwrapped relative to the
+    ego's (a vehicle ahead has the larger ``s``). The front/rear are the nearest vehicles ahead
+    (``s >= s_ego``) and behind in the ego's lane, the leader/follower of every other lane the
+    nearest ahead and behind in it, each only within ``sensing_range_m`` bumper to bumper (the
+    range of the observer's SUMO neighbour queries). Lane index = trace ``lane`` - 1.
+
+    Parameters
+    ----------
+    trace : DataFrame
+        trace.csv (:data:`afep_sumo.metrics.TRACE_COLUMNS`).
+    time_s : float
+        A step time of the trace [s].
+    scenario : Scenario
+        The run's effective scenario (vehicle sizes).
+    road : afep_sumo.runner.Road
+        Its ``path`` (reference path) and ``info`` (RoadInfo).
+    sensing_range_m : float
+        Neighbour range [m], > 0.
+
+    Returns
+    -------
+    Scene
+    """
+    if not sensing_range_m > 0.0:
+        raise ValueError(f"sensing_range_m must be > 0, got {sensing_range_m!r}")
+    rows = _rows_at(trace, time_s)
+    ego_rows = rows[rows["role"] == "ego"]
+    if len(ego_rows) != 1:
+        raise ValueError(f"trace must hold one ego row at t={time_s}, found {len(ego_rows)}")
+    rows = pd.concat([ego_rows, rows[rows["role"] != "ego"]])
+    path, info = road.path, road.info
+    length = path.length
+    specs = {v.id: v for v in scenario.vehicles}
+    dims = np.array([(scenario.vtype_of(specs[v]).length_m, scenario.vtype_of(specs[v]).width_m)
+                     for v in rows["vehicle"]])
+    x, y, heading, speed, accel, curv, yaw, s_raw, d = (
+        rows[c].to_numpy(dtype=float) for c in ("x_m", "y_m", "heading_rad", "speed_mps",
+                                                 "accel_mps2", "curvature_1pm",
+                                                 "yaw_rate_radps", "s_m", "d_m"))
+    s = unwrap_s(s_raw, s_raw[0], length)
+    s[0] = s_raw[0]
+    s_wrapped = np.mod(s, length)
+    psi = path.heading(s_wrapped)
+    scale = np.maximum(1.0 - path.curvature(s_wrapped) * d, 1e-9)
+    err = heading - psi
+    s_dot, d_dot = speed * np.cos(err) / scale, speed * np.sin(err)
+    s_ddot, d_ddot = accel * np.cos(err) / scale, accel * np.sin(err)
+    lanes = rows["lane"].to_numpy(dtype=int) - 1
+    agents = [
+        Agent(state=VehicleState(x[i], y[i], heading[i], speed[i], accel[i], curv[i], yaw[i],
+                                 dims[i, 0], dims[i, 1]),
+              frenet=FrenetState(s=float(s[i]), d=float(d[i]), s_dot=float(s_dot[i]),
+                                 d_dot=float(d_dot[i]), s_ddot=float(s_ddot[i]),
+                                 d_ddot=float(d_ddot[i])),
+              lane=int(lanes[i]), vid=str(vid))
+        for i, vid in enumerate(rows["vehicle"])
+    ]
+    ego, others = agents[0], agents[1:]
+
+    def nearest(lane: int, ahead: bool) -> Agent | None:
+        best, best_ds = None, math.inf
+        for a in others:
+            ds = a.frenet.s - ego.frenet.s
+            gap = abs(ds) - 0.5 * (a.state.length + ego.state.length)
+            if a.lane != lane or (ds >= 0.0) != ahead or gap > sensing_range_m:
+                continue
+            if abs(ds) < best_ds:
+                best, best_ds = a, abs(ds)
+        return best
+
+    others_lanes = [k for k in range(len(info.lane_offsets)) if k != ego.lane]
+    return Scene(
+        time=float(rows["time_s"].iloc[0]), ego=ego,
+        front=nearest(ego.lane, True), rear=nearest(ego.lane, False),
+        adjacent_leaders={k: nearest(k, True) for k in others_lanes},
+        adjacent_followers={k: nearest(k, False) for k in others_lanes},
+        road=info, ref_curvature=float(path.curvature(ego.frenet.s % length)[0]),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the moment of the lane change
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Moment:
+    """The instant the run figures are drawn at, and why that one."""
+
+    time_s: float
+    reason: str  # "lane-change start", "first trigger (no lane change)", "max U_b (...)"
+    lane_change: tuple[float, float] | None  # (start, end) of the first lane change [s]
+
+    @property
+    def label(self) -> str:
+        return f"{self.reason}, t = {self.time_s:.1f} s"
+
+
+def decision_moment(trace: pd.DataFrame, events: pd.DataFrame) -> Moment:
+    """The moment of the lane change; else of the first trigger; else of the maximum U_b.
+
+    The lane change is the ego's first ``lane_change_start`` event (and its end the following
+    ``lane_change_end``); the trigger is the first ``trigger`` event, or failing that the first
+    ego row of the trace whose ``trigger`` column is 1.
+    """
+    ego = trace[trace["role"] == "ego"].sort_values("time_s")
+    if ego.empty:
+        raise ValueError("trace must hold ego rows")
+    ev = events.sort_values("time_s", kind="stable")
+    starts = ev[ev["event"] == "lane_change_start"]["time_s"].to_numpy(dtype=float)
+    if starts.size:
+        ends = ev[ev["event"] == "lane_change_end"]["time_s"].to_numpy(dtype=float)
+        later = ends[ends >= starts[0]]
+        end = float(later[0]) if later.size else float(ego["time_s"].iloc[-1])
+        return Moment(_snap(ego, starts[0]), "lane-change start", (float(starts[0]), end))
+    trig = ev[ev["event"] == "trigger"]["time_s"].to_numpy(dtype=float)
+    if not trig.size:
+        fired = pd.to_numeric(ego["trigger"], errors="coerce").fillna(0).to_numpy() > 0
+        trig = ego["time_s"].to_numpy(dtype=float)[fired]
+    if trig.size:
+        return Moment(_snap(ego, trig[0]), "first trigger (no lane change)", None)
+    u_b = pd.to_numeric(ego["u_b"], errors="coerce").fillna(-np.inf).to_numpy()
+    t = float(ego["time_s"].to_numpy(dtype=float)[int(np.argmax(u_b))])
+    return Moment(t, "max U_b (no lane change, no trigger)", None)
+
+
+def _snap(ego: pd.DataFrame, t: float) -> float:
+    times = ego["time_s"].to_numpy(dtype=float)
+    return float(times[int(np.argmin(np.abs(times - t)))])
+
+
+# --------------------------------------------------------------------------------------------
+# figures of a run
+# --------------------------------------------------------------------------------------------
+
+
+def _figure(name: str) -> Figure:
+    """A new Agg-backed figure of the fixed size for ``name`` (no pyplot state)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=FIGURE_SIZES[name], dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as a PNG of its fixed size, atomically (temp name, then os.replace)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=DPI, metadata={"Software": None})
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _vehicle_label(vid: str, role: str) -> str:
+    short = ROLE_LABELS.get(role, role)
+    return vid if vid == short else f"{vid} ({short})"
+
+
+def _vehicles(trace: pd.DataFrame) -> list[tuple[str, str]]:
+    """(vehicle, role) pairs, the ego first, then in order of first appearance."""
+    pairs = trace[["vehicle", "role"]].drop_duplicates("vehicle")
+    ordered = sorted(pairs.itertuples(index=False), key=lambda p: p[1] != "ego")
+    return [(str(v), str(r)) for v, r in ordered]
+
+
+def _lane_edges(road: Road) -> list[float]:
+    """Offsets d of the lane boundaries [m], sorted."""
+    offsets = np.asarray(road.info.lane_offsets)
+    half = 0.5 * road.info.lane_width
+    return sorted({round(float(v), 9) for v in np.concatenate([offsets - half, offsets + half])})
+
+
+def plot_trajectories(run: RunData, road: Road, moment: Moment) -> Figure:
+    """Every vehicle's path on the ring, the positions at the lane-change start marked.
+
+    ``ax.lines[0..N-1]`` are the vehicles' paths (x_m, y_m of trace.csv), the ego first.
+    """
+    fig = _figure("trajectories")
+    ax = fig.add_subplot()
+    rows_now = _rows_at(run.trace, moment.time_s)
+    for vid, role in _vehicles(run.trace):
+        v = run.trace[run.trace["vehicle"] == vid].sort_values("time_s")
+        colour = ROLE_COLOURS.get(role, "grey")
+        ax.plot(v["x_m"].to_numpy(), v["y_m"].to_numpy(), color=colour,
+                lw=2.0 if role == "ego" else 1.4, label=_vehicle_label(vid, role))
+    s = np.linspace(0.0, road.path.length, 721)
+    for d in _lane_edges(road):
+        xy = road.path.to_global(s, np.full_like(s, d))
+        ax.plot(xy[:, 0], xy[:, 1], color="0.35", lw=0.8, zorder=0)
+    for vid, role in _vehicles(run.trace):
+        v = run.trace[run.trace["vehicle"] == vid].sort_values("time_s")
+        colour = ROLE_COLOURS.get(role, "grey")
+        ax.scatter(v["x_m"].iloc[:1], v["y_m"].iloc[:1], marker="o", s=30, color=colour,
+                   edgecolor="k", zorder=3)
+        now = rows_now[rows_now["vehicle"] == vid]
+        ax.scatter(now["x_m"], now["y_m"], marker="*" if role == "ego" else "D",
+                   s=220 if role == "ego" else 50, color=colour, edgecolor="k", zorder=4)
+    ax.scatter([], [], marker="o", color="w", edgecolor="k", label="start (t = 0 s)")
+    ax.scatter([], [], marker="*", s=150, color="w", edgecolor="k", label=moment.reason)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{run.scenario.name} ({run.summary.get('controller', '')}): trajectories; "
+                 f"markers at {moment.label}", fontsize=10)
+    ax.legend(loc="center", fontsize=9)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def field_maps_at(run: RunData, road: Road, moment: Moment, *, n_s: int = 181,
+                  n_d: int = 61) -> tuple[Scene, dict[str, np.ndarray], int | None]:
+    """The scene at ``moment`` and the U_a, U_b, U_c maps over the road around the ego.
+
+    The grid covers ``FIELD_WINDOW_S_M`` along s around the ego and the full road width;
+    U_c uses the trace's ``candidate_lane`` at that step (else the best adjacent lane).
+    Returns (scene, maps of :func:`~afep_sumo.core.fields.field_maps`, target lane index).
+    """
+    from afep_sumo.core.fields import field_maps
+
+    scene = scene_from_trace(run.trace, moment.time_s, run.scenario, road)
+    edges = _lane_edges(road)
+    s_grid = scene.ego.frenet.s + np.linspace(*FIELD_WINDOW_S_M, n_s)
+    d_grid = np.linspace(edges[0], edges[-1], n_d)
+    ego_row = _rows_at(run.ego, moment.time_s)
+    cand = pd.to_numeric(ego_row.get("candidate_lane"), errors="coerce")
+    target = int(cand.iloc[0]) - 1 if cand is not None and cand.notna().any() else None
+    if target is not None and (target == scene.ego.lane
+                               or not 0 <= target < len(road.info.lane_offsets)):
+        target = None
+    maps = field_maps(scene, run.scenario.planner, s_grid, d_grid, target_lane=target,
+                      to_global=road.path.to_global)
+    return scene, maps, target
+
+
+def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
+    """U_a, U_b and U_c over (s - s_ego, d) at the moment of the lane change (panels b-d)."""
+    from matplotlib.patches import Rectangle
+
+    scene, maps, target = field_maps_at(run, road, moment)
+    fig = _figure("fields")
+    axes = fig.subplots(1, 3, sharey=True)
+    s_rel = maps["s"] - scene.ego.frenet.s
+    agents = [scene.ego, *[a for a in (scene.front, scene.rear,
+                                       *scene.adjacent_leaders.values(),
+                                       *scene.adjacent_followers.values()) if a is not None]]
+    roles = dict(zip(run.trace["vehicle"].astype(str), run.trace["role"].astype(str),
+                     strict=False))
+    titles = {"U_a": "(b) $U_a$ (eq. 9)", "U_b": "(c) $U_b$ (eq. 10)",
+              "U_c": "(d) $U_c$ (eq. 14)" + (f", into lane {target + 1}"
+                                               if target is not None else "")}
+    for ax, key in zip(axes, ("U_a", "U_b", "U_c"), strict=True):
+        mesh = ax.pcolormesh(s_rel, maps["d"], maps[key], shading="auto", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=f"{key} [-]", shrink=0.9)
+        for d in road.info.lane_offsets:
+            ax.axhline(d, color="w", lw=0.8, ls="--")
+        for d in _lane_edges(road):
+            ax.axhline(d, color="w", lw=1.2)
+        for a in agents:
+            role = roles.get(a.vid, "HDV")
+            ds = a.frenet.s - scene.ego.frenet.s
+            if not FIELD_WINDOW_S_M[0] - a.state.length < ds < FIELD_WINDOW_S_M[1] + a.state.length:
+                continue
+            ax.add_patch(Rectangle((ds - 0.5 * a.state.length, a.frenet.d - 0.5 * a.state.width),
+                                   a.state.length, a.state.width, facecolor="none",
+                                   edgecolor=ROLE_COLOURS.get(role, "grey"), lw=2.0))
+            ax.annotate(ROLE_LABELS.get(role, a.vid), (ds, a.frenet.d), color="w",
+                        ha="center", va="center", fontsize=8)
+        ax.set_xlim(s_rel.min(), s_rel.max())
+        ax.set_title(titles[key], fontsize=10)
+        ax.set_xlabel("s - s_SV [m]")
+    axes[0].set_ylabel("d [m] (left of travel +)")
+    fig.suptitle(f"{run.scenario.name}: fields around the SV at {moment.label}", fontsize=11)
+    return fig
+
+
+def dynamics_window(ego: pd.DataFrame, moment: Moment) -> tuple[float, float]:
+    """[t0, t1] of ``dynamics.png``: the lane change with a margin, else the moment +-5 s."""
+    t = ego["time_s"].to_numpy(dtype=float)
+    if moment.lane_change is not None:
+        lo, hi = moment.lane_change[0] - DYNAMICS_MARGIN_S, moment.lane_change[1] + DYNAMICS_MARGIN_S
+    else:
+        lo, hi = moment.time_s - 5.0, moment.time_s + 5.0
+    return max(lo, float(t.min())), min(hi, float(t.max()))
+
+
+def _limits_for(params: PlannerParams) -> tuple[float, float, str]:
+    """(steer limit [deg], mu g [m/s^2], steering column limited)."""
+    from afep_sumo.core.dynamics import limits
+
+    lim = limits(params)
+    column = "steer_manoeuvre_deg" if lim.steer_road else "steer_deg"
+    return math.degrees(lim.steer), lim.yaw_accel, column
+
+
+def _fit_ylim(ax: Any, data: np.ndarray, limits: Sequence[float]) -> None:
+    """Show the data and the limit lines, unless a limit would flatten the data (5x off)."""
+    data = data[np.isfinite(data)]
+    if data.size == 0:
+        return
+    lo, hi = float(data.min()), float(data.max())
+    span = max(hi - lo, 1e-3, 0.05 * max(abs(lo), abs(hi)))
+    shown = [v for v in limits if lo - 5.0 * span <= v <= hi + 5.0 * span]
+    lo, hi = min([lo, *shown]), max([hi, *shown])
+    pad = 0.08 * max(hi - lo, 1e-3)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
+def plot_dynamics(run: RunData, moment: Moment) -> Figure:
+    """The ego's speed, acceleration, steering and yaw rate over the lane change, with limits.
+
+    In every panel ``ax.lines[0]`` is the ego's series from trace.csv (time_s against
+    speed_mps, accel_mps2, the limited steering column, yaw_rate_radps) over
+    :func:`dynamics_window`; the limits of eq. 18 follow as dashed lines.
+    """
+    p = run.scenario.planner
+    steer_lim, mu_g, steer_col = _limits_for(p)
+    ego = run.ego
+    t0, t1 = dynamics_window(ego, moment)
+    w = ego[(ego["time_s"] >= t0 - 1e-9) & (ego["time_s"] <= t1 + 1e-9)]
+    t = w["time_s"].to_numpy(dtype=float)
+    v = w["speed_mps"].to_numpy(dtype=float)
+    yaw_lim = mu_g / np.maximum(np.abs(v), YAW_LIMIT_SPEED_FLOOR_MPS)
+    panels = (
+        ("(a) velocity", "speed_mps", "speed v [m/s]",
+         [(np.full_like(t, p.max_speed_mps), f"max speed {p.max_speed_mps:g} m/s")]),
+        ("(b) acceleration", "accel_mps2", "acceleration a [m/s$^2$]",
+         [(np.full_like(t, p.accel_max_mps2), f"limits {p.accel_min_mps2:g}, "
+                                               f"{p.accel_max_mps2:g} m/s$^2$"),
+          (np.full_like(t, p.accel_min_mps2), None)]),
+        ("(c) steering angle" + (" (manoeuvre part)" if steer_col == "steer_manoeuvre_deg"
+                                 else ""), steer_col, "steering angle $\\delta$ [deg]",
+         [(np.full_like(t, steer_lim), f"$\\pm\\delta_{{max}}$ = {steer_lim:g} deg"),
+          (np.full_like(t, -steer_lim), None)]),
+        ("(d) yaw rate", "yaw_rate_radps", "yaw rate $\\dot\\psi$ [rad/s]",
+         [(yaw_lim, "$\\pm\\mu g / v$"), (-yaw_lim, None)]),
+    )
+    fig = _figure("dynamics")
+    axes = fig.subplots(2, 2, sharex=True).ravel()
+    for ax, (title, col, ylabel, lims) in zip(axes, panels, strict=True):
+        y = pd.to_numeric(w[col], errors="coerce").to_numpy(dtype=float)
+        ax.plot(t, y, color=ROLE_COLOURS["ego"], lw=1.8, label=f"SV {col}")
+        for values, label in lims:
+            ax.plot(t, values, color="k", ls="--", lw=1.0, label=label)
+        _fit_ylim(ax, y, [float(np.min(lv)) for lv, _ in lims] + [float(np.max(lv))
+                                                                  for lv, _ in lims])
+        if moment.lane_change is not None:
+            for tx, name in zip(moment.lane_change, ("lane-change start", "end"), strict=True):
+                if t0 <= tx <= t1:
+                    ax.axvline(tx, color="0.4", ls=":", lw=1.2, label=name)
+        else:
+            ax.axvline(moment.time_s, color="0.4", ls=":", lw=1.2, label=moment.reason)
+        ax.set_title(title, fontsize=10)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    for ax in axes[2:]:
+        ax.set_xlabel("time t [s]")
+    fig.suptitle(f"{run.scenario.name}: SV dynamics around {moment.label}", fontsize=11)
+    return fig
+
+
+def snapshot_times(trace: pd.DataFrame) -> list[float]:
+    """Fig. 5's times (10, 20, ..., 50 s) within the run; else five evenly spaced steps."""
+    times = np.unique(trace["time_s"].to_numpy(dtype=float))
+    wanted = [t for t in SNAPSHOT_TIMES_S if times[0] <= t <= times[-1]]
+    if len(wanted) < len(SNAPSHOT_TIMES_S):
+        wanted = list(np.linspace(times[0], times[-1], len(SNAPSHOT_TIMES_S) + 1)[1:])
+    return [float(times[int(np.argmin(np.abs(times - t)))]) for t in wanted]
+
+
+def _footprint(x: float, y: float, heading: float, length: float, width: float) -> np.ndarray:
+    """(4, 2) corners of a vehicle's rectangle [m]."""
+    c, s = math.cos(heading), math.sin(heading)
+    local = np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]) * (length, width)
+    return np.array([x, y]) + local @ np.array([[c, s], [-s, c]])
+
+
+def plot_snapshots(run: RunData, road: Road, times: Sequence[float]) -> Figure:
+    """The road around the SV at several times, vehicles as rectangles (as in Fig. 5)."""
+    from matplotlib.patches import Polygon
+
+    fig = _figure("snapshots")
+    axes = fig.subplots(1, len(times))
+    axes = np.atleast_1d(axes)
+    specs = {v.id: v for v in run.scenario.vehicles}
+    s_all = np.linspace(0.0, road.path.length, 1441)
+    edges = [road.path.to_global(s_all, np.full_like(s_all, d)) for d in _lane_edges(road)]
+    half = 35.0
+    for ax, t in zip(axes, times, strict=True):
+        rows = _rows_at(run.trace, t)
+        ego = rows[rows["role"] == "ego"].iloc[0]
+        for xy in edges:
+            ax.plot(xy[:, 0], xy[:, 1], color="0.3", lw=1.0)
+        for row in rows.itertuples(index=False):
+            vt = run.scenario.vtype_of(specs[row.vehicle])
+            corners = _footprint(row.x_m, row.y_m, row.heading_rad, vt.length_m, vt.width_m)
+            ax.add_patch(Polygon(corners, closed=True,
+                                 facecolor=ROLE_COLOURS.get(row.role, "grey"), edgecolor="k",
+                                 lw=0.6, label=_vehicle_label(row.vehicle, row.role)))
+        ax.set_xlim(ego.x_m - half, ego.x_m + half)
+        ax.set_ylim(ego.y_m - half, ego.y_m + half)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {t:g} s", fontsize=10)
+        ax.set_xlabel("x [m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("y [m]")
+    axes[-1].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{run.scenario.name}: snapshots around the SV (SV red, PV blue, IV purple, "
+                 f"RV green)", fontsize=11)
+    return fig
+
+
+def plot_run(run_dir: Path, *, snapshots: bool | None = None) -> list[Path]:
+    """Write the run figures into ``run_dir``; return their paths.
+
+    ``snapshots`` None draws ``snapshots.png`` for Case 3 only (scenario name ``case3``).
+    """
+    from afep_sumo.runner import load_road_for
+
+    run = load_run(run_dir)
+    road = load_road_for(run.scenario)
+    moment = decision_moment(run.trace, run.events)
+    out = [
+        save_figure(plot_trajectories(run, road, moment), run.run_dir / "trajectories.png"),
+        save_figure(plot_fields(run, road, moment), run.run_dir / "fields.png"),
+        save_figure(plot_dynamics(run, moment), run.run_dir / "dynamics.png"),
+    ]
+    if snapshots if snapshots is not None else run.scenario.name == "case3":
+        fig = plot_snapshots(run, road, snapshot_times(run.trace))
+        out.append(save_figure(fig, run.run_dir / "snapshots.png"))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# batch
+# --------------------------------------------------------------------------------------------
+
+RUNS_REQUIRED = ("scenario", "seed", "controller", "status", "collisions", "collisions_sumo",
+                 "n_lane_changes", "min_gap_m", "min_ttc_s", "max_abs_lat_accel_mps2")
+DISTRIBUTIONS = (
+    ("min_gap_m", "minimum gap [m]"),
+    ("min_ttc_s", "minimum TTC [s]"),
+    ("max_abs_lat_accel_mps2", "max |lateral acceleration| [m/s$^2$]"),
+)
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k / n.
+
+    Returns (nan, nan) for n = 0. ``z`` is the normal quantile (default 95 % two-sided).
+    """
+    if n < 0 or not 0 <= k <= max(n, 0):
+        raise ValueError(f"k must be in [0, n] and n >= 0, got k={k!r}, n={n!r}")
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def batch_rates(runs: pd.DataFrame) -> pd.DataFrame:
+    """Collision and lane-change rates per scenario and controller, with Wilson 95 % intervals.
+
+    Only runs with status ``ok`` count. A run *collides* when the product's own check or SUMO
+    found a collision of the ego (``collisions > 0`` or ``collisions_sumo > 0``); it *changes
+    lane* when ``n_lane_changes > 0``. With more than one scenario, rows with scenario "all"
+    pool the scenarios per controller.
+
+    Returns
+    -------
+    DataFrame
+        scenario, controller, n_runs, n_ok, collision_runs, collision_rate, collision_lo,
+        collision_hi, lane_change_runs, lane_change_rate, lane_change_lo, lane_change_hi.
+    """
+    ok = runs[runs["status"] == "ok"].copy()
+    num = {c: pd.to_numeric(ok[c], errors="coerce").fillna(0)
+           for c in ("collisions", "collisions_sumo", "n_lane_changes")}
+    ok["_collided"] = (num["collisions"] > 0) | (num["collisions_sumo"] > 0)
+    ok["_changed"] = num["n_lane_changes"] > 0
+    scenarios = list(dict.fromkeys(runs["scenario"].astype(str)))
+    controllers = list(dict.fromkeys(runs["controller"].astype(str)))
+    groups = [(s, [s]) for s in scenarios]
+    if len(scenarios) > 1:
+        groups.append(("all", scenarios))
+    rows = []
+    for label, members in groups:
+        for c in controllers:
+            sel_all = runs["scenario"].astype(str).isin(members) & (runs["controller"].astype(str) == c)
+            if not sel_all.any():
+                continue
+            sel = ok[ok["scenario"].astype(str).isin(members) & (ok["controller"].astype(str) == c)]
+            n = len(sel)
+            row: dict[str, Any] = {"scenario": label, "controller": c, "n_runs": int(sel_all.sum()),
+                                   "n_ok": n}
+            for name, flag in (("collision", "_collided"), ("lane_change", "_changed")):
+                k = int(sel[flag].sum())
+                lo, hi = wilson_interval(k, n)
+                row.update({f"{name}_runs": k, f"{name}_rate": k / n if n else math.nan,
+                            f"{name}_lo": lo, f"{name}_hi": hi})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _controller_colours(controllers: Sequence[str]) -> dict[str, str]:
+    palette = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
+    return {c: palette[i % len(palette)] for i, c in enumerate(controllers)}
+
+
+def plot_batch_distributions(runs: pd.DataFrame) -> Figure:
+    """Box plots of min gap, min TTC and max |a_y| per controller (ok runs, finite values).
+
+    In each panel, ``ax.collections[i]`` holds controller i's values (the points, x jitter
+    fixed), in the order of first appearance in runs.csv.
+    """
+    ok = runs[runs["status"] == "ok"]
+    controllers = list(dict.fromkeys(runs["controller"].astype(str)))
+    colours = _controller_colours(controllers)
+    fig = _figure("batch_distributions")
+    axes = fig.subplots(1, len(DISTRIBUTIONS))
+    for ax, (col, label) in zip(axes, DISTRIBUTIONS, strict=True):
+        data = []
+        for c in controllers:
+            values = pd.to_numeric(ok[ok["controller"].astype(str) == c][col], errors="coerce")
+            values = values.to_numpy(dtype=float)
+            data.append(values[np.isfinite(values)])
+        positions = np.arange(1, len(controllers) + 1)
+        for pos, c, values in zip(positions, controllers, data, strict=True):
+            jitter = np.linspace(-0.12, 0.12, values.size) if values.size > 1 else np.zeros(
+                values.size)
+            ax.scatter(pos + jitter, values, s=18, color=colours[c], alpha=0.7, zorder=3)
+        filled = [(p, v) for p, v in zip(positions, data, strict=True) if v.size]
+        if filled:
+            ax.boxplot([v for _, v in filled], positions=[p for p, _ in filled], widths=0.5,
+                       showfliers=False, medianprops={"color": "k"})
+        ax.set_xticks(positions, [f"{c}\n(n = {v.size})" for c, v in
+                                  zip(controllers, data, strict=True)])
+        ax.set_xlim(0.4, len(controllers) + 0.6)
+        ax.set_ylabel(label)
+        ax.set_xlabel("controller")
+        ax.set_title(label.split(" [")[0], fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    n_bad = int((runs["status"] != "ok").sum())
+    fig.suptitle(f"batch: {len(ok)} ok runs" + (f", {n_bad} failed or timed out (not shown)"
+                                                 if n_bad else ""), fontsize=11)
+    return fig
+
+
+def plot_batch_rates(rates: pd.DataFrame) -> Figure:
+    """Bars of the collision and lane-change rates with their Wilson 95 % intervals.
+
+    In each panel ``ax.containers[i]`` is controller i's bars (heights = the rates of
+    :func:`batch_rates`), grouped by scenario.
+    """
+    fig = _figure("batch_rates")
+    axes = fig.subplots(1, 2, sharey=True)
+    scenarios = list(dict.fromkeys(rates["scenario"]))
+    controllers = list(dict.fromkeys(rates["controller"]))
+    colours = _controller_colours(controllers)
+    width = 0.8 / max(len(controllers), 1)
+    x = np.arange(len(scenarios))
+    for ax, (name, title) in zip(axes, (("collision", "collision rate"),
+                                        ("lane_change", "lane-change rate")), strict=True):
+        for i, c in enumerate(controllers):
+            sub = rates[rates["controller"] == c].set_index("scenario").reindex(scenarios)
+            rate = sub[f"{name}_rate"].to_numpy(dtype=float)
+            lo = sub[f"{name}_lo"].to_numpy(dtype=float)
+            hi = sub[f"{name}_hi"].to_numpy(dtype=float)
+            err = np.vstack([np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)])
+            xs = x - 0.4 + width * (i + 0.5)
+            ax.bar(xs, np.nan_to_num(rate), width=width * 0.9, yerr=err, capsize=4,
+                   color=colours[c], label=c)
+            for xi, k, n in zip(xs, sub[f"{name}_runs"], sub["n_ok"], strict=True):
+                if pd.notna(n):
+                    ax.annotate(f"{int(k)}/{int(n)}", (xi, 1.02), ha="center", fontsize=8)
+        ax.set_xticks(x, scenarios)
+        ax.set_ylim(0.0, 1.1)
+        ax.set_xlabel("scenario")
+        ax.set_title(f"{title} (Wilson 95 % interval)", fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].set_ylabel("fraction of ok runs [-]")
+    axes[0].legend(title="controller", fontsize=8)
+    return fig
+
+
+def plot_batch(batch_dir: Path) -> list[Path]:
+    """Write ``batch_distributions.png`` and ``batch_rates.png`` into ``batch_dir``."""
+    batch_dir = Path(batch_dir)
+    runs = read_table(batch_dir / "runs.csv", RUNS_REQUIRED)
+    return [
+        save_figure(plot_batch_distributions(runs), batch_dir / "batch_distributions.png"),
+        save_figure(plot_batch_rates(batch_rates(runs)), batch_dir / "batch_rates.png"),
+    ]
+
+
+# --------------------------------------------------------------------------------------------
+# bench-optimizers (Fig. 6)
+# --------------------------------------------------------------------------------------------
+
+OPTIMIZERS_REQUIRED = ("method", "problem", "repeats", "success_rate",
+                       "time_to_target_median_ms", "time_to_target_p75_ms")
+#: Use a log axis when the largest bar is this many times the smallest.
+LOG_SPREAD = 20.0
+
+
+def optimizer_summary(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per method: the median over problems of the per-problem median (and p75) time to target.
+
+    Returns
+    -------
+    DataFrame
+        method (in order of first appearance), n_problems, time_median_ms, time_p75_ms,
+        success_rate (mean over problems).
+    """
+    rows = []
+    for method in dict.fromkeys(frame["method"].astype(str)):
+        sub = frame[frame["method"].astype(str) == method]
+        med = pd.to_numeric(sub["time_to_target_median_ms"], errors="coerce")
+        p75 = pd.to_numeric(sub["time_to_target_p75_ms"], errors="coerce")
+        rows.append({"method": method, "n_problems": int(sub["problem"].nunique()),
+                     "time_median_ms": float(med.median()) if med.notna().any() else math.nan,
+                     "time_p75_ms": float(p75.median()) if p75.notna().any() else math.nan,
+                     "success_rate": float(pd.to_numeric(sub["success_rate"],
+                                                         errors="coerce").mean())})
+    return pd.DataFrame(rows)
+
+
+def plot_optimizers(summary: pd.DataFrame) -> Figure:
+    """Fig. 6: bars of the median time to target per method, the p75 as an error bar.
+
+    ``ax.containers[0]`` is the bars (heights = ``summary.time_median_ms``, NaN drawn as 0).
+    """
+    fig = _figure("optimizers")
+    ax = fig.add_subplot()
+    x = np.arange(len(summary))
+    med = summary["time_median_ms"].to_numpy(dtype=float)
+    p75 = summary["time_p75_ms"].to_numpy(dtype=float)
+    err = np.vstack([np.zeros_like(med), np.nan_to_num(np.maximum(p75 - med, 0.0))])
+    colours = ["tab:red" if m.upper() == "IPSO" else "tab:blue" for m in summary["method"]]
+    ax.bar(x, np.nan_to_num(med), yerr=err, capsize=5, color=colours)
+    finite = med[np.isfinite(med) & (med > 0)]
+    if finite.size and finite.max() / finite.min() > LOG_SPREAD:
+        ax.set_yscale("log")
+    for xi, m, s in zip(x, med, summary["success_rate"], strict=True):
+        text = "n/a" if not np.isfinite(m) else f"{m:.3g} ms"
+        ax.annotate(f"{text}\nsuccess {s:.0%}" if np.isfinite(s) else text,
+                    (xi, m if np.isfinite(m) and m > 0 else 0.0), xytext=(0, 4),
+                    textcoords="offset points", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, summary["method"])
+    ax.set_xlabel("optimiser")
+    ax.set_ylabel("time to target [ms] (median over problems; bar to p75)")
+    ax.set_title("Fig. 6: computation time to convergence", fontsize=11)
+    ax.grid(alpha=0.3, axis="y")
+    return fig
+
+
+def plot_bench(bench_dir: Path) -> list[Path]:
+    """Write ``optimizers.png`` (Fig. 6) into ``bench_dir``."""
+    bench_dir = Path(bench_dir)
+    frame = read_table(bench_dir / "optimizers.csv", OPTIMIZERS_REQUIRED)
+    return [save_figure(plot_optimizers(optimizer_summary(frame)), bench_dir / "optimizers.png")]
