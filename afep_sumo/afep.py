@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -72,6 +73,9 @@ class AfepController(Controller):
         self._next_replan = math.inf
         self._retry_after = -math.inf
         self._plan_context: tuple[Any, ...] = ()
+        #: Called as ``on_plan(scene, target_lane, params, plan)`` after every plan; used to
+        #: capture the optimiser's real problems (benchmarks/capture_problems.py).
+        self.on_plan: Callable[[Scene, int, PlannerParams, Plan], None] | None = None
 
     # ------------------------------------------------------------------------------------
     def setup(self, sim: Simulator, scene: Scene) -> None:
@@ -135,9 +139,12 @@ class AfepController(Controller):
     def _plan(self, scene: Scene, target: int,
               params: PlannerParams | None = None) -> tuple[Plan, float]:
         started = time.perf_counter()
-        plan = plan_lane_change(scene, target, self.path, params or self.params, self.rng)
+        params = params or self.params
+        plan = plan_lane_change(scene, target, self.path, params, self.rng)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
+        if self.on_plan is not None:
+            self.on_plan(scene, target, params, plan)
         opt = plan.optimiser
         self._event(scene.time, "plan" if not plan.fallback else "fallback",
                     target_lane=target + 1, reason=plan.reason,

@@ -403,7 +403,8 @@ def plot_trajectories(run: RunData, road: Road, moment: Moment) -> Figure:
         v = run.trace[run.trace["vehicle"] == vid].sort_values("time_s")
         colour = ROLE_COLOURS.get(role, "grey")
         ax.plot(v["x_m"].to_numpy(), v["y_m"].to_numpy(), color=colour,
-                lw=2.0 if role == "ego" else 1.4, label=_vehicle_label(vid, role))
+                lw=2.0 if role == "ego" else 1.4, zorder=2.5 if role == "ego" else 2,
+                label=_vehicle_label(vid, role))
     s = np.linspace(0.0, road.path.length, 721)
     for d in _lane_edges(road):
         xy = road.path.to_global(s, np.full_like(s, d))
@@ -418,14 +419,26 @@ def plot_trajectories(run: RunData, road: Road, moment: Moment) -> Figure:
                    s=220 if role == "ego" else 50, color=colour, edgecolor="k", zorder=4)
     ax.scatter([], [], marker="o", color="w", edgecolor="k", label="start (t = 0 s)")
     ax.scatter([], [], marker="*", s=150, color="w", edgecolor="k", label=moment.reason)
-    ax.set_aspect("equal", adjustable="datalim")
+    _zoom_square(ax, run.trace["x_m"].to_numpy(dtype=float),
+                 run.trace["y_m"].to_numpy(dtype=float), margin=10.0)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"{run.scenario.name} ({run.summary.get('controller', '')}): trajectories; "
                  f"markers at {moment.label}", fontsize=10)
-    ax.legend(loc="center", fontsize=9)
+    ax.legend(loc="best", fontsize=9)
     ax.grid(alpha=0.3)
     return fig
+
+
+def _zoom_square(ax: Any, x: np.ndarray, y: np.ndarray, *, margin: float) -> None:
+    """Equal-aspect square view of the points' bounding box plus ``margin`` [m]."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    cx, cy = 0.5 * (x.min() + x.max()), 0.5 * (y.min() + y.max())
+    half = 0.5 * max(x.max() - x.min(), y.max() - y.min()) + margin
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_aspect("equal")
 
 
 def field_maps_at(run: RunData, road: Road, moment: Moment, *, n_s: int = 181,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -81,11 +82,13 @@ def load_road_for(scenario: Scenario) -> Road:
 
 def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: int | None = None,
         gui: bool = False, command: list[str] | None = None, road: Road | None = None,
-        progress: bool = False) -> RunResult:
+        progress: bool = False,
+        configure: Callable[[Controller], None] | None = None) -> RunResult:
     """Run one scenario and write its run directory (atomically: all files or none).
 
     Raises ConfigError (before anything is written) for a scenario that does not fit its
-    road, and SimulationError when SUMO or the controller fails.
+    road, and SimulationError when SUMO or the controller fails. ``configure`` is called with
+    the controller before the run starts (a hook for tools, e.g. to capture plans).
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}")
@@ -95,7 +98,7 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
     out_dir = Path(out_dir)
     staging = staging_dir(out_dir)
     try:
-        record = _simulate(scenario, road, staging, controller, gui, progress)
+        record = _simulate(scenario, road, staging, controller, gui, progress, configure)
         reports = build_reports(record)
         write_csv_atomic(staging / "trace.csv", reports.trace)
         write_csv_atomic(staging / "events.csv", reports.events)
@@ -121,7 +124,7 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
 
 
 def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: str, gui: bool,
-              progress: bool) -> RunRecord:
+              progress: bool, configure: Callable[[Controller], None] | None) -> RunRecord:
     sim_cfg = scenario.simulation
     dt = sim_cfg.step_length_s
     n_steps = round(sim_cfg.duration_s / dt)
@@ -132,6 +135,8 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
     rng = np.random.default_rng(sim_cfg.seed)
     controller: Controller = make_controller(controller_name, scenario.planner, path=road.path,
                                              rng=rng, dt=dt)
+    if configure is not None:
+        configure(controller)
     observer = Observer(road.path, road.info, road.centreline_offset, dt, ego_id,
                         ego_controlled=ego_controlled)
     with sim:
