@@ -3,7 +3,8 @@
 Every step, on the scene the observer built:
 
 1. evaluate the fields U_a, U_b, U_c and the lane-change trigger (eq. 24);
-2. in *keep-lane* mode: follow the lane centre and the leader (IDM with a safe time gap), and
+2. in *keep-lane* mode: follow the lane centre (after an abort, back to it along the fallback
+   plan's lateral quintic) and the leader (IDM with a safe time gap), and
    when the trigger fires, plan the lane change with IPSO (eqs. 15-23); a plan that finds no
    candidate within the limits and safety gaps is a fallback: stay in the lane, retry later;
 3. in *lane-change* mode: follow the plan; replan at ``replan_period_s`` and at once when the
@@ -29,13 +30,11 @@ import numpy as np
 from afep_sumo.controllers import Controller
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import Plan, idm_acceleration, plan_lane_change
+from afep_sumo.core.planner import Plan, idm_acceleration, keep_lane_plan, plan_lane_change
 from afep_sumo.core.scene import Agent, FrenetState, Scene
 from afep_sumo.core.trigger import evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
-#: Lateral tracking of the lane centre in keep-lane mode: critically damped, this bandwidth.
-LANE_KEEP_OMEGA_RADPS = 1.0
 #: After a failed plan (fallback), wait this long before the trigger may plan again [s].
 RETRY_AFTER_FALLBACK_S = 0.5
 #: Hardest braking the ego may use when a leader forces it (an emergency, beyond comfort).
@@ -68,6 +67,9 @@ class AfepController(Controller):
         self.mode = "keep_lane"
         self.lane = 0
         self.plan: Plan | None = None
+        #: Lateral profile of lane keeping: the quintic back to the lane centre of a
+        #: keep-lane plan (after an abort, at the start), None once centred.
+        self.lateral: Plan | None = None
         self.motion: EgoMotion | None = None
         self.ego_id = ""
         self._next_replan = math.inf
@@ -85,6 +87,9 @@ class AfepController(Controller):
         self.lane = ego.lane
         self.motion = EgoMotion(s=ego.frenet.s, d=ego.frenet.d, v=ego.state.speed, a=0.0,
                                 d_dot=0.0, d_ddot=0.0)
+        # onto the lane centre (SUMO's insertion puts the body's chord a few cm off it)
+        self.lateral = keep_lane_plan(self._with_own_state(scene), self.path, self.params,
+                                      reason="centre in lane", fallback=False)
 
     def step(self, scene: Scene, sim: Simulator) -> None:
         started = time.perf_counter()
@@ -136,11 +141,12 @@ class AfepController(Controller):
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
         return replace(scene, ego=ego)
 
-    def _plan(self, scene: Scene, target: int,
-              params: PlannerParams | None = None) -> tuple[Plan, float]:
+    def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
+              warm_start: tuple[float, float] | None = None) -> tuple[Plan, float]:
         started = time.perf_counter()
         params = params or self.params
-        plan = plan_lane_change(scene, target, self.path, params, self.rng)
+        plan = plan_lane_change(scene, target, self.path, params, self.rng,
+                                warm_start=warm_start)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
         if self.on_plan is not None:
@@ -161,7 +167,7 @@ class AfepController(Controller):
         if plan.fallback or plan.kind != "lane_change":
             self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
             return elapsed
-        self.mode, self.plan = "lane_change", plan
+        self.mode, self.plan, self.lateral = "lane_change", plan, None
         self._event(scene.time, "lane_change_begin", target_lane=target + 1,
                     reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
         self._next_replan = scene.time + self.params.replan_period_s
@@ -175,12 +181,14 @@ class AfepController(Controller):
         remaining = max(self.plan.t0 + self.plan.duration - scene.time, self.dt)
         bounds = replace(self.params, lc_duration_max_s=remaining,
                          lc_duration_min_s=min(self.params.lc_duration_min_s, remaining))
-        plan, elapsed = self._plan(scene, target, bounds)
+        plan, elapsed = self._plan(scene, target, bounds,
+                                   warm_start=(remaining, self.plan.end_speed))
         if plan.fallback or plan.kind != "lane_change":
-            # abort: back to (or stay in) the lane the ego is nearest to
+            # abort: back to (or stay in) the lane the ego is nearest to, along the fallback's
+            # lateral quintic (continuous in d, d_dot, d_ddot); speed by IDM as in lane keeping
             self._event(scene.time, "abort", target_lane=scene.ego.lane + 1, reason=plan.reason)
             self.lane = scene.ego.lane
-            self.mode, self.plan = "keep_lane", None
+            self.mode, self.plan, self.lateral = "keep_lane", None, plan
             self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
             return elapsed
         self.plan = plan
@@ -217,22 +225,33 @@ class AfepController(Controller):
         return idm_acceleration(m.v, self.params.desired_speed_mps, gap,
                                 m.v - leader.state.speed, self.params)
 
+    def _leaders_ahead(self, scene: Scene) -> list[Agent | None]:
+        """The leader of every lane the ego's body overlaps (two while it straddles a line)."""
+        m = self.motion
+        assert m is not None
+        reach = 0.5 * (scene.road.lane_width + scene.ego.state.width)
+        leaders: list[Agent | None] = [scene.front]
+        for k, leader in scene.adjacent_leaders.items():
+            if leader is not None and abs(m.d - scene.road.lane_offsets[k]) < reach:
+                leaders.append(leader)
+        return leaders
+
     def _keep_lane(self, scene: Scene) -> tuple[float, float, float, float]:
         """One step of lane keeping: IDM behind the leader, critically damped centring."""
         m = self.motion
         assert m is not None
         p = self.params
         dt = self.dt
-        a = self._idm(m, scene.front, scene)
+        a = min(self._idm(m, leader, scene) for leader in self._leaders_ahead(scene))
         a = min(max(a, -EMERGENCY_DECEL_MPS2), p.accel_max_mps2)
         v_new = max(m.v + a * dt, 0.0)
         a = (v_new - m.v) / dt
         dist = 0.5 * (m.v + v_new) * dt
-        w = LANE_KEEP_OMEGA_RADPS
-        d_lane = scene.road.lane_offsets[self.lane]
-        d_ddot = -2.0 * w * m.d_dot - w * w * (m.d - d_lane)
-        d_dot = m.d_dot + d_ddot * dt
-        d_new = m.d + d_dot * dt
+        if self.lateral is not None and scene.time + dt < self.lateral.t0 + self.lateral.duration:
+            _, _, _, d_new, d_dot, d_ddot = self.lateral.frenet_at(scene.time + dt)
+        else:
+            self.lateral = None
+            d_new, d_dot, d_ddot = scene.road.lane_offsets[self.lane], 0.0, 0.0
         d_step = d_new - m.d
         along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
         kappa = self.path.frame_at(m.s)[3]

@@ -511,7 +511,8 @@ def dynamics_window(ego: pd.DataFrame, moment: Moment) -> tuple[float, float]:
     """[t0, t1] of ``dynamics.png``: the lane change with a margin, else the moment +-5 s."""
     t = ego["time_s"].to_numpy(dtype=float)
     if moment.lane_change is not None:
-        lo, hi = moment.lane_change[0] - DYNAMICS_MARGIN_S, moment.lane_change[1] + DYNAMICS_MARGIN_S
+        lo = moment.lane_change[0] - DYNAMICS_MARGIN_S
+        hi = moment.lane_change[1] + DYNAMICS_MARGIN_S
     else:
         lo, hi = moment.time_s - 5.0, moment.time_s + 5.0
     return max(lo, float(t.min())), min(hi, float(t.max()))
@@ -719,12 +720,15 @@ def batch_rates(runs: pd.DataFrame) -> pd.DataFrame:
     if len(scenarios) > 1:
         groups.append(("all", scenarios))
     rows = []
+    def where(frame: pd.DataFrame, members: list[str], c: str) -> pd.Series:
+        return frame["scenario"].astype(str).isin(members) & (frame["controller"].astype(str) == c)
+
     for label, members in groups:
         for c in controllers:
-            sel_all = runs["scenario"].astype(str).isin(members) & (runs["controller"].astype(str) == c)
+            sel_all = where(runs, members, c)
             if not sel_all.any():
                 continue
-            sel = ok[ok["scenario"].astype(str).isin(members) & (ok["controller"].astype(str) == c)]
+            sel = ok[where(ok, members, c)]
             n = len(sel)
             row: dict[str, Any] = {"scenario": label, "controller": c, "n_runs": int(sel_all.sum()),
                                    "n_ok": n}
@@ -784,8 +788,8 @@ def plot_batch_distributions(runs: pd.DataFrame) -> Figure:
 def plot_batch_rates(rates: pd.DataFrame) -> Figure:
     """Bars of the collision and lane-change rates with their Wilson 95 % intervals.
 
-    In each panel ``ax.containers[i]`` is controller i's bars (heights = the rates of
-    :func:`batch_rates`), grouped by scenario.
+    In each panel the i-th ``BarContainer`` of ``ax.containers`` is controller i's bars
+    (heights = the rates of :func:`batch_rates`), grouped by scenario.
     """
     fig = _figure("batch_rates")
     axes = fig.subplots(1, 2, sharey=True)
@@ -801,7 +805,7 @@ def plot_batch_rates(rates: pd.DataFrame) -> Figure:
             rate = sub[f"{name}_rate"].to_numpy(dtype=float)
             lo = sub[f"{name}_lo"].to_numpy(dtype=float)
             hi = sub[f"{name}_hi"].to_numpy(dtype=float)
-            err = np.vstack([np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)])
+            err = np.maximum(np.nan_to_num(np.vstack([rate - lo, hi - rate])), 0.0)
             xs = x - 0.4 + width * (i + 0.5)
             ax.bar(xs, np.nan_to_num(rate), width=width * 0.9, yerr=err, capsize=4,
                    color=colours[c], label=c)
@@ -863,7 +867,8 @@ def optimizer_summary(frame: pd.DataFrame) -> pd.DataFrame:
 def plot_optimizers(summary: pd.DataFrame) -> Figure:
     """Fig. 6: bars of the median time to target per method, the p75 as an error bar.
 
-    ``ax.containers[0]`` is the bars (heights = ``summary.time_median_ms``, NaN drawn as 0).
+    The ``BarContainer`` in ``ax.containers`` holds the bars (heights =
+    ``summary.time_median_ms``, NaN drawn as 0).
     """
     fig = _figure("optimizers")
     ax = fig.add_subplot()

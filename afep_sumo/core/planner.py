@@ -59,7 +59,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from afep_sumo.core import dynamics as dyn
 from afep_sumo.core import quintic
@@ -641,6 +641,7 @@ def plan_lane_change(
     early_stop: bool = True,
     sample_dt_s: float = 0.1,
     limit_tightening: float = 0.02,
+    warm_start: ArrayLike | None = None,
 ) -> Plan:
     """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
 
@@ -660,6 +661,10 @@ def plan_lane_change(
         Spacing of the output trajectory samples [s].
     limit_tightening : float
         See :class:`LaneChangeProblem`.
+    warm_start : array_like of shape (2,), optional
+        A candidate ``[T_lc, v_end]`` known to be good (a replan passes the plan it is
+        replacing): it is evaluated on the same problem, and taken instead of the swarm's best
+        when it is feasible and the swarm's is not, or cheaper. The swarm itself is unchanged.
 
     Returns
     -------
@@ -673,6 +678,11 @@ def plan_lane_change(
                              limit_tightening=limit_tightening)
     res = optimise(prob.cost, prob.lower, prob.upper, rng, params, adaptive=adaptive,
                    early_stop=early_stop)
+    if warm_start is not None:
+        x0 = np.clip(np.asarray(warm_start, dtype=float).reshape(2), prob.lower, prob.upper)
+        j0, g0 = prob.cost(x0[None, :])
+        if np.all(g0[0] <= 0.0) and (not res.feasible or j0[0] < res.cost):
+            res = replace(res, x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0])
     if not res.feasible:
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
                             reason=_violation_reason(prob.constraint_names, res.constraints))
