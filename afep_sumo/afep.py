@@ -51,6 +51,8 @@ class EgoMotion:
     a: float  # tangential acceleration [m/s^2]
     d_dot: float
     d_ddot: float
+    s_dot: float | None = None  # exact road-frame rates while a plan is followed
+    s_ddot: float | None = None
 
 
 class AfepController(Controller):
@@ -105,7 +107,10 @@ class AfepController(Controller):
                 self._event(t, "lane_change_done", target_lane=self.plan.target_lane + 1)
                 self.lane = self.plan.target_lane
                 self.mode, self.plan = "keep_lane", None
-            elif t >= self._next_replan or self._situation_changed(scene):
+            elif self._situation_changed(scene) or (
+                    t >= self._next_replan
+                    and self.plan.t0 + self.plan.duration - t > self.params.lc_duration_min_s):
+                # periodic replans stop in the last lc_duration_min_s: a short T only sharpens
                 plan_time += self._replan(scene)
         elif decision.fire and decision.target_lane is not None and t >= self._retry_after:
             self._event(t, "trigger", target_lane=decision.target_lane + 1,
@@ -135,8 +140,10 @@ class AfepController(Controller):
         kappa = scene.ref_curvature
         scale = max(1.0 - kappa * m.d, 1e-9)
         along = math.sqrt(max(m.v * m.v - m.d_dot * m.d_dot, 0.0))
-        frenet = FrenetState(s=f.s, d=f.d, s_dot=along / scale, d_dot=m.d_dot,
-                             s_ddot=m.a / scale, d_ddot=m.d_ddot)
+        s_dot = along / scale if m.s_dot is None else m.s_dot
+        s_ddot = m.a / scale if m.s_ddot is None else m.s_ddot
+        frenet = FrenetState(s=f.s, d=f.d, s_dot=s_dot, d_dot=m.d_dot, s_ddot=s_ddot,
+                             d_ddot=m.d_ddot)
         state = replace(scene.ego.state, speed=m.v, accel=m.a)
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
         return replace(scene, ego=ego)
@@ -243,6 +250,9 @@ class AfepController(Controller):
         p = self.params
         dt = self.dt
         a = min(self._idm(m, leader, scene) for leader in self._leaders_ahead(scene))
+        # comfort: a positive acceleration builds up with bounded jerk; braking (and the end
+        # of braking) is never delayed
+        a = min(a, max(m.a, 0.0) + p.jerk_max_mps3 * dt)
         a = min(max(a, -EMERGENCY_DECEL_MPS2), p.accel_max_mps2)
         v_new = max(m.v + a * dt, 0.0)
         a = (v_new - m.v) / dt
@@ -265,8 +275,9 @@ class AfepController(Controller):
         plan = self.plan
         assert plan is not None
         x, y, heading, speed, accel = plan.pose_at(t)
-        s, _, _, d, d_dot, d_ddot = plan.frenet_at(t)
-        self.motion = EgoMotion(s=s, d=d, v=speed, a=accel, d_dot=d_dot, d_ddot=d_ddot)
+        s, s_dot, s_ddot, d, d_dot, d_ddot = plan.frenet_at(t)
+        self.motion = EgoMotion(s=s, d=d, v=speed, a=accel, d_dot=d_dot, d_ddot=d_ddot,
+                                s_dot=s_dot, s_ddot=s_ddot)
         return x, y, heading, speed
 
     def _event(self, t: float, event: str, **fields: Any) -> None:

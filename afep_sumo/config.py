@@ -393,6 +393,7 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "idm_time_gap_s": (0.0, 10.0, True),
     "idm_accel_mps2": (0.0, 20.0, True),
     "idm_decel_mps2": (0.0, 20.0, True),
+    "jerk_max_mps3": (0.0, 100.0, True),
     "early_stop_patience": (0, 100000, False),
 }
 _STEER_REFERENCES = ("road", "absolute")

@@ -486,10 +486,15 @@ class ReferencePath:
 
     def pose_at(self, s: float, d: float, s_dot: float = 1.0,
                 d_dot: float = 0.0) -> tuple[float, float, float]:
-        """Fast scalar eq. 7: global ``(x, y, theta)`` of the Frenet state ``(s, d, s_dot, d_dot)``."""
+        """Fast scalar eq. 7: global ``(x, y, theta)`` of the Frenet state ``(s, d, s_dot, d_dot)``.
+
+        Below 1 mm/s the heading is the path's (the velocity's direction is undefined there).
+        """
         xp, yp, psi, kappa = self.frame_at(s)
         sin_p, cos_p = math.sin(psi), math.cos(psi)
-        theta = psi + math.atan2(d_dot, (1.0 - kappa * d) * s_dot) if (s_dot or d_dot) else psi
+        along = (1.0 - kappa * d) * s_dot
+        # at (near) standstill the direction of a vanishing velocity is noise: keep psi
+        theta = psi + math.atan2(d_dot, along) if math.hypot(along, d_dot) > 1e-3 else psi
         theta = math.atan2(math.sin(theta), math.cos(theta))
         return xp - d * sin_p, yp + d * cos_p, theta
 

@@ -95,6 +95,7 @@ class PlannerParams:
     idm_accel_mps2: float = 1.5
     idm_decel_mps2: float = 2.0
     idm_delta: float = 4.0
+    jerk_max_mps3: float = 1.5  # lane keeping raises its acceleration at most this fast
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

@@ -10,12 +10,17 @@ Candidate trajectory (time from the plan start, the ego's geometric centre):
 - lateral quintic ``d(t)``: ``d(0), d_dot(0), d_ddot(0)`` of the ego, ``d(T) =
   lane_offsets[target]``, ``d_dot(T) = d_ddot(T) = 0``;
 - longitudinal quintic ``s(t)`` of :func:`afep_sumo.core.quintic.longitudinal_boundary`:
-  ``s(T) = s0 + (s_dot0 + v_end) T / 2``, ``s_dot(T) = v_end``, ``s_ddot(T) = 0``.
+  ``s(T) = s0 + (s_dot0 + v_end) T / 2 + s_ddot0 T^2 / 12``, ``s_dot(T) = v_end``,
+  ``s_ddot(T) = 0`` (a quartic; see that function);
 
 Cost (eq. 22) ``J = sum_i cost_w_i J_i``:
-``J1 = (s(T) - s0) / x_te_max`` with ``x_te_max = max_speed_mps * lc_duration_max_s`` (the
-longest distance any candidate can cover, so ``J1`` is in [0, 1]; a shorter manoeuvre is
-preferred), ``J2 = max|a_y| / a_y_max``, ``J3 = max_t |psi_dot| / psi_dot_max(t)`` (the
+``J1 = |s(T) - s0 - v_ref T| / x_te_max``: the terminal position ``x_te`` read as its error
+against the reference trajectory of U_a (eq. 9) in the target lane, which moves at that lane's
+reference speed ``v_ref`` (:func:`afep_sumo.core.fields.lane_reference`), normalised by
+``x_te_max = max_speed_mps * lc_duration_max_s`` (the longest distance any candidate can cover).
+Read literally, ``max(x_te)/x_te_max`` rewards the shortest distance, that is the slowest
+manoeuvre, and a replanning controller then brakes a little more at every replan.
+``J2 = max|a_y| / a_y_max``, ``J3 = max_t |psi_dot| / psi_dot_max(t)`` (the
 yaw-rate limit depends on the speed, so the ratio is taken per sample), ``J4 = max|beta| /
 beta_max``, ``J5 = max|delta_ref| / delta_max``.
 
@@ -63,6 +68,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from afep_sumo.core import dynamics as dyn
 from afep_sumo.core import quintic
+from afep_sumo.core.fields import lane_reference
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.ipso import OptimiseResult, optimise
 from afep_sumo.core.params import PlannerParams
@@ -83,6 +89,10 @@ BASE_CONSTRAINTS: tuple[str, ...] = dyn.LIMIT_NAMES + (
     "accel_max", "accel_min", "speed_max", "speed_min",
 )
 _N_BASE = len(BASE_CONSTRAINTS)
+#: The dense re-check of a chosen plan accepts a safety-gap shortfall up to this fraction of the
+#: required gap (the optimiser works on plan_samples points and settles on its constraint
+#: boundary; between the points the gap may dip a little below; more than this is refused).
+DENSE_GAP_TOLERANCE = 0.2
 _KAPPA_TABLE_DS = 0.25  # spacing of the reference-curvature table [m]
 _CONST_KAPPA_RTOL = 1e-4  # a curvature table this flat (relative) is treated as constant
 
@@ -240,7 +250,7 @@ class Plan:
         u_dot = sdd * om - kr * sd * dd
         v = math.hypot(u, dd)
         acc = (u * u_dot + dd * ddd) / v if v > 1e-9 else sdd
-        heading = psi + math.atan2(dd, u) if v > 1e-9 else psi
+        heading = psi + math.atan2(dd, u) if v > 1e-3 else psi  # standstill: the road's
         heading = math.atan2(math.sin(heading), math.cos(heading))
         return xp - d * math.sin(psi), yp + d * math.cos(psi), heading, v, acc
 
@@ -388,7 +398,7 @@ class LaneChangeProblem:
             B[3 - r, r] += dd0 * H[r, 1]
             B[4 - r, r] += ddd0 * H[r, 2]
             B[3 - r, 3 + r] += v0 * (H[r, 1] + 0.5 * H[r, 3])
-            B[4 - r, 3 + r] += a0 * H[r, 2]
+            B[4 - r, 3 + r] += a0 * (H[r, 2] + H[r, 3] / 12.0)
             B[7 - r, 3 + r] += 0.5 * H[r, 3] + H[r, 4]
         # Time-major (6 n, 8): profiles come out as (6, n, K), each (n, K) block contiguous,
         # so the later ufuncs run on contiguous memory and reduce over the leading axis.
@@ -461,12 +471,12 @@ class LaneChangeProblem:
             norm = max(p.safety_gap_m + p.safety_time_gap_s * max(v_e_ground, vj_ground, 1.0), 1e-6)
             rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
                          p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
-                         p.safety_time_gap_s if ahead else 0.0, 1.0 / norm))
+                         p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground))
             names.append(f"gap[{a.vid or f'#{j}'}]")
         self.constraint_names: tuple[str, ...] = BASE_CONSTRAINTS + tuple(names)
         self.n_neighbours = nj = len(rows)
         if nj:
-            arr = np.array(rows).T[:, :, None]  # (8, J, 1): broadcast as (n, J, K)
+            arr = np.array(rows).T[:, :, None]  # (9, J, 1): broadcast as (n, J, K)
             self._g_base = arr[0]
             self._g_slope = arr[1][None] * basis.tau[:, None, None]  # (n, J, 1)
             self._g_c = arr[2]
@@ -475,6 +485,10 @@ class LaneChangeProblem:
             self._g_r0 = arr[5]
             self._g_lead = arr[6]
             self._g_inv = arr[7]
+            self._g_vj = arr[8]
+            # between two samples the gap may shrink by up to |v - v_j| dt / 2 more than the
+            # samples show: the required gap carries that margin (dt = T / (n - 1))
+            self._g_half_dt = 0.5 / (n - 1)
         n_rows = 8 + nj
         # Row scale / offset mapping the reduced maxima to constraint values.
         scale = np.ones(n_rows)
@@ -489,10 +503,11 @@ class LaneChangeProblem:
         self._row_scale = scale[:, None]
         self._row_off = off[:, None]
         self._n_rows = n_rows
-        # Objective: J = c1 T (v0 + v_end) + G[:, :4] @ wv + const.
+        # Objective: J = c1 T |(v0 + v_end)/2 - v_ref| + G[:, :4] @ wv + const.
         x_te_max = p.max_speed_mps * t_max
         self.x_te_max = x_te_max
-        self._j1 = 0.5 * p.cost_w1 / x_te_max
+        self._j1 = p.cost_w1 / x_te_max
+        self.v_ref = float(lane_reference(scene, self.target_lane, p)[1])
         self._wv = keep * np.array([p.cost_w2, p.cost_w3, p.cost_w4, p.cost_w5])
         self._wc = float(self._wv.sum())
 
@@ -589,6 +604,10 @@ class LaneChangeProblem:
             gap -= self._g_c * sig[:, None, :]
             req = self._g_lead * v[:, None, :]
             req += self._g_r0
+            rel = np.abs(v[:, None, :] - self._g_vj)
+            rel *= X[:, 0]
+            rel *= self._g_half_dt
+            req += rel
             req -= gap
             Qs = Q[:, 8:]
             np.multiply(req, self._g_inv, out=Qs)
@@ -606,7 +625,11 @@ class LaneChangeProblem:
         M += self._row_off
         if self.n_neighbours:
             np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
-        J = X[:, 0] * (X[:, 1] + self.v0)
+        J = X[:, 1] + self.v0
+        J *= 0.5
+        J -= self.v_ref
+        np.abs(J, out=J)
+        J *= X[:, 0]
         J *= self._j1
         J += self._wv @ M[:4]
         J += self._wc
@@ -681,7 +704,10 @@ def plan_lane_change(
     if warm_start is not None:
         x0 = np.clip(np.asarray(warm_start, dtype=float).reshape(2), prob.lower, prob.upper)
         j0, g0 = prob.cost(x0[None, :])
-        if np.all(g0[0] <= 0.0) and (not res.feasible or j0[0] < res.cost):
+        # the plan being replaced passed the dense check: hold it to the same gap tolerance
+        slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else 0.0
+                          for nm in prob.constraint_names])
+        if np.all(g0[0] <= slack) and (not res.feasible or j0[0] < res.cost):
             res = replace(res, x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0])
     if not res.feasible:
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
@@ -711,6 +737,18 @@ def plan_lane_change(
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
                             reason="limits violated between samples: " + ", ".join(bad))
         return replace(fb, optimiser=res)
+    # ... and the safety gaps on the same dense grid (the swarm saw plan_samples points only)
+    if prob.n_neighbours:
+        fine = LaneChangeProblem(scene, target_lane, path,
+                                 replace(params, plan_samples=max(params.plan_samples, tr.size)),
+                                 limit_tightening=limit_tightening)
+        g_fine = fine.cost(res.x[None, :])[1][0]
+        gaps = [nm for nm, g in zip(fine.constraint_names, g_fine, strict=True)
+                if nm.startswith("gap[") and not g <= DENSE_GAP_TOLERANCE]
+        if gaps:
+            fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
+                                reason="gap closes between samples: " + ", ".join(gaps))
+            return replace(fb, optimiser=res)
     return Plan(
         kind="lane_change", target_lane=int(target_lane), t0=float(scene.time), duration=T,
         horizon=T, fallback=False, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,

@@ -16,10 +16,12 @@ Three ways in:
 
 The longitudinal profile used by the planner is a quintic too (:func:`longitudinal_boundary`):
 ``s(0), s_dot(0), s_ddot(0)`` given, ``s_dot(T) = v_end``, ``s_ddot(T) = 0`` and the end
-position ``s(T) = s(0) + (s_dot(0) + v_end) / 2 * T`` (the distance of a constant-acceleration
-speed change). Fixing ``s(T)`` this way keeps the problem quintic (one formula for both
-directions) and leaves two decision variables, ``T`` and ``v_end``; a quartic (``s(T)`` free)
-would make ``s(T)`` depend on the start acceleration in a less transparent way.
+position ``s(T) = s(0) + (s_dot(0) + v_end) / 2 * T + s_ddot(0) T^2 / 12``: exactly the end
+of the quartic through the other five conditions, so the quintic *is* that quartic
+(``a_5 = 0``). This keeps one formula for both directions and two decision variables (``T``,
+``v_end``), and it makes replanning consistent: the rest of a plan, seen from any of its own
+states with the remaining time and the same ``v_end``, is the same curve (a quartic is fixed by
+those five conditions), so a replan can always keep the plan it replaces.
 
 Units: time [s]; ``y`` in whatever unit the boundary values carry ([m] for ``d`` and ``s``).
 """
@@ -203,14 +205,14 @@ def longitudinal_boundary(
     Returns
     -------
     ndarray of shape (K, 6)
-        ``[s0, s_dot0, s_ddot0, s0 + (s_dot0 + v_end) T / 2, v_end, 0]``.
+        ``[s0, s_dot0, s_ddot0, s0 + (s_dot0 + v_end) T / 2 + s_ddot0 T^2 / 12, v_end, 0]``.
     """
     s0, sd0, sdd0, ve, dur = np.broadcast_arrays(
         *(np.atleast_1d(np.asarray(x, dtype=float)) for x in (s0, s_dot0, s_ddot0, v_end,
                                                                duration))
     )
-    return np.stack([s0, sd0, sdd0, s0 + 0.5 * (sd0 + ve) * dur, ve, np.zeros_like(s0)],
-                    axis=-1)
+    end = s0 + 0.5 * (sd0 + ve) * dur + sdd0 * dur * dur / 12.0
+    return np.stack([s0, sd0, sdd0, end, ve, np.zeros_like(s0)], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -148,7 +148,8 @@ def test_swarm_cost_equals_the_per_candidate_cost_and_the_dynamics_module():
         assert G[i, 5] == pytest.approx(prof.accel.min() / P.accel_min_mps2 - 1.0, abs=1e-6)
         assert G[i, 6] == pytest.approx(prof.speed.max() / P.max_speed_mps - 1.0, abs=1e-6)
         w = np.array([P.cost_w2, P.cost_w3, P.cost_w4, P.cost_w5])
-        j_ref = P.cost_w1 * (s[0][0, -1] - fr.s) / (P.max_speed_mps * P.lc_duration_max_s) \
+        j_ref = P.cost_w1 * abs(s[0][0, -1] - fr.s - prob.v_ref * T) \
+            / (P.max_speed_mps * P.lc_duration_max_s) \
             + w @ (dyn.limit_margins(prof, P) + 1.0)
         assert J[i] == pytest.approx(j_ref, abs=1e-5)
 
@@ -175,7 +176,8 @@ def test_gap_constraint_against_a_hand_computation():
     v = np.hypot(sd * (1 - d / R_REF), dd)
     shared = np.abs(d - OFFSETS[0]) < 1.8 + 0.3
     gap = (obst.frenet.s - s) * (1 - OFFSETS[0] / R_REF) - 5.0
-    need = P.safety_gap_m + P.safety_time_gap_s * v
+    # plus the margin for what the gap may lose between two samples: |v - v_ob| dt / 2
+    need = P.safety_gap_m + P.safety_time_gap_s * v + np.abs(v - 0.0) * T / (len(t) - 1) / 2
     norm = P.safety_gap_m + P.safety_time_gap_s * 5.0
     ref = max(-1.0, np.max(np.where(shared, (need - gap) / norm, -1.0)))
     assert G[0, -1] == pytest.approx(ref, abs=1e-6)

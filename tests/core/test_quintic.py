@@ -87,12 +87,24 @@ def test_basis_fast_path_equals_direct_evaluation():
 
 def test_longitudinal_boundary_end_position():
     b = quintic.longitudinal_boundary(10.0, 5.0, 0.5, 3.0, 4.0)
-    np.testing.assert_allclose(b, [[10.0, 5.0, 0.5, 10.0 + 4.0 * 4.0, 3.0, 0.0]])
+    end = 10.0 + 4.0 * 4.0 + 0.5 * 16.0 / 12.0
+    np.testing.assert_allclose(b, [[10.0, 5.0, 0.5, end, 3.0, 0.0]])
     a = quintic.solve_coefficients(0.0, 4.0, b)
+    assert a[0, 5] == pytest.approx(0.0, abs=1e-12)  # the quartic through the other five
     pos, vel, acc, _ = quintic.evaluate(a, np.array([4.0]))
-    assert pos[0, 0] == pytest.approx(26.0)
+    assert pos[0, 0] == pytest.approx(end)
     assert vel[0, 0] == pytest.approx(3.0)
     assert acc[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_longitudinal_profile_is_consistent_under_replanning():
+    # the rest of a profile, replanned from one of its own states, is the same curve
+    a = quintic.solve_coefficients(0.0, 6.0, quintic.longitudinal_boundary(0.0, 2.0, 0.4, 5.0, 6.0))
+    s, v, acc, _ = (x[0, 0] for x in quintic.evaluate(a, np.array([2.5])))
+    b = quintic.solve_coefficients(0.0, 3.5, quintic.longitudinal_boundary(s, v, acc, 5.0, 3.5))
+    t = np.linspace(0.0, 3.5, 8)
+    np.testing.assert_allclose(quintic.evaluate(b, t)[0], quintic.evaluate(a, t + 2.5)[0],
+                               atol=1e-9)
 
 
 def test_bad_arguments_raise():

@@ -1,0 +1,122 @@
+"""The AFEP controller in the loop with real SUMO (libsumo): the paper's cases and safety."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from afep_sumo.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+SCEN = REPO / "scenarios"
+
+pytestmark = pytest.mark.sumo
+
+
+def _run(tmp: Path, name: str, *args: str, controller: str = "afep") -> Path:
+    out = tmp / f"{name}-{controller}"
+    assert main(["run", str(SCEN / f"{name}.toml"), "--out", str(out), "--quiet",
+                 "--controller", controller, *args]) == 0
+    return out
+
+
+def _summary(run: Path) -> pd.Series:
+    return pd.read_csv(run / "summary.csv").iloc[0]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("afep")
+    return {name: _run(tmp, name) for name in ("case1", "case2", "case3")}
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+def test_cases_change_lanes_safely_within_limits(runs: dict[str, Path], name: str) -> None:
+    s = _summary(runs[name])
+    assert s.n_lane_changes == 1 and s.final_lane == 1
+    assert not math.isnan(s.lane_change_end_s)
+    assert s.collisions == 0 and s.collisions_sumo == 0
+    assert s.limit_violations == 0
+    assert s.max_abs_steer_manoeuvre_deg <= 2.0
+    assert s.max_abs_lat_accel_mps2 <= 0.4 * 9.81
+    assert s.min_gap_m > 2.0
+    assert s.n_plans >= 1 and s.n_fallbacks == 0
+
+
+def test_case2_changes_lanes_before_case1(runs: dict[str, Path]) -> None:
+    assert _summary(runs["case2"]).lane_change_start_s < _summary(runs["case1"]).lane_change_start_s
+
+
+@pytest.mark.parametrize("name", ["case1", "case2"])
+def test_ego_motion_is_smooth(runs: dict[str, Path], name: str) -> None:
+    trace = pd.read_csv(runs[name] / "trace.csv")
+    ego = trace[trace.role == "ego"]
+    dt = float(np.diff(ego.time_s.to_numpy())[0])
+    # no step jumps: bounded jerk, steering rate and yaw acceleration (after the first second,
+    # where the ego brakes from its start speed behind the PV)
+    late = ego[ego.time_s > 1.0]
+    assert np.max(np.abs(np.diff(late.accel_mps2))) / dt < 5.0  # jerk [m/s^3]
+    assert np.max(np.abs(np.diff(late.speed_mps))) / dt <= 2.0 + 1e-6  # within accel limits
+    assert np.max(np.abs(np.diff(late.steer_manoeuvre_deg))) < 0.2  # [deg per step]
+    assert np.max(np.abs(np.diff(late.yaw_rate_radps))) / dt < 0.2  # [rad/s^2]
+
+
+def test_ego_is_where_the_plan_put_it(runs: dict[str, Path]) -> None:
+    trace = pd.read_csv(runs["case1"] / "trace.csv")
+    ego = trace[trace.role == "ego"].reset_index(drop=True)
+    planned = ego[["planned_x_m", "planned_y_m"]].to_numpy()[:-1]
+    actual = ego[["x_m", "y_m"]].to_numpy()[1:]
+    error = np.hypot(*(planned - actual).T)
+    assert error.max() < 0.05
+
+
+def test_events_record_trigger_plan_and_lane_change(runs: dict[str, Path]) -> None:
+    events = pd.read_csv(runs["case1"] / "events.csv")
+    kinds = events.event.tolist()
+    for kind in ("trigger", "plan", "lane_change_begin", "lane_change_done"):
+        assert kind in kinds
+    plans = events[events.event == "plan"]
+    assert (plans.evaluations > 0).all() and plans.status.isin(
+        ["converged", "max_iterations"]).all()
+
+
+def test_rear_hdv_brakes_for_the_merging_ego(tmp_path: Path) -> None:
+    run = _run(tmp_path, "merge_rear")
+    s = _summary(run)
+    assert s.n_lane_changes == 1 and s.collisions == 0 and s.collisions_sumo == 0
+    trace = pd.read_csv(run / "trace.csv")
+    ego = trace[trace.role == "ego"].set_index("time_s")
+    rv = trace[trace.vehicle == "RV"].set_index("time_s")
+    in_lane = ego.index[ego.lane == 1]
+    after = rv.loc[rv.index >= in_lane.min()]
+    assert after.accel_mps2.min() < -1.0  # it brakes ...
+    assert after.speed_mps.min() < 0.8 * 8.0  # ... well below its desired 8 m/s
+    assert (rv.loc[rv.index < in_lane.min() - 5.0].speed_mps > 7.9).all()  # not before
+
+
+def test_fallback_keeps_the_ego_safe_when_the_gap_never_opens(tmp_path: Path) -> None:
+    run = _run(tmp_path, "blocked")
+    s = _summary(run)
+    assert s.n_plans > 5 and s.n_fallbacks == s.n_plans
+    assert s.n_lane_changes == 0 and s.final_lane == 2
+    assert s.collisions == 0 and s.collisions_sumo == 0 and s.min_gap_m > 1.0
+    events = pd.read_csv(run / "events.csv")
+    assert events[events.event == "fallback"].reason.str.contains("gap").all()
+
+
+def test_traffic_runs_without_collision(tmp_path: Path) -> None:
+    s = _summary(_run(tmp_path, "traffic"))
+    assert s.collisions == 0 and s.collisions_sumo == 0
+    assert s.min_gap_m > 0.0
+
+
+def test_sumo_baseline_reports_the_same_metrics(tmp_path: Path) -> None:
+    s = _summary(_run(tmp_path, "case1", controller="sumo"))
+    assert s.controller == "sumo" and s.n_plans == 0
+    for column in ("min_gap_m", "max_abs_lat_accel_mps2", "max_abs_steer_manoeuvre_deg",
+                   "mean_speed_mps", "real_time_factor"):
+        assert math.isfinite(s[column])
