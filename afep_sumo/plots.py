@@ -29,8 +29,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import secrets
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -361,7 +361,9 @@ def _figure(name: str) -> Figure:
 def save_figure(fig: Figure, path: Path) -> Path:
     """Write ``fig`` as a PNG of its fixed size, atomically (temp name, then os.replace)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    # os.open with 0o666 honours the umask (mkstemp would leave the PNG readable by its owner only)
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=DPI, metadata={"Software": None})
@@ -479,12 +481,19 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
                                        *scene.adjacent_followers.values()) if a is not None]]
     roles = dict(zip(run.trace["vehicle"].astype(str), run.trace["role"].astype(str),
                      strict=False))
+    ego_row = _rows_at(run.ego, moment.time_s).iloc[0]
+    logged = {"U_a": ego_row.get("u_a_current"), "U_b": ego_row.get("u_b"),
+              "U_c": ego_row.get("u_c")}
     titles = {"U_a": "(b) $U_a$ (eq. 9)", "U_b": "(c) $U_b$ (eq. 10)",
-              "U_c": "(d) $U_c$ (eq. 14)" + (f", into lane {target + 1}"
+              "U_c": "(d) $U_c$ (eq. 14)" + (f" into lane {target + 1}"
                                                if target is not None else "")}
     for ax, key in zip(axes, ("U_a", "U_b", "U_c"), strict=True):
-        mesh = ax.pcolormesh(s_rel, maps["d"], maps[key], shading="auto", cmap="viridis")
+        mesh = ax.pcolormesh(s_rel, maps["d"], maps[key], shading="auto", cmap="viridis",
+                             norm=_colour_norm(maps[key]))
         fig.colorbar(mesh, ax=ax, label=f"{key} [-]", shrink=0.9)
+        value = pd.to_numeric(pd.Series([logged[key]]), errors="coerce").iloc[0]
+        if pd.notna(value):
+            titles[key] += f"; at the SV {value:.3g}"
         for d in road.info.lane_offsets:
             ax.axhline(d, color="w", lw=0.8, ls="--")
         for d in _lane_edges(road):
@@ -505,6 +514,19 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
     axes[0].set_ylabel("d [m] (left of travel +)")
     fig.suptitle(f"{run.scenario.name}: fields around the SV at {moment.label}", fontsize=11)
     return fig
+
+
+def _colour_norm(values: np.ndarray) -> Any:
+    """A log colour scale when the map spans more than two decades, else linear (None)."""
+    from matplotlib.colors import LogNorm
+
+    finite = values[np.isfinite(values)]
+    vmax = float(finite.max()) if finite.size else 0.0
+    if vmax <= 0.0:
+        return None
+    positive = finite[finite > 0.0]
+    vmin = max(float(positive.min()), vmax * 1e-4)
+    return LogNorm(vmin=vmin, vmax=vmax) if vmax / vmin > 100.0 else None
 
 
 def dynamics_window(ego: pd.DataFrame, moment: Moment) -> tuple[float, float]:
@@ -574,10 +596,15 @@ def plot_dynamics(run: RunData, moment: Moment) -> Figure:
     for ax, (title, col, ylabel, lims) in zip(axes, panels, strict=True):
         y = pd.to_numeric(w[col], errors="coerce").to_numpy(dtype=float)
         ax.plot(t, y, color=ROLE_COLOURS["ego"], lw=1.8, label=f"SV {col}")
-        for values, label in lims:
-            ax.plot(t, values, color="k", ls="--", lw=1.0, label=label)
+        limit_lines = [ax.plot(t, values, color="k", ls="--", lw=1.0, label=label)[0]
+                       for values, label in lims]
         _fit_ylim(ax, y, [float(np.min(lv)) for lv, _ in lims] + [float(np.max(lv))
                                                                   for lv, _ in lims])
+        lo, hi = ax.get_ylim()
+        for line in limit_lines:
+            values = np.asarray(line.get_ydata(), dtype=float)
+            if not line.get_label().startswith("_") and not np.any((values >= lo) & (values <= hi)):
+                line.set_label(f"{line.get_label()} (off scale)")
         if moment.lane_change is not None:
             for tx, name in zip(moment.lane_change, ("lane-change start", "end"), strict=True):
                 if t0 <= tx <= t1:
@@ -811,7 +838,8 @@ def plot_batch_rates(rates: pd.DataFrame) -> Figure:
                    color=colours[c], label=c)
             for xi, k, n in zip(xs, sub[f"{name}_runs"], sub["n_ok"], strict=True):
                 if pd.notna(n):
-                    ax.annotate(f"{int(k)}/{int(n)}", (xi, 1.02), ha="center", fontsize=8)
+                    text = f"{int(k)}/{int(n)}" if n > 0 else "no ok\nruns"
+                    ax.annotate(text, (xi, 1.02), ha="center", fontsize=8)
         ax.set_xticks(x, scenarios)
         ax.set_ylim(0.0, 1.1)
         ax.set_xlabel("scenario")
@@ -881,10 +909,11 @@ def plot_optimizers(summary: pd.DataFrame) -> Figure:
     finite = med[np.isfinite(med) & (med > 0)]
     if finite.size and finite.max() / finite.min() > LOG_SPREAD:
         ax.set_yscale("log")
-    for xi, m, s in zip(x, med, summary["success_rate"], strict=True):
+    tops = np.where(np.isfinite(p75), np.fmax(p75, med), med)
+    for xi, m, top, s in zip(x, med, tops, summary["success_rate"], strict=True):
         text = "n/a" if not np.isfinite(m) else f"{m:.3g} ms"
         ax.annotate(f"{text}\nsuccess {s:.0%}" if np.isfinite(s) else text,
-                    (xi, m if np.isfinite(m) and m > 0 else 0.0), xytext=(0, 4),
+                    (xi, top if np.isfinite(top) and top > 0 else 0.0), xytext=(0, 4),
                     textcoords="offset points", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, summary["method"])
     ax.set_xlabel("optimiser")
