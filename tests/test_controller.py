@@ -1,0 +1,98 @@
+"""Controller logic (observer + AFEP controller) against a fake simulator, no SUMO."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from afep_sumo.afep import AfepController
+from afep_sumo.controllers import SumoController
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.scene import RoadInfo
+from afep_sumo.observer import Observer
+from tests.fake_sim import FakeRing
+
+R_OUT, R_IN = 68.5, 65.5
+DT = 0.1
+PATH = ReferencePath.circle(R_OUT, n_points=720)
+ROAD = RoadInfo(length=PATH.length, closed=True, r1=R_OUT, lane_offsets=(0.0, 3.0),
+                lane_width=3.0, goal_s=PATH.length)
+
+
+def _loop(vehicles: dict[str, tuple[int, float, float]], seconds: float,
+          params: PlannerParams | None = None) -> tuple[FakeRing, AfepController, list]:
+    sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
+    params = params or PlannerParams()
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    scenes = []
+    scene = obs.scene(sim)
+    ctl.setup(sim, scene)
+    for _ in range(int(round(seconds / DT))):
+        scene = obs.scene(sim)
+        scenes.append(scene)
+        ctl.step(scene, sim)
+        sim.step()
+    return sim, ctl, scenes
+
+
+def _gap_to(sim: FakeRing, ego: tuple[float, float], other: str, radius: float) -> float:
+    x, y = sim._state[other][:2]
+    da = (math.atan2(y, x) - math.atan2(ego[1], ego[0]) + math.pi) % (2 * math.pi) - math.pi
+    return da * radius - 5.0
+
+
+def test_takes_control_and_follows_a_slow_leader_safely() -> None:
+    # no adjacent lane traffic but the outer lane is made unattractive: keep the lane
+    params = PlannerParams(u_b_threshold=1e9)  # never trigger
+    sim, ctl, scenes = _loop({"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, 30.0, params)
+    assert sim.controlled_by_us
+    assert ctl.log.plan_times_s == []
+    gaps = [s.front.frenet.s - s.ego.frenet.s for s in scenes if s.front is not None]
+    assert min(gaps) * (1 - 3.0 / R_OUT) - 5.0 > 2.0  # the IDM keeps its minimum gap
+    assert scenes[-1].ego.state.speed == pytest.approx(2.0, abs=0.05)  # settled behind it
+    assert all(abs(s.ego.frenet.d - 3.0) < 0.06 for s in scenes)  # in the lane centre
+
+
+def test_changes_lanes_when_the_trigger_fires() -> None:
+    sim, ctl, scenes = _loop({"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, 30.0)
+    kinds = [e["event"] for e in ctl.log.events]
+    assert "trigger" in kinds and "lane_change_begin" in kinds and "lane_change_done" in kinds
+    assert ctl.mode == "keep_lane" and ctl.lane == 0
+    assert scenes[-1].ego.frenet.d == pytest.approx(0.0, abs=1e-6)
+    # the first triggers, while the ego still closes in fast, may fall back; then it goes
+    begin = next(e["time_s"] for e in ctl.log.events if e["event"] == "lane_change_begin")
+    assert all(e["time_s"] <= begin for e in ctl.log.events if e["event"] == "fallback")
+
+
+def test_injected_poses_are_continuous() -> None:
+    sim, _, _ = _loop({"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, 30.0)
+    xy = np.array([(m[2], m[3]) for m in sim.moves])
+    speeds = np.array([m[5] for m in sim.moves])
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    # each step moves by about the speed times dt, never jumps
+    assert np.all(steps <= np.maximum(speeds[1:], speeds[:-1]) * DT * 1.05 + 1e-6)
+    heading = np.unwrap([m[4] for m in sim.moves])
+    assert np.max(np.abs(np.diff(heading))) < 0.05  # [rad per step]
+
+
+def test_does_not_change_into_a_closed_gap() -> None:
+    # a platoon alongside in the target lane at the PV's speed: no lane change, no contact
+    platoon = {f"P{k}": (0, -20.0 + 6.0 * k, 2.0) for k in range(8)}
+    sim, ctl, scenes = _loop({"SV": (1, 0.0, 3.0), "PV": (1, 10.0, 2.0), **platoon}, 20.0)
+    assert "lane_change_begin" not in [e["event"] for e in ctl.log.events]
+    assert all(abs(s.ego.frenet.d - 3.0) < 0.06 for s in scenes)
+
+
+def test_sumo_controller_only_records() -> None:
+    sim = FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, "SV")
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=False)
+    ctl = SumoController(PlannerParams())
+    scene = obs.scene(sim)
+    ctl.setup(sim, scene)
+    ctl.step(scene, sim)
+    assert not sim.controlled_by_us and sim.moves == []
+    assert ctl.log.steps[0]["mode"] == "sumo" and ctl.log.steps[0]["u_b"] > 0
