@@ -31,7 +31,7 @@ from afep_sumo.controllers import Controller
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import Plan, idm_acceleration, keep_lane_plan, plan_lane_change
-from afep_sumo.core.scene import Agent, FrenetState, Scene
+from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
 from afep_sumo.core.trigger import evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
@@ -122,9 +122,10 @@ class AfepController(Controller):
             pose = self._follow_plan(t + self.dt)
         else:
             pose = self._keep_lane(scene)
-        self.log.step_times_s.append(time.perf_counter() - started - plan_time)
         x, y, heading, speed = pose
+        own = time.perf_counter() - started - plan_time
         sim.move(self.ego_id, x, y, heading, speed)
+        self.log.step_times_s.append(own)
         row.update({"mode": self.mode, "target_lane": (self.plan.target_lane + 1
                                                        if self.plan is not None else ""),
                     "planned_x_m": x, "planned_y_m": y, "planned_heading_rad": heading,
@@ -144,9 +145,12 @@ class AfepController(Controller):
         s_ddot = m.a / scale if m.s_ddot is None else m.s_ddot
         frenet = FrenetState(s=f.s, d=f.d, s_dot=s_dot, d_dot=m.d_dot, s_ddot=s_ddot,
                              d_ddot=m.d_ddot)
-        state = replace(scene.ego.state, speed=m.v, accel=m.a)
+        e = scene.ego.state
+        state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
+                             e.width)
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
-        return replace(scene, ego=ego)
+        return Scene(scene.time, ego, scene.front, scene.rear, scene.adjacent_leaders,
+                     scene.adjacent_followers, scene.road, scene.ref_curvature)
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: tuple[float, float] | None = None) -> tuple[Plan, float]:

@@ -572,20 +572,26 @@ def execute(task: Task) -> dict[str, Any]:
     from afep_sumo.runner import run
 
     t0 = time.perf_counter()
+    t_start = time.time()
     try:
         _apply_hook(task.hook, task.seed)
         road = _road(task.scenario)
         radii = tuple(float(r) for r in road.geometry.lane_radii_m)
         scenario = sample_scenario(task.scenario, task.seed, radii)
         check_against_road(scenario, radii)
+        t_run0 = time.time()
         result = run(scenario, Path(task.run_dir), controller=task.controller, road=road,
                      command=list(task.command))
+        t_run1 = time.time()
         summary = {k: _plain(v) for k, v in result.summary.items()}
         out = {"status": "ok", "error": "", "summary": summary,
                "run_wall_s": time.perf_counter() - t0, "worker_peak_rss_mb": _peak_rss_mb()}
-        write_json_atomic(Path(task.run_dir) / SIDECAR, {
-            "scenario": task.scenario.name, "base_hash": task.base_hash, "seed": task.seed,
-            "controller": task.controller, **out})
+        sidecar = {"scenario": task.scenario.name, "base_hash": task.base_hash,
+                   "seed": task.seed, "controller": task.controller, **out,
+                   "worker_pid": os.getpid()}
+        # unix times [s]: task received, runner.run() start and end, this file written
+        sidecar["times_unix"] = [t_start, t_run0, t_run1, time.time()]
+        write_json_atomic(Path(task.run_dir) / SIDECAR, sidecar)
         return out
     except Exception as exc:  # recorded in runs.csv; the batch goes on
         return {"status": "failed", "error": _one_line(exc),
@@ -706,25 +712,42 @@ class LocalExecutor:
         queue = deque(tasks)
         ctx = _context()
         workers = [_Worker(ctx, self.log) for _ in range(min(self.jobs, len(queue)))]
+        news: deque[tuple[Task, dict[str, Any]]] = deque()  # results not yet handed on
+
+        def assign() -> None:
+            for w in workers:
+                if w.ready and w.task is None and queue:
+                    w.assign(queue.popleft())
+
         try:
             while queue or any(w.task is not None for w in workers):
-                for w in workers:
-                    if w.ready and w.task is None and queue:
-                        w.assign(queue.popleft())
+                assign()
                 now = time.monotonic()
                 deadlines = [w.started + w.task.timeout_s for w in workers if w.task is not None]
                 timeout = min([1.0] + [max(0.0, d - now) for d in deadlines])
                 ready = set(wait([w.conn for w in workers] + [w.proc.sentinel for w in workers],
                                  timeout=timeout))
-                for i, w in enumerate(workers):
-                    replaced = self._service(w, ready, on_result)
-                    if replaced:
-                        workers[i] = _Worker(ctx, self.log) if queue else None  # type: ignore[call-overload]
-                workers = [w for w in workers if w is not None]
-                if queue and not workers:
-                    workers = [_Worker(ctx, self.log)]
+                alive = []
+                for w in workers:
+                    if not self._service(w, ready, lambda t, r: news.append((t, r))):
+                        alive.append(w)
+                    elif queue:  # gone (crashed or timed out): replace it while work remains
+                        alive.append(_Worker(ctx, self.log))
+                workers = alive
+                assign()  # workers first, then the parent's bookkeeping (CSV writes)
+                while news:
+                    on_result(*news.popleft())
         finally:
             with _sigint_ignored():
+                while news:
+                    on_result(*news.popleft())
+                for w in workers:  # results already sent are kept (after Ctrl-C, say)
+                    if w.task is not None and w.conn.poll():
+                        with contextlib.suppress(EOFError, OSError):
+                            msg = w.conn.recv()
+                            if isinstance(msg, dict):
+                                task, w.task = w.task, None
+                                on_result(task, msg)
                 in_flight = [w.task for w in workers if w.task is not None]
                 for w in workers:
                     w.stop(grace_s=3.0)

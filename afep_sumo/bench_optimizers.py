@@ -1,14 +1,775 @@
-"""Placeholder: being written (see the issue). add_arguments/command are the CLI contract."""
+"""``afep-sumo bench-optimizers``: IPSO against PSO, a GA, SQP and DE on captured problems.
+
+The paper's Fig. 6 compares the convergence time of IPSO (eqs. 19-23) with standard PSO, a
+genetic algorithm and MATLAB's active-set method. This module repeats that comparison on the
+planner's own lane-change problems captured from closed-loop runs
+(``benchmarks/problems/*.json``, :mod:`afep_sumo.problems`), with one protocol for all methods
+(``docs/optimizers.md`` has the reasoning and the results):
+
+- **Same problem.** Every method minimises the same :meth:`LaneChangeProblem.cost` (objective
+  ``J``, constraints ``G <= 0``) in the same box, through the same instrumented wrapper
+  (:class:`Recorder`), which logs the time, the number of points and the values of every call.
+- **Target.** ``J_target = J* + tol max(|J*|, 1e-9)`` with ``J*`` the problem's reference
+  optimum (:func:`reference_optimum`, stored in the problem file) and ``tol = 1e-3``.
+- **Time to target.** Wall time from the start of the method call (its own set-up included)
+  to the return of the first cost call in which a *feasible* point with ``J <= J_target`` was
+  evaluated; the number of points evaluated up to and including that call. A run that never
+  gets there is a failure; its time to target counts as +inf in the medians and quartiles.
+- **Each method runs to its own stopping rule** (stated per method below); the time to target
+  does not stop it. ``final_cost`` is the best feasible ``J`` among all points it evaluated.
+- **Repeats.** Each (problem, method) once untimed (warm-up), then ``repeats`` seeded runs;
+  in each repeat every problem runs all methods in a freshly shuffled order (interleaved, so a
+  slow drift of the machine hits every method alike).
+
+Methods (:data:`METHODS`; budgets and parameters in :class:`BenchConfig`):
+
+``ipso``
+    The product: :func:`afep_sumo.core.ipso.optimise` with the planner's parameters (30
+    particles, at most 50 iterations, eq. 19 schedule, eq. 23 adaptive penalty with Deb's
+    rules, early stop after 10 iterations without a relative gain of 1e-6 once feasible).
+``pso``
+    The same code path with constant coefficients (``adaptive=False``), Clerc and Kennedy's
+    constriction values ``w = 0.729, c1 = c2 = 1.49445`` by default; same budget, same
+    stopping rule.
+``ga``
+    DEAP's real-coded GA: simulated binary crossover and polynomial mutation (bounded),
+    tournament selection, :func:`deap.algorithms.varAnd`, one elite; the population evaluated
+    in one call per generation; static penalty (:func:`static_penalty`); the IPSO stopping rule
+    on the best penalised fitness.
+``active_set``
+    scipy's SLSQP (the closest analogue of MATLAB's active-set SQP) on ``J`` with ``G <= 0`` as
+    explicit inequality constraints and the box as bounds; gradients by forward finite
+    differences (step ``sqrt(eps) max(1, |x_i|)``), the ``n_dims`` perturbed points of one
+    gradient evaluated in one call; ``slsqp_starts`` starts drawn uniformly in the box, each run
+    to SLSQP's own convergence (``ftol``, ``maxiter``).
+``differential_evolution``
+    scipy's DE (``best1bin``, Latin-hypercube start, ``vectorized=True``, deferred updating, no
+    polish) on the static penalty, with scipy's population-spread stopping rule.
+
+The static penalty (GA, DE) is ``J + 1e3 sum_j max(0, g_j) + W [any g_j > 0]`` with ``W`` the
+sum of the eq. 22 weights: every feasible ``J`` of the lane-change cost is below ``W`` (each
+``J_i`` is in [0, 1] on the feasible set), so every infeasible point ranks below every
+feasible one, and among infeasible points the smaller violation wins.
+
+Outputs (``--out``, default ``results/bench_optimizers``): ``optimizers.csv`` (one row per
+method and problem), ``optimizers_summary.csv`` (one row per method, pooled over problems, with
+the ratio to IPSO), ``optimizers_runs.csv`` (every run), ``optimizers.json`` (configuration,
+machine, command) and, with matplotlib, ``optimizers.png`` (Fig. 6). No paper equation is
+implemented here.
+"""
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import math
+import os
+import platform
+import random
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afep_sumo.core.ipso import CLERC, PSOConstants, optimise
+from afep_sumo.core.params import PlannerParams
+
+__all__ = [
+    "METHODS",
+    "BenchConfig",
+    "BenchProblem",
+    "Outcome",
+    "Recorder",
+    "add_arguments",
+    "command",
+    "outcome",
+    "reference_optimum",
+    "run_benchmark",
+    "run_method",
+    "static_penalty",
+    "summarise",
+]
+
+FloatArray = NDArray[np.float64]
+CostFunction = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
+
+METHODS: tuple[str, ...] = ("ipso", "pso", "ga", "active_set", "differential_evolution")
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PROBLEMS = ROOT / "benchmarks" / "problems"
+DEFAULT_OUT = Path("results") / "bench_optimizers"
+_BIG = 1e300  # stands for +inf inside quantiles
+
+
+# ----------------------------------------------------------------------------- set-up
+@dataclass(frozen=True)
+class BenchConfig:
+    """Budgets, parameters and stopping rules of the compared methods (see module docstring).
+
+    IPSO uses the planner's :class:`PlannerParams` unchanged; PSO shares its swarm size,
+    iteration budget and early-stopping rule and differs only in the coefficients.
+    """
+
+    tol_rel: float = 1e-3  # target: J* + tol_rel max(|J*|, 1e-9)
+    pso_constants: PSOConstants = CLERC
+    ga_population: int = 30
+    ga_generations: int = 100  # at most
+    ga_cxpb: float = 0.9  # probability that a pair is crossed
+    ga_mutpb: float = 0.5  # probability that an individual is mutated
+    ga_indpb: float = 0.5  # per-gene mutation probability
+    ga_eta_cx: float = 10.0  # SBX distribution index
+    ga_eta_mut: float = 20.0  # polynomial-mutation distribution index
+    ga_tournament: int = 3
+    ga_elite: int = 1
+    stall_patience: int = 10  # GA: generations without a relative gain of stall_tol
+    stall_tol: float = 1e-6
+    slsqp_starts: int = 4
+    slsqp_maxiter: int = 100  # per start
+    slsqp_ftol: float = 1e-6
+    de_popsize: int = 10  # multiplier: population = de_popsize * n_dims
+    de_maxiter: int = 100
+    de_tol: float = 0.01  # scipy's default relative population-spread tolerance
+    de_mutation: tuple[float, float] = (0.5, 1.0)  # dithering
+    de_recombination: float = 0.7
+    penalty_violation: float = 1e3  # static penalty per unit of constraint violation
+
+    def describe(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["pso_constants"] = asdict(self.pso_constants)
+        return out
+
+
+class _ProblemLike(Protocol):
+    lower: FloatArray
+    upper: FloatArray
+    params: PlannerParams
+
+    def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]: ...
+
+
+@dataclass(frozen=True)
+class BenchProblem:
+    """A problem as the methods see it: batch cost, box, the planner parameters, ``J*``.
+
+    ``cost(X)`` takes ``X`` of shape (K, n_dims) and returns ``J`` (K,) and ``G`` (K, m),
+    feasible where ``G <= 0``; it must return fresh arrays (the :class:`Recorder` keeps them).
+    """
+
+    name: str
+    cost: CostFunction
+    lower: FloatArray
+    upper: FloatArray
+    params: PlannerParams
+    reference_cost: float
+    setup_s: float = 0.0  # time to build the problem (shared by all methods, not counted)
+
+    @property
+    def target(self) -> float:
+        return self.reference_cost
+
+    def target_cost(self, tol_rel: float) -> float:
+        """``J* + tol_rel max(|J*|, 1e-9)``."""
+        return self.reference_cost + tol_rel * max(abs(self.reference_cost), 1e-9)
+
+
+class Recorder:
+    """The instrumented cost: forwards to ``cost`` and logs each call's time and values.
+
+    The log is analysed after the run (:func:`outcome`), so the wrapper adds only a clock read
+    and two list appends per call (well under a microsecond) to every method alike.
+    """
+
+    def __init__(self, cost: CostFunction) -> None:
+        self._cost = cost
+        self.t_ns: list[int] = []
+        self.J: list[FloatArray] = []
+        self.G: list[FloatArray] = []
+
+    def __call__(self, X: FloatArray) -> tuple[FloatArray, FloatArray]:
+        J, G = self._cost(X)
+        self.t_ns.append(time.perf_counter_ns())
+        self.J.append(J)
+        self.G.append(G)
+        return J, G
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One run of one method on one problem.
+
+    Attributes
+    ----------
+    success : bool
+        A feasible point with ``J <= target`` was evaluated.
+    time_to_target_s : float
+        From the start of the run to the return of that call [s]; inf on failure.
+    evals_to_target : float
+        Points evaluated up to and including that call; inf on failure.
+    evals_total : int
+        Points evaluated in the whole run.
+    calls : int
+        Cost calls in the whole run.
+    time_total_s : float
+        Wall time of the whole run [s].
+    final_cost : float
+        Best feasible ``J`` over all evaluated points (inf if none was feasible).
+    """
+
+    success: bool
+    time_to_target_s: float
+    evals_to_target: float
+    evals_total: int
+    calls: int
+    time_total_s: float
+    final_cost: float
+
+
+def outcome(rec: Recorder, t_start_ns: int, t_end_ns: int, target: float) -> Outcome:
+    """Analyse a :class:`Recorder` log against ``target`` (the protocol's time to target)."""
+    evals = 0
+    hit_t = math.inf
+    hit_e = math.inf
+    best = math.inf
+    for t, J, G in zip(rec.t_ns, rec.J, rec.G, strict=True):
+        evals += J.shape[0]
+        feas = np.all(G <= 0.0, axis=1) if G.shape[1] else np.ones(J.shape, bool)
+        if np.any(feas):
+            jb = float(np.min(J[feas]))
+            best = min(best, jb)
+            if jb <= target and hit_t == math.inf:
+                hit_t = (t - t_start_ns) * 1e-9
+                hit_e = float(evals)
+    return Outcome(success=hit_t < math.inf, time_to_target_s=hit_t, evals_to_target=hit_e,
+                   evals_total=evals, calls=len(rec.J), time_total_s=(t_end_ns - t_start_ns) * 1e-9,
+                   final_cost=best)
+
+
+def static_penalty(J: FloatArray, G: FloatArray, params: PlannerParams,
+                   per_violation: float = 1e3) -> FloatArray:
+    """GA / DE objective: ``J + per_violation sum max(0, g) + W [infeasible]``, shape (K,).
+
+    ``W = cost_w1 + ... + cost_w5`` bounds every feasible ``J`` of the lane-change cost, so an
+    infeasible point never ranks above a feasible one.
+    """
+    if G.shape[1] == 0:
+        return J
+    viol = np.maximum(G, 0.0).sum(axis=1)
+    w = params.cost_w1 + params.cost_w2 + params.cost_w3 + params.cost_w4 + params.cost_w5
+    return J + per_violation * viol + np.where(viol > 0.0, w, 0.0)
+
+
+# ----------------------------------------------------------------------------- methods
+def _ipso(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+          cfg: BenchConfig) -> None:
+    optimise(cost, p.lower, p.upper, rng, p.params, adaptive=True)
+
+
+def _pso(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+         cfg: BenchConfig) -> None:
+    optimise(cost, p.lower, p.upper, rng, p.params, adaptive=False, constants=cfg.pso_constants)
+
+
+def _deap_types() -> tuple[type, type]:
+    from deap import base
+
+    class Fitness(base.Fitness):
+        weights = (-1.0,)
+
+    class Individual(list):
+        def __init__(self, values: Sequence[float]) -> None:
+            super().__init__(values)
+            self.fitness = Fitness()
+
+    return Fitness, Individual
+
+
+def _ga(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+        cfg: BenchConfig) -> None:
+    from deap import algorithms, base, tools
+
+    _, Individual = _deap_types()
+    lo, hi = p.lower.tolist(), p.upper.tolist()
+    # DEAP's operators draw from Python's `random` module: seed it from the passed generator.
+    random.seed(int(rng.integers(2**63)))
+    tb = base.Toolbox()
+    tb.register("mate", tools.cxSimulatedBinaryBounded, eta=cfg.ga_eta_cx, low=lo, up=hi)
+    tb.register("mutate", tools.mutPolynomialBounded, eta=cfg.ga_eta_mut, low=lo, up=hi,
+                indpb=cfg.ga_indpb)
+    tb.register("select", tools.selTournament, tournsize=cfg.ga_tournament)
+
+    def evaluate(inds: list) -> None:
+        if not inds:
+            return
+        J, G = cost(np.array(inds, dtype=float))
+        f = static_penalty(J, G, p.params, cfg.penalty_violation)
+        for ind, v in zip(inds, f.tolist(), strict=True):
+            ind.fitness.values = (v,)
+
+    n = cfg.ga_population
+    X0 = p.lower + (p.upper - p.lower) * rng.random((n, p.lower.size))
+    pop = [Individual(x) for x in X0.tolist()]
+    evaluate(pop)
+    w = p.params.cost_w1 + p.params.cost_w2 + p.params.cost_w3 + p.params.cost_w4 \
+        + p.params.cost_w5
+    best = min(ind.fitness.values[0] for ind in pop)
+    stall = 0
+    for _ in range(cfg.ga_generations):
+        elite = tools.selBest(pop, cfg.ga_elite)
+        offspring = algorithms.varAnd(tb.select(pop, n - cfg.ga_elite), tb, cfg.ga_cxpb,
+                                      cfg.ga_mutpb)
+        evaluate([ind for ind in offspring if not ind.fitness.valid])
+        pop = elite + offspring
+        new = min(ind.fitness.values[0] for ind in pop)
+        # the IPSO rule: only once the best is feasible (penalised fitness below W)
+        if new < w and not best - new > cfg.stall_tol * max(abs(best), 1e-12):
+            stall += 1
+            if stall >= cfg.stall_patience:
+                break
+        else:
+            stall = 0
+        best = min(best, new)
+
+
+class _PointCache:
+    """SLSQP's view of the batch cost: ``J``, ``-G`` and their forward-difference Jacobians
+    at the last point, each point evaluated once, a gradient's perturbed points in one call."""
+
+    def __init__(self, cost: CostFunction, lower: FloatArray, upper: FloatArray) -> None:
+        self.cost = cost
+        self.lo, self.hi = lower, upper
+        self.x: FloatArray | None = None
+        self.J = 0.0
+        self.G = np.zeros(0)
+        self.dx: FloatArray | None = None
+        self.dJ = np.zeros(0)
+        self.dG = np.zeros((0, 0))
+
+    def _at(self, x: FloatArray) -> None:
+        if self.x is not None and np.array_equal(x, self.x):
+            return
+        J, G = self.cost(np.array(x, dtype=float).reshape(1, -1))
+        self.x = np.array(x, dtype=float)
+        self.J, self.G = float(J[0]), G[0]
+        self.dx = None
+
+    def _grad(self, x: FloatArray) -> None:
+        self._at(x)
+        if self.dx is not None:
+            return
+        assert self.x is not None
+        h = math.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(self.x))
+        h = np.where(self.x + h > self.hi, -h, h)  # stay inside the box
+        P = self.x + np.diag(h)
+        J, G = self.cost(P)
+        self.dJ = (J - self.J) / h
+        self.dG = ((G - self.G) / h[:, None]).T  # (m, n_dims)
+        self.dx = h
+
+    def fun(self, x: FloatArray) -> float:
+        self._at(x)
+        return self.J
+
+    def jac(self, x: FloatArray) -> FloatArray:
+        self._grad(x)
+        return self.dJ
+
+    def ineq(self, x: FloatArray) -> FloatArray:
+        self._at(x)
+        return -self.G
+
+    def ineq_jac(self, x: FloatArray) -> FloatArray:
+        self._grad(x)
+        return -self.dG
+
+
+def _active_set(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+                cfg: BenchConfig) -> None:
+    from scipy.optimize import Bounds, minimize
+
+    pc = _PointCache(cost, p.lower, p.upper)
+    bounds = Bounds(p.lower, p.upper)
+    starts = p.lower + (p.upper - p.lower) * rng.random((cfg.slsqp_starts, p.lower.size))
+    cons = [{"type": "ineq", "fun": pc.ineq, "jac": pc.ineq_jac}]
+    for x0 in starts:
+        minimize(pc.fun, x0, jac=pc.jac, method="SLSQP", bounds=bounds, constraints=cons,
+                 options={"maxiter": cfg.slsqp_maxiter, "ftol": cfg.slsqp_ftol})
+
+
+def _de(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+        cfg: BenchConfig) -> None:
+    from scipy.optimize import differential_evolution
+
+    def f(xt: FloatArray) -> FloatArray:
+        J, G = cost(np.ascontiguousarray(xt.T))
+        return static_penalty(J, G, p.params, cfg.penalty_violation)
+
+    differential_evolution(f, list(zip(p.lower, p.upper, strict=True)), rng=rng,
+                           popsize=cfg.de_popsize, maxiter=cfg.de_maxiter, tol=cfg.de_tol,
+                           mutation=cfg.de_mutation, recombination=cfg.de_recombination,
+                           init="latinhypercube", polish=False, vectorized=True,
+                           updating="deferred")
+
+
+_RUNNERS: dict[str, Callable[[CostFunction, BenchProblem, np.random.Generator, BenchConfig],
+                             None]] = {
+    "ipso": _ipso, "pso": _pso, "ga": _ga, "active_set": _active_set,
+    "differential_evolution": _de,
+}
+
+
+def run_method(method: str, problem: BenchProblem, rng: np.random.Generator,
+               cfg: BenchConfig | None = None) -> Outcome:
+    """Run one method once on ``problem`` through a fresh :class:`Recorder`.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    problem : BenchProblem
+    rng : numpy.random.Generator
+        The run's only randomness (DEAP's Python ``random`` is seeded from it).
+    cfg : BenchConfig, optional
+
+    Returns
+    -------
+    Outcome
+    """
+    if method not in _RUNNERS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    cfg = cfg or BenchConfig()
+    rec = Recorder(problem.cost)
+    t0 = time.perf_counter_ns()
+    _RUNNERS[method](rec, problem, rng, cfg)
+    t1 = time.perf_counter_ns()
+    return outcome(rec, t0, t1, problem.target_cost(cfg.tol_rel))
+
+
+# ----------------------------------------------------------------------------- reference
+def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: int = 201,
+                      zoom_rounds: int = 5) -> dict[str, Any]:
+    """The best known optimum of a problem, from several long searches.
+
+    Sources, each recorded: a ``grid x grid`` grid over the box; DE (population 80, up to 1000
+    generations, tol 1e-12) and IPSO and PSO (100 particles x 300 iterations, no early stop) on
+    the problem; then, around the best feasible point so far, ``zoom_rounds`` 41 x 41 grids each
+    ten times narrower, and SLSQP polishes from it. The answer is the lowest feasible ``J`` of
+    every point evaluated.
+
+    Returns
+    -------
+    dict
+        ``x`` (list), ``cost``, ``feasible``, ``sources`` (best feasible J per source, None if
+        none), ``evaluations``; ``x`` and ``cost`` are None when nothing feasible was found.
+    """
+    lo = np.asarray(problem.lower, dtype=float)
+    hi = np.asarray(problem.upper, dtype=float)
+    params = problem.params
+    sources: dict[str, float | None] = {}
+    best_x: FloatArray | None = None
+    best_j = math.inf
+    n_eval = 0
+
+    def track(name: str, X: FloatArray) -> None:
+        nonlocal best_x, best_j, n_eval
+        J, G = problem.cost(X)
+        n_eval += X.shape[0]
+        feas = np.all(G <= 0.0, axis=1)
+        if np.any(feas):
+            i = int(np.argmin(np.where(feas, J, np.inf)))
+            prev = sources.get(name)
+            sources[name] = float(J[i]) if prev is None else min(prev, float(J[i]))
+            if J[i] < best_j:
+                best_j, best_x = float(J[i]), X[i].copy()
+        else:
+            sources.setdefault(name, None)
+
+    def grid_points(a: FloatArray, b: FloatArray, k: int) -> FloatArray:
+        axes = [np.linspace(a[i], b[i], k) for i in range(a.size)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, a.size)
+
+    def batched(name: str, X: FloatArray, chunk: int = 4096) -> None:
+        for i in range(0, X.shape[0], chunk):
+            track(name, X[i:i + chunk])
+
+    batched("grid", grid_points(lo, hi, grid))
+
+    def logged(name: str) -> CostFunction:
+        def f(X: FloatArray) -> tuple[FloatArray, FloatArray]:
+            track(name, X)
+            return problem.cost(X)
+        return f
+
+    from scipy.optimize import Bounds, differential_evolution, minimize
+
+    def de_f(xt: FloatArray) -> FloatArray:
+        X = np.ascontiguousarray(xt.T)
+        J, G = logged("de")(X)
+        return static_penalty(J, G, params)
+
+    if np.all(hi > lo):
+        differential_evolution(de_f, list(zip(lo, hi, strict=True)), rng=rng, popsize=40,
+                               maxiter=1000, tol=1e-12, atol=0.0, init="latinhypercube",
+                               polish=False, vectorized=True, updating="deferred")
+    for adaptive, name in ((True, "ipso_long"), (False, "pso_long")):
+        optimise(logged(name), lo, hi, rng, params, adaptive=adaptive, n_particles=100,
+                 n_iterations=300, early_stop=False)
+    if best_x is not None:
+        half = (hi - lo) / 20.0
+        for _ in range(zoom_rounds):
+            c = best_x.copy()
+            batched("zoom", grid_points(np.maximum(c - half, lo), np.minimum(c + half, hi), 41))
+            half = half / 10.0
+        pc = _PointCache(logged("slsqp"), lo, hi)
+        cons = [{"type": "ineq", "fun": pc.ineq, "jac": pc.ineq_jac}]
+        minimize(pc.fun, best_x.copy(), jac=pc.jac, method="SLSQP", bounds=Bounds(lo, hi),
+                 constraints=cons, options={"maxiter": 200, "ftol": 1e-12})
+    return {
+        "x": None if best_x is None else [float(v) for v in best_x],
+        "cost": None if best_x is None else best_j,
+        "feasible": best_x is not None,
+        "sources": sources,
+        "evaluations": n_eval,
+        "rule": f"best feasible J of: grid {grid}x{grid}, DE pop 80 x 1000 gen, IPSO and PSO "
+                f"100 x 300, {zoom_rounds} zoom grids 41x41, SLSQP polish",
+    }
+
+
+# ----------------------------------------------------------------------------- protocol
+@dataclass
+class RunRow:
+    method: str
+    problem: str
+    repeat: int
+    outcome: Outcome
+    order: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def run_benchmark(problems: Sequence[BenchProblem], methods: Sequence[str], repeats: int,
+                  cfg: BenchConfig, *, seed: int = 0, warmup: bool = True,
+                  progress: Callable[[str], None] | None = None) -> list[RunRow]:
+    """The protocol of the module docstring: warm-up, then interleaved seeded repeats.
+
+    Run ``r`` of method ``k`` on problem ``i`` uses ``default_rng(SeedSequence([seed, r, i,
+    k]))``; the order of the methods is shuffled per (repeat, problem) by a separate stream.
+    """
+    for m in methods:
+        if m not in _RUNNERS:
+            raise ValueError(f"method must be one of {METHODS}, got {m!r}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats!r}")
+    order_rng = np.random.default_rng(np.random.SeedSequence([seed, 0xB1]))
+    if warmup:
+        for i, p in enumerate(problems):
+            for k, m in enumerate(methods):
+                run_method(m, p, np.random.default_rng([seed, 10**6, i, k]), cfg)
+    rows: list[RunRow] = []
+    t_start = time.perf_counter()
+    for r in range(repeats):
+        for i, p in enumerate(problems):
+            ks = order_rng.permutation(len(methods))
+            for pos, k in enumerate(ks):
+                rng = np.random.default_rng(np.random.SeedSequence([seed, r, i, int(k)]))
+                out = run_method(methods[k], p, rng, cfg)
+                rows.append(RunRow(methods[k], p.name, r, out, pos))
+        if progress is not None:
+            el = time.perf_counter() - t_start
+            progress(f"repeat {r + 1}/{repeats} done ({el:.0f} s, "
+                     f"~{el / (r + 1) * (repeats - r - 1):.0f} s left)")
+    return rows
+
+
+def _quantiles(x: Sequence[float], qs: Sequence[float] = (25, 50, 75)) -> list[float]:
+    a = np.asarray(x, dtype=float)
+    a = np.where(np.isfinite(a), a, _BIG)
+    out = np.percentile(a, qs)
+    return [math.inf if v >= _BIG / 10 else float(v) for v in out]
+
+
+RUN_COLUMNS = ("method", "problem", "repeat", "order", "success", "time_to_target_ms",
+               "evals_to_target", "evals_total", "calls", "time_total_ms", "final_cost")
+COLUMNS = (
+    "method", "problem", "repeats", "success_rate", "time_to_target_median_ms",
+    "time_to_target_p25_ms", "time_to_target_p75_ms", "time_total_median_ms",
+    "final_cost_median", "final_cost_p75", "reference_cost", "evals_median", "evals_p25",
+    "evals_p75", "evals_total_median", "calls_median",
+)
+SUMMARY_COLUMNS = (
+    "method", "problems", "runs", "success_rate", "time_to_target_median_ms",
+    "time_to_target_p25_ms", "time_to_target_p75_ms", "ratio_to_ipso", "time_total_median_ms",
+    "evals_median", "evals_p75", "evals_total_median", "problems_all_success",
+)
+
+
+def _group(rows: Sequence[RunRow]) -> dict[tuple[str, str], list[Outcome]]:
+    groups: dict[tuple[str, str], list[Outcome]] = {}
+    for row in rows:
+        groups.setdefault((row.method, row.problem), []).append(row.outcome)
+    return groups
+
+
+def summarise(rows: Sequence[RunRow], references: dict[str, float]
+              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Per (method, problem) rows and per-method pooled rows (see :data:`COLUMNS`)."""
+    per: list[dict[str, Any]] = []
+    for (m, pname), outs in _group(rows).items():
+        tt = _quantiles([o.time_to_target_s * 1e3 for o in outs])
+        ev = _quantiles([o.evals_to_target for o in outs])
+        fc = _quantiles([o.final_cost for o in outs])
+        per.append({
+            "method": m, "problem": pname, "repeats": len(outs),
+            "success_rate": float(np.mean([o.success for o in outs])),
+            "time_to_target_median_ms": tt[1], "time_to_target_p25_ms": tt[0],
+            "time_to_target_p75_ms": tt[2],
+            "time_total_median_ms": float(np.median([o.time_total_s * 1e3 for o in outs])),
+            "final_cost_median": fc[1], "final_cost_p75": fc[2],
+            "reference_cost": references.get(pname, math.nan),
+            "evals_median": ev[1], "evals_p25": ev[0], "evals_p75": ev[2],
+            "evals_total_median": float(np.median([o.evals_total for o in outs])),
+            "calls_median": float(np.median([o.calls for o in outs])),
+        })
+    pooled: list[dict[str, Any]] = []
+    by_m: dict[str, list[Outcome]] = {}
+    for row in rows:
+        by_m.setdefault(row.method, []).append(row.outcome)
+    ipso_med = None
+    for m, outs in by_m.items():
+        tt = _quantiles([o.time_to_target_s * 1e3 for o in outs])
+        ev = _quantiles([o.evals_to_target for o in outs])
+        if m == "ipso":
+            ipso_med = tt[1]
+        pooled.append({
+            "method": m, "problems": len({r.problem for r in rows if r.method == m}),
+            "runs": len(outs), "success_rate": float(np.mean([o.success for o in outs])),
+            "time_to_target_median_ms": tt[1], "time_to_target_p25_ms": tt[0],
+            "time_to_target_p75_ms": tt[2],
+            "time_total_median_ms": float(np.median([o.time_total_s * 1e3 for o in outs])),
+            "evals_median": ev[1], "evals_p75": ev[2],
+            "evals_total_median": float(np.median([o.evals_total for o in outs])),
+            "problems_all_success": sum(
+                1 for (mm, _), o in _group(rows).items() if mm == m and all(x.success for x in o)),
+        })
+    for row in pooled:
+        row["ratio_to_ipso"] = (row["time_to_target_median_ms"] / ipso_med
+                                if ipso_med and math.isfinite(ipso_med) else math.nan)
+    order = {m: i for i, m in enumerate(METHODS)}
+    pooled.sort(key=lambda r: order.get(r["method"], 99))
+    per.sort(key=lambda r: (order.get(r["method"], 99), r["problem"]))
+    return per, pooled
+
+
+# ----------------------------------------------------------------------------- CLI
+def load_bench_problems(directory: Path, limit: int | None = None,
+                        names: Sequence[str] | None = None) -> list[BenchProblem]:
+    """The captured problems of ``directory`` with a feasible reference, as BenchProblems."""
+    from afep_sumo.problems import load_problems, reference_path_for
+
+    paths: dict[str, Any] = {}
+    out: list[BenchProblem] = []
+    for cp in load_problems(directory):
+        if names and cp.name not in names:
+            continue
+        if not cp.reference or not cp.reference.get("feasible"):
+            continue
+        path = paths.get(cp.network)
+        if path is None:
+            path = paths[cp.network] = reference_path_for(cp.network)
+        t0 = time.perf_counter()
+        prob = cp.build(path)
+        setup = time.perf_counter() - t0
+        out.append(BenchProblem(cp.name, prob.cost, prob.lower, prob.upper, prob.params,
+                                float(cp.reference["cost"]), setup))
+        if limit is not None and len(out) >= limit:
+            break
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare this subcommand's arguments on its subparser."""
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"output directory (default {DEFAULT_OUT})")
+    parser.add_argument("--repeats", type=int, default=50, help="seeded runs per method and "
+                        "problem (default 50)")
+    parser.add_argument("--problems", type=Path, default=DEFAULT_PROBLEMS,
+                        help="directory of captured problems (default benchmarks/problems)")
+    parser.add_argument("--only", default="", help="comma-separated problem names")
+    parser.add_argument("--limit", type=int, default=None, help="use the first N problems")
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help=f"comma-separated subset of {','.join(METHODS)}")
+    parser.add_argument("--tol", type=float, default=BenchConfig.tol_rel,
+                        help="relative tolerance of the target (default 1e-3)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-plot", action="store_true", help="do not draw optimizers.png")
 
 
 def command(args: argparse.Namespace) -> int:
     """Run the subcommand; return the exit code (0 ok, 1 failed, 2 bad input)."""
-    raise NotImplementedError
+    from afep_sumo.reports import rows_frame, write_csv_atomic, write_json_atomic
+
+    methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        print(f"bench-optimizers: --methods must name some of {','.join(METHODS)}; got {bad}",
+              file=sys.stderr)
+        return 2
+    if args.repeats < 1 or not (args.tol > 0):
+        print("bench-optimizers: --repeats must be >= 1 and --tol > 0", file=sys.stderr)
+        return 2
+    names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
+    try:
+        problems = load_bench_problems(Path(args.problems), args.limit, names)
+    except ValueError as exc:
+        print(f"bench-optimizers: {exc}", file=sys.stderr)
+        return 2
+    if not problems:
+        print(f"bench-optimizers: no problems with a reference optimum in {args.problems}",
+              file=sys.stderr)
+        return 2
+    cfg = BenchConfig(tol_rel=float(args.tol))
+    print(f"bench-optimizers: {len(problems)} problems x {len(methods)} methods x "
+          f"{args.repeats} repeats", file=sys.stderr)
+    t0 = time.perf_counter()
+    rows = run_benchmark(problems, methods, args.repeats, cfg, seed=args.seed,
+                         progress=lambda s: print(s, file=sys.stderr))
+    wall = time.perf_counter() - t0
+    per, pooled = summarise(rows, {p.name: p.reference_cost for p in problems})
+    out = Path(args.out)
+    write_csv_atomic(out / "optimizers.csv", rows_frame(per, COLUMNS))
+    write_csv_atomic(out / "optimizers_summary.csv", rows_frame(pooled, SUMMARY_COLUMNS))
+    write_csv_atomic(out / "optimizers_runs.csv", rows_frame(
+        ({"method": r.method, "problem": r.problem, "repeat": r.repeat, "order": r.order,
+          "success": r.outcome.success, "time_to_target_ms": r.outcome.time_to_target_s * 1e3,
+          "evals_to_target": r.outcome.evals_to_target, "evals_total": r.outcome.evals_total,
+          "calls": r.outcome.calls, "time_total_ms": r.outcome.time_total_s * 1e3,
+          "final_cost": r.outcome.final_cost} for r in rows), RUN_COLUMNS))
+    write_json_atomic(out / "optimizers.json", {
+        "command": list(sys.argv), "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "numpy": np.__version__},
+        "problems": [p.name for p in problems], "methods": methods, "repeats": args.repeats,
+        "seed": args.seed, "config": cfg.describe(), "wall_s": wall,
+        "problem_setup_ms_median": float(np.median([p.setup_s * 1e3 for p in problems])),
+        "summary": pooled,
+    })
+    for row in pooled:
+        print(f"{row['method']:>24}: median {row['time_to_target_median_ms']:.3g} ms "
+              f"(p25 {row['time_to_target_p25_ms']:.3g}, p75 {row['time_to_target_p75_ms']:.3g}),"
+              f" success {row['success_rate']:.1%}, x{row['ratio_to_ipso']:.3g} of IPSO, "
+              f"evals {row['evals_median']:.0f}")
+    if not args.no_plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            print("bench-optimizers: matplotlib not installed, no optimizers.png",
+                  file=sys.stderr)
+        else:
+            from afep_sumo.plots import plot_bench
+
+            plot_bench(out)
+    print(out / "optimizers.csv")
+    return 0

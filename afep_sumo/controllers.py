@@ -30,7 +30,10 @@ class ControllerLog:
     steps: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     plan_times_s: list[float] = field(default_factory=list)
+    #: the controller's own work per step [s]: deciding, without plans and SUMO calls
     step_times_s: list[float] = field(default_factory=list)
+    #: building the scene per step [s] (neighbour queries, road frame), filled by the runner
+    observe_times_s: list[float] = field(default_factory=list)
     n_fallbacks: int = 0
 
 

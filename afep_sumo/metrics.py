@@ -259,7 +259,10 @@ def build_reports(rec: RunRecord) -> Reports:
                        "target_lane": b + 1})
 
     plan_ms = np.asarray(rec.log.plan_times_s) * 1e3
-    step_us = np.asarray(rec.log.step_times_s) * 1e6
+    own = np.asarray(rec.log.step_times_s)
+    seen = np.asarray(rec.log.observe_times_s)
+    n = min(own.size, seen.size)
+    step_us = (own[-n:] + seen[-n:]) * 1e6 if own.size and seen.size else np.zeros(0)
     sim_time = float(rec.times[-1] - rec.times[0])
     summary = {
         "scenario": scenario.name,

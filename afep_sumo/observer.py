@@ -53,7 +53,7 @@ class Observer:
         self.ego_controlled = ego_controlled
         self.sensing_range = sensing_range
         self._prev_heading: dict[str, tuple[float, float]] = {}
-        self._last_s: dict[str, float] = {}
+        self._last_s: dict[str, tuple[float, float]] = {}  # vid -> (s, s_dot) last step
         self._dims: dict[str, tuple[float, float]] = {}
         self._index: dict[str, int] | None = None
         self._ego_kappa = 0.0
@@ -96,20 +96,22 @@ class Observer:
         )
 
     # ------------------------------------------------------------------------------------
-    def _locate(self, vid: str, x: float, y: float, near_s: float | None) -> tuple[float, float]:
-        """(s, d) of a vehicle; s continuous over time for a tracked vehicle, else near
-        ``near_s`` (the ego's s) across the seam."""
+    def _locate(self, vid: str, x: float, y: float,
+                near_s: float | None) -> tuple[float, float, float, float]:
+        """(s, d, psi, kappa) of a vehicle; s continuous over time for a tracked vehicle (its
+        last s, advanced by its last speed, seeds the projection), else near ``near_s`` (the
+        ego's s) across the seam."""
         length = self.path.length
         last = self._last_s.get(vid)
         if last is not None:
-            s, d = self.path.project_at(x, y, last)
+            s, d, psi, kappa = self.path.project_at(x, y, last[0] + last[1] * self.dt)
         else:
             s_a, d_a = self.path.to_frenet(np.array([[x, y]]))
             s, d = float(s_a[0]), float(d_a[0])
             if near_s is not None:
                 s += length * round((near_s - s) / length)
-        self._last_s[vid] = s
-        return s, d
+            _, _, psi, kappa = self.path.frame_at(s)
+        return s, d, psi, kappa
 
     def _agents(self, sim: Simulator, ids: list[str], snapshot: np.ndarray,
                 time: float) -> list[Agent]:
@@ -124,12 +126,12 @@ class Observer:
             dims = self._dims.get(vid)
             if dims is None:
                 dims = self._dims[vid] = sim.dimensions(vid)
-            s, d = self._locate(vid, x, y, None if i == 0 else ego_s)
+            s, d, psi, kappa_r = self._locate(vid, x, y, None if i == 0 else ego_s)
+            tracked = s
             if i == 0:
                 ego_s = s
             else:  # the arc length of a neighbour as seen from the ego (never across the seam)
                 s += length * round((ego_s - s) / length)
-            _, _, psi, kappa_r = self.path.frame_at(s)
             if i == 0:
                 self._ego_kappa = kappa_r
             scale = 1.0 - kappa_r * d
@@ -145,6 +147,7 @@ class Observer:
                 s_dot=speed * math.cos(err) / max(scale, 1e-9), d_dot=speed * math.sin(err),
                 s_ddot=accel * math.cos(err) / max(scale, 1e-9), d_ddot=accel * math.sin(err),
             )
+            self._last_s[vid] = (tracked, frenet.s_dot)
             agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
         for vid in [v for v in self._last_s if v not in seen]:  # lost from sight: forget
             del self._last_s[vid]

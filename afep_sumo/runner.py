@@ -154,7 +154,9 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
                 times[k] = sim.time
                 snapshots[k] = sim.snapshot()
                 if k:
+                    t_obs = time.perf_counter()
                     scene = observer.scene(sim, snapshots[k])
+                    controller.log.observe_times_s.append(time.perf_counter() - t_obs)
                 controller.step(scene, sim)
                 collisions.extend(sim.step())
                 if progress and k % report_every == 0 and sys.stderr.isatty():

@@ -455,34 +455,31 @@ class ReferencePath:
         return p.real, p.imag, math.atan2(dp.imag, dp.real), kappa
 
     def project_at(self, x: float, y: float, s_hint: float,
-                   iterations: int = 3) -> tuple[float, float]:
-        """Fast scalar eq. 5: ``(s, d)`` of the point (x, y) by Newton steps from ``s_hint``.
+                   iterations: int = 4) -> tuple[float, float, float, float]:
+        """Fast scalar eq. 5: ``(s, d, psi, kappa)`` of the point (x, y), by Newton steps on
+        the foot point from ``s_hint``; ``psi`` and ``kappa`` are the path's at ``s``.
 
         For a point whose foot point is within a few metres of ``s_hint`` (a vehicle seen one
         step earlier) this takes a few microseconds; when the steps have not converged
         (a poor hint) it falls back to :meth:`to_frenet`. ``s`` is returned near ``s_hint``
         (not wrapped), so a tracked vehicle keeps a continuous arc length across the seam.
         """
-        q = complex(x, y)
         s = s_hint
-        d = 0.0
-        step = math.inf
         for _ in range(iterations):
             xp, yp, psi, kappa = self.frame_at(s)
-            t = complex(math.cos(psi), math.sin(psi))
-            e = (q - complex(xp, yp)) * t.conjugate()  # (along, left) in the local frame
-            d = e.imag
-            step = e.real / max(1.0 - kappa * d, 1e-6)
+            c, n = math.cos(psi), math.sin(psi)
+            ex, ey = x - xp, y - yp
+            d = -ex * n + ey * c
+            step = (ex * c + ey * n) / max(1.0 - kappa * d, 1e-6)
+            if abs(step) < 1e-6:  # 1 um: the frame at s is the foot point's to that accuracy
+                return s, d, psi, kappa
             s += step
-            if abs(step) < 1e-7:
-                break
-        if abs(step) > 1e-4 or not math.isfinite(s):
-            s_a, d_a = self.to_frenet(np.array([[x, y]]))
-            s_w = float(s_a[0])
-            if self._closed:
-                s_w += self._length * round((s_hint - s_w) / self._length)
-            return s_w, float(d_a[0])
-        return s, d
+        s_a, d_a = self.to_frenet(np.array([[x, y]]))
+        s = float(s_a[0])
+        if self._closed:
+            s += self._length * round((s_hint - s) / self._length)
+        _, _, psi, kappa = self.frame_at(s)
+        return s, float(d_a[0]), psi, kappa
 
     def pose_at(self, s: float, d: float, s_dot: float = 1.0,
                 d_dot: float = 0.0) -> tuple[float, float, float]:
