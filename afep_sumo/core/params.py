@@ -89,7 +89,7 @@ class PlannerParams:
     early_stop_patience: int = 10  # iterations without progress before stopping; 0 = never
 
     # --- closed-loop controller (issue 4) ---------------------------------------------
-    replan_period_s: float = 1.0  # replan an active lane change at this period [s]
+    replan_period_s: float = 2.0  # replan an active lane change at this period [s]
     idm_time_gap_s: float = 1.5  # car following between lane changes (IDM) [s]
     idm_min_gap_m: float = 2.0
     idm_accel_mps2: float = 1.5
