@@ -262,7 +262,7 @@ class AfepController(Controller):
         a = (v_new - m.v) / dt
         dist = 0.5 * (m.v + v_new) * dt
         if self.lateral is not None and scene.time + dt < self.lateral.t0 + self.lateral.duration:
-            _, _, _, d_new, d_dot, d_ddot = self.lateral.frenet_at(scene.time + dt)
+            d_new, d_dot, d_ddot = self.lateral.lateral_at(scene.time + dt)
         else:
             self.lateral = None
             d_new, d_dot, d_ddot = scene.road.lane_offsets[self.lane], 0.0, 0.0

@@ -201,6 +201,13 @@ class Plan:
         a = np.where(last, 0.0, ka[i])
         return ks[i] + kv[i] * tau + 0.5 * a * tau * tau, kv[i] + a * tau, a
 
+    def lateral_at(self, t: float) -> tuple[float, float, float]:
+        """``(d, d_dot, d_ddot)`` of the plan at absolute time ``t`` (held after the end)."""
+        tr = max(t - self.t0, 0.0)
+        if tr >= self.duration:
+            return quintic.evaluate_at(self.lat_coeffs, self.duration)[0], 0.0, 0.0
+        return quintic.evaluate_at(self.lat_coeffs, tr)
+
     def frenet_at(self, t: float) -> tuple[float, float, float, float, float, float]:
         """Road-frame state of the plan at absolute time ``t``:
         ``(s, s_dot, s_ddot, d, d_dot, d_ddot)`` [m, m/s, m/s^2].
