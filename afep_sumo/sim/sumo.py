@@ -126,8 +126,11 @@ class SumoSimulator(Simulator):
             vt = self.scenario.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
             if v.role == "ego":
-                # SUMO's own model drives the baseline ego at the planner's desired speed
-                desired = self.scenario.planner.desired_speed_mps
+                # SUMO's own model drives the baseline ego at the planner's desired speed; a
+                # controlled ego may go as fast as its plans allow
+                planner = self.scenario.planner
+                desired = planner.max_speed_mps if self.ego_controlled else \
+                    planner.desired_speed_mps
             else:
                 desired = self._desired_speed(v)
             t.vehicle.setMaxSpeed(v.id, max(desired * self.centreline_units(v.lane_index), 0.01))
