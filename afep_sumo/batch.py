@@ -831,7 +831,7 @@ class DaskExecutor:
                 if scheduler is None:
                     self.cluster = distributed.LocalCluster(
                         n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=logging.ERROR)
+                        dashboard_address=None, silence_logs=logging.CRITICAL)
                     self.client = distributed.Client(self.cluster)
                 else:
                     self.client = distributed.Client(scheduler, timeout=30)

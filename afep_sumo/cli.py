@@ -36,7 +36,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="afep-sumo", description=__doc__.splitlines()[0])
+    p = _Parser(prog="afep-sumo", description="The Adaptive Field Effect Planner (AFEP) driving "
+                "an automated vehicle among SUMO's traffic on curved roads: runs, batches, the "
+                "optimiser comparison and the paper's figures.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("run", help="run one scenario headless and write its reports")
@@ -105,6 +107,16 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
+    if scenario.random and not args.dump_config:
+        # a Monte Carlo scenario: this run is the draw of its seed (as in a batch)
+        from afep_sumo.randomize import PlacementError, sample_scenario
+        from afep_sumo.sim.road import load_road
+
+        radii = tuple(load_road(scenario.network).lane_radii_m)
+        try:
+            scenario = sample_scenario(scenario, scenario.simulation.seed, radii)
+        except PlacementError as exc:
+            raise ConfigError(scenario.source, "random", str(exc)) from None
     if args.dump_config:
         sys.stdout.write(scenario.to_toml())
         return 0

@@ -92,3 +92,17 @@ def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "vehicles[1].lane" in capsys.readouterr().err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_run_draws_a_random_scenario_from_its_seed(tmp_path: Path) -> None:
+    random_traffic = REPO / "scenarios" / "random_traffic.toml"
+    listed = len(load_scenario(random_traffic).vehicles)
+    traces = []
+    for seed, name in ((3, "a"), (3, "b"), (4, "c")):
+        out = tmp_path / name
+        assert main(["run", str(random_traffic), "--seed", str(seed), "--out", str(out),
+                     "--quiet", "--controller", "sumo", "--set", "simulation.duration_s=1"]) == 0
+        traces.append((out / "trace.csv").read_bytes())
+        drawn = load_scenario(out / "scenario.toml")
+        assert len(drawn.vehicles) > listed and not drawn.random
+    assert traces[0] == traces[1] and traces[0] != traces[2]

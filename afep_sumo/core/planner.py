@@ -517,6 +517,54 @@ class LaneChangeProblem:
         self.v_ref = float(lane_reference(scene, self.target_lane, p)[1])
         self._wv = keep * np.array([p.cost_w2, p.cost_w3, p.cost_w4, p.cost_w5])
         self._wc = float(self._wv.sum())
+        self._prepare_fast_path()
+
+    def _prepare_fast_path(self) -> None:
+        """Everything :meth:`cost` needs that does not depend on the candidates, once.
+
+        One ``(rows, 8)`` matrix maps the powers of ``T`` and ``v_end`` to, per sample: the
+        profiles ``d, d_dot, d_ddot, s_dot, s_ddot``; ``1 - kappa_0 d`` (constant curvature) or
+        the curvature-table index ``(s - s0 - s_lo) / ds``; per neighbour the part of the gap
+        margin that is linear in ``s`` and ``T`` and the lateral offset ``(d - d_j) / thr_j``.
+        """
+        n = self.n_samples
+        B6 = self._Bt.reshape(6, n, 8)  # d, d_dot, d_ddot, s - s0, s_dot, s_ddot
+        e_one = np.zeros(8)
+        e_one[2] = 1.0  # the column of pc that is 1
+        e_t = np.zeros(8)
+        e_t[3] = 1.0  # the column of pc that is T
+        blocks = [B6[0], B6[1], B6[2], B6[4], B6[5]]
+        if self._kr_const is not None:
+            blocks.append(e_one - self._kr_const * B6[0])
+        else:
+            blocks.append(B6[3] * self._k_inv_ds - (self._kt_lo * self._k_inv_ds) * e_one)
+            # kappa = icpt[i] + idx dtab[i] = tab[i] + (idx - i) dtab[i]
+            self._k_icpt = self._k_tab - np.arange(self._k_tab.size) * self._k_dtab
+        nj = self.n_neighbours
+        if nj:
+            # margin_j = inv (lead v + r0 + half_dt T |v - v_j| - (slope T + base - c s))
+            inv, c = self._g_inv[:, 0], self._g_c[:, 0]
+            lin = ((inv * c)[:, None, None] * B6[3][None]
+                   + (inv * (self._g_r0[:, 0] - self._g_base[:, 0]))[:, None, None] * e_one
+                   - (inv * self._g_slope[-1, :, 0])[:, None, None]
+                   * self._tau[None, :, None] * e_t)
+            lat = ((B6[0][None] - self._g_d[:, 0][:, None, None] * e_one)
+                   / self._g_thr[:, 0][:, None, None])
+            blocks += [lin.reshape(nj * n, 8), lat.reshape(nj * n, 8)]
+            # rows of [v, T v, T]: inv lead v and inv half_dt T (v - v_j)
+            C = np.zeros((2 * nj, 3))
+            C[:nj, 0] = inv * self._g_lead[:, 0]
+            C[nj:, 1] = inv * self._g_half_dt
+            C[nj:, 2] = -inv * self._g_half_dt * self._g_vj[:, 0]
+            self._g_vmat = C
+        self._Bx = np.ascontiguousarray(np.concatenate(blocks, axis=0))
+        # the steering row is reduced without the wheelbase factor: it goes into the atan
+        self._atan_scale_x = self._atan_scale.copy()
+        if self._steer_road:
+            self._atan_scale_x[1, 0] = self._wb
+        # J1 = j1 T |0.5 (v0 + v_end) - v_ref| = T |j1a v_end + j1b|
+        self._j1a = 0.5 * self._j1
+        self._j1b = (0.5 * self.v0 - self.v_ref) * self._j1
 
     # ------------------------------------------------------------------ evaluation
     def profiles(self, X: FloatArray) -> FloatArray:
@@ -559,88 +607,108 @@ class LaneChangeProblem:
             Columns in :attr:`constraint_names` order; feasible where <= 0.
         """
         k = X.shape[0]
-        d, w, wd, sig, sd, sdd = self.profiles(X)  # each (n, K)
-        # Q[j, r, k]: per-sample quantity r of candidate k; one max over the samples at the end.
-        Q = np.empty((self.n_samples, self._n_rows, k))
+        n = self.n_samples
+        nj = self.n_neighbours
+        R = self._n_rows
+        T = X[:, 0]
+        pc = np.empty((8, k))  # T^-2, T^-1, 1, T, T^2, v T^-1, v, v T
+        np.divide(1.0, T, out=pc[1])
+        np.multiply(pc[1], pc[1], out=pc[0])
+        pc[2] = 1.0
+        pc[3] = T
+        np.multiply(T, T, out=pc[4])
+        np.multiply(X[:, 1], pc[1:4], out=pc[5:])
+        P = self._Bx @ pc
+        B = P[:6 * n].reshape(6, n, k)
+        d, w, wd, sd = B[0], B[1], B[2], B[3]
+        # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs).
+        Q = np.empty((R, n, k))
         if self._kr_const is not None:
             kr: float | FloatArray = self._kr_const
+            om = B[5]
         else:
-            idx = sig * self._k_inv_ds
-            idx -= self._kt_lo * self._k_inv_ds
-            np.clip(idx, 0.0, self._k_imax, out=idx)
+            idx = B[5]
+            np.minimum(idx, self._k_imax, out=idx)
+            np.maximum(idx, 0.0, out=idx)
             i0 = idx.astype(np.intp)
-            idx -= i0
-            kr = self._k_tab[i0] + idx * self._k_dtab[i0]
-        om = kr * d
-        np.subtract(1.0, om, out=om)
-        u = sd * om
-        u_dot = sdd * om
+            kr = self._k_dtab[i0]
+            kr *= idx
+            kr += self._k_icpt[i0]
+            om = kr * d
+            np.subtract(1.0, om, out=om)
+        UU = B[3:5] * om  # u = s_dot om, s_ddot om
+        u = UU[0]
+        u_dot = UU[1]
         krsd = kr * sd
-        u_dot -= krsd * w
+        t1 = krsd * w
+        u_dot -= t1
         dsq = u * u
-        dsq += w * w
+        np.multiply(w, w, out=t1)
+        dsq += t1
         np.maximum(dsq, 1e-12, out=dsq)
-        v = np.sqrt(dsq, out=Q[:, 6])
-        yaw = u * wd
-        yaw -= w * u_dot
+        v = np.sqrt(dsq, out=Q[6])
+        yaw = np.multiply(u, wd, out=Q[1])
+        np.multiply(w, u_dot, out=t1)
+        yaw -= t1
         yaw /= dsq
-        np.add(yaw, krsd, out=Q[:, 1])
-        yaw = Q[:, 1]
-        kap = np.divide(yaw, v, out=Q[:, 2])
-        np.multiply(v, yaw, out=Q[:, 0])
+        yaw += krsd
+        kap = np.divide(yaw, v, out=Q[2])
+        np.multiply(v, yaw, out=Q[0])
         if self._steer_road:
-            a = kap * self._wb
-            b = kr / om
-            num = b * self._wb
-            np.subtract(a, num, out=num)
-            a *= b
-            a *= self._wb
-            a += 1.0
-            np.divide(num, a, out=Q[:, 3])
+            # (atan(wb kap) - atan(wb b)) = atan(wb (kap - b) / (1 + wb^2 kap b)); wb in the atan
+            b = np.divide(kr, om, out=dsq)
+            num = np.subtract(kap, b, out=Q[3])
+            den = np.multiply(kap, b, out=t1)
+            den *= self._wb2
+            den += 1.0
+            num /= den
         else:
-            Q[:, 3] = kap
-        at = u * u_dot
-        at += w * wd
-        np.divide(at, v, out=Q[:, 4])
-        np.negative(Q[:, 4], out=Q[:, 5])
-        np.negative(sd, out=Q[:, 7])
-        if self.n_neighbours:
-            # (n, J, K): bumper gap, required gap, normalised margin where laterally shared.
-            gap = self._g_slope * X[:, 0]
-            gap += self._g_base
-            gap -= self._g_c * sig[:, None, :]
-            req = self._g_lead * v[:, None, :]
-            req += self._g_r0
-            rel = np.abs(v[:, None, :] - self._g_vj)
-            rel *= X[:, 0]
-            rel *= self._g_half_dt
-            req += rel
-            req -= gap
-            Qs = Q[:, 8:]
-            np.multiply(req, self._g_inv, out=Qs)
-            far = d[:, None, :] - self._g_d
-            np.abs(far, out=far)
-            np.copyto(Qs, -1e3, where=far >= self._g_thr)
-        np.abs(Q[:, :4], out=Q[:, :4])
-        M = Q.max(axis=0)  # (R, K)
+            Q[3] = kap
+        at = np.multiply(u, u_dot, out=Q[4])
+        np.multiply(w, wd, out=t1)
+        at += t1
+        at /= v
+        np.negative(at, out=Q[5])
+        np.negative(sd, out=Q[7])
+        if nj:
+            # gap margins: the linear part from P, plus inv (lead v + half_dt T |v - v_j|)
+            nk = n * k
+            S = np.empty((3, n, k))
+            S[0] = v
+            np.multiply(v, T, out=S[1])
+            S[2] = T
+            AR = self._g_vmat @ S.reshape(3, nk)
+            rel = AR[nj:]
+            np.abs(rel, out=rel)
+            Qs = Q[8:].reshape(nj, nk)
+            np.add(AR[:nj], rel, out=Qs)
+            o = 6 * n
+            Qs += P[o:o + nj * n].reshape(nj, nk)
+            lat = P[o + nj * n:].reshape(nj, nk)
+            np.abs(lat, out=lat)
+            np.copyto(Qs, -1e3, where=lat >= 1.0)  # not laterally shared
+        np.abs(Q[:4], out=Q[:4])
+        # one max over the samples; it is fastest with the samples outermost
+        Qt = np.empty((n, R, k))
+        np.copyto(Qt, Q.transpose(1, 0, 2))
+        M = Qt.max(axis=0)  # (R, K)
         # |psi_dot| max(v, eps) = max(|a_y|, eps |psi_dot|) per sample, so per candidate too.
         np.maximum(M[0], self.v_floor * M[1], out=M[1])
         M *= self._row_scale
-        ang = np.arctan(M[2:4] * self._atan_scale)
+        ang = M[2:4]
+        ang *= self._atan_scale_x
+        np.arctan(ang, out=ang)
         ang *= self._atan_div
-        M[2:4] = ang
-        M += self._row_off
-        if self.n_neighbours:
-            np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
-        J = X[:, 1] + self.v0
-        J *= 0.5
-        J -= self.v_ref
+        J = X[:, 1] * self._j1a
+        J += self._j1b
         np.abs(J, out=J)
-        J *= X[:, 0]
-        J *= self._j1
-        J += self._wv @ M[:4]
-        J += self._wc
+        J *= T
+        J += self._wv @ M[:4]  # the row offsets -1 cancel the constant sum(wv)
+        M += self._row_off
+        if nj:
+            np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
         return J, M.T
+
     def cost_one(self, x: FloatArray) -> tuple[float, FloatArray]:
         """The cost of one candidate ``x`` of shape (2,) (reference for tests and baselines)."""
         J, G = self.cost(np.asarray(x, dtype=float).reshape(1, 2))

@@ -1,0 +1,293 @@
+"""``afep-sumo batch`` on real SUMO: tables, determinism, failures, interruption, resume, dask."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import binomtest
+
+from afep_sumo.batch import aggregate, aggregate_columns, run_columns, wilson_interval
+from afep_sumo.cli import main
+from afep_sumo.config import load_scenario
+from afep_sumo.randomize import sample_scenario
+from afep_sumo.reports import SUMMARY_COLUMNS
+from afep_sumo.sim.road import load_road
+
+REPO = Path(__file__).resolve().parents[1]
+RANDOM_TRAFFIC = REPO / "scenarios" / "random_traffic.toml"
+CASE1 = REPO / "scenarios" / "case1.toml"
+#: Controllers the batch is tested with. Add "afep" here once the AFEP controller runs.
+CONTROLLERS_UNDER_TEST = ("sumo", "afep")
+#: Columns that measure time or memory, not the simulation: they differ between repeats.
+TIMING = ("run_wall_s", "worker_peak_rss_mb", "wall_time_s", "real_time_factor",
+          "plan_time_median_ms", "plan_time_max_ms", "controller_step_median_us")
+
+pytestmark = pytest.mark.sumo
+
+
+def _scenario(tmp_path: Path, source: Path, duration_s: float) -> Path:
+    """A copy of a shipped scenario with a short duration (tests stay fast)."""
+    text = source.read_text().replace("duration_s = 60.0", f"duration_s = {duration_s}")
+    text = text.replace("duration_s = 40.0", f"duration_s = {duration_s}")
+    path = tmp_path / source.name
+    path.write_text(text)
+    return path
+
+
+def _batch(*args: str) -> int:
+    return main(["batch", *args, "--quiet"])
+
+
+def _stable(runs: pd.DataFrame) -> pd.DataFrame:
+    return runs.drop(columns=list(TIMING))
+
+
+@pytest.fixture(scope="module")
+def two_workers(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("batch")
+    scenario = _scenario(tmp, RANDOM_TRAFFIC, 3.0)
+    out = tmp / "two"
+    assert _batch(str(scenario), "--seeds", "0:4", "--controller", "sumo", "--jobs", "2",
+                  "--out", str(out)) == 0
+    return scenario, out
+
+
+def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, Path]) -> None:
+    scenario_file, out = two_workers
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.columns) == list(run_columns())
+    assert set(SUMMARY_COLUMNS) <= set(runs.columns)
+    assert list(runs.seed) == [0, 1, 2, 3]
+    assert set(runs.status) == {"ok"} and set(runs.scenario) == {"random_traffic"}
+    base = load_scenario(scenario_file)
+    radii = tuple(load_road(base.network).lane_radii_m)
+    for row in runs.itertuples():
+        run_dir = out / row.run_dir
+        assert run_dir == out / "runs" / "random_traffic" / "sumo" / f"seed_{row.seed}"
+        summary = pd.read_csv(run_dir / "summary.csv", keep_default_na=False).iloc[0]
+        for col in SUMMARY_COLUMNS:  # runs.csv carries the run's own summary, unchanged
+            assert str(summary[col]) == str(getattr(row, col)), col
+        # the run is the scenario sampled from its seed: same vehicles, same hash
+        sampled = sample_scenario(base, row.seed, radii)
+        trace = pd.read_csv(run_dir / "trace.csv")
+        assert trace.vehicle.nunique() == len(sampled.vehicles)
+        assert row.scenario_hash == sampled.digest()
+        assert row.base_hash == base.digest()
+    # the seeds drew different traffic
+    assert len({len(pd.read_csv(out / d / "trace.csv")) for d in runs.run_dir}) > 1
+    agg = pd.read_csv(out / "aggregate.csv")
+    assert list(agg.columns) == list(aggregate_columns()) and len(agg) == 1
+    assert agg.runs[0] == 4 and agg.ok[0] == 4
+
+
+def test_one_worker_gives_the_same_results(two_workers: tuple[Path, Path],
+                                           tmp_path: Path) -> None:
+    scenario, two = two_workers
+    one = tmp_path / "one"
+    assert _batch(str(scenario), "--seeds", "0:4", "--controller", "sumo", "--jobs", "1",
+                  "--out", str(one)) == 0
+    a = pd.read_csv(one / "runs.csv", keep_default_na=False)
+    b = pd.read_csv(two / "runs.csv", keep_default_na=False)
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
+    for d in a.run_dir:
+        assert (one / d / "trace.csv").read_bytes() == (two / d / "trace.csv").read_bytes()
+    assert (one / "aggregate.csv").read_bytes() == (two / "aggregate.csv").read_bytes()
+
+
+def test_aggregate_rates_percentiles_and_wilson_interval() -> None:
+    rows = []
+    for seed in range(10):
+        rows.append({"scenario": "s", "controller": "c", "seed": seed, "status": "ok",
+                     "collisions": int(seed in (1, 2)), "collisions_sumo": int(seed == 3),
+                     "n_lane_changes": int(seed < 6), "limit_violations": 3 * (seed % 2),
+                     "min_gap_m": float(seed), "min_ttc_s": np.nan if seed < 5 else seed,
+                     "max_abs_lat_accel_mps2": 1.0, "max_abs_lat_jerk_mps3": 2.0,
+                     "mean_speed_mps": 5.0, "plan_time_median_ms": np.nan})
+    rows.append({"scenario": "s", "controller": "c", "seed": 10, "status": "failed"})
+    rows.append({"scenario": "s", "controller": "c", "seed": 11, "status": "timeout"})
+    agg = aggregate(pd.DataFrame(rows)).iloc[0]
+    assert (agg.runs, agg.ok, agg.failed, agg.timeout) == (12, 10, 1, 1)
+    assert agg.collision_rate == pytest.approx(0.3)
+    ci = binomtest(3, 10).proportion_ci(confidence_level=0.95, method="wilson")
+    assert (agg.collision_rate_ci95_lo, agg.collision_rate_ci95_hi) == pytest.approx(
+        (ci.low, ci.high), abs=1e-12)
+    assert agg.lane_change_success_rate == pytest.approx(3 / 10)  # seeds 0, 4, 5
+    assert agg.limit_violation_rate == pytest.approx(0.5)
+    assert agg.min_gap_m_median == pytest.approx(4.5)
+    assert agg.min_gap_m_p05 == pytest.approx(np.percentile(np.arange(10.0), 5))
+    assert agg.min_ttc_s_median == pytest.approx(7.0)  # empty values ignored
+    assert np.isnan(agg.plan_time_median_ms_p95)
+    assert wilson_interval(0, 4)[1] == pytest.approx(
+        binomtest(0, 4).proportion_ci(method="wilson").high)
+
+
+def test_failures_are_recorded_and_resume_reruns_only_them(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = _scenario(tmp_path, CASE1, 2.0)
+    out = tmp_path / "out"
+    args = [str(scenario), "--seeds", "0:5", "--controller", "sumo", "--jobs", "2", "--out",
+            str(out)]
+    monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "1:raise,2:crash,3:hang")
+    assert _batch(*args, "--timeout", "2") == 1
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False).set_index("seed")
+    assert list(runs.status) == ["ok", "failed", "failed", "timeout", "ok"]
+    assert "injected failure" in runs.error[1]
+    assert "killed by SIGKILL" in runs.error[2]
+    assert "time limit of 2 s" in runs.error[3]
+    assert runs.run_dir[1] == "" and runs.collisions[1] == ""
+    runs_dir = out / "runs" / "case1" / "sumo"
+    assert sorted(p.name for p in runs_dir.iterdir()) == ["seed_0", "seed_4"]  # no leftovers
+    agg = pd.read_csv(out / "aggregate.csv").iloc[0]
+    assert (agg.runs, agg.ok, agg.failed, agg.timeout) == (5, 2, 2, 1)
+
+    monkeypatch.delenv("AFEP_SUMO_BATCH_HOOK")
+    before = {s: (runs_dir / f"seed_{s}" / "summary.csv").stat() for s in (0, 4)}
+    assert _batch(*args, "--resume") == 0
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.status) == ["ok"] * 5
+    for s, st in before.items():
+        now = (runs_dir / f"seed_{s}" / "summary.csv").stat()
+        assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns)
+
+
+def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> None:
+    scenario = _scenario(tmp_path, CASE1, 2.0)
+    out = tmp_path / "out"
+    args = ["batch", str(scenario), "--seeds", "0:6", "--controller", "sumo", "--jobs", "2",
+            "--out", str(out)]
+    env = dict(os.environ, AFEP_SUMO_BATCH_HOOK="*:sleep=0.6")
+    proc = subprocess.Popen([sys.executable, "-m", "afep_sumo.cli", *args], env=env,
+                            stderr=subprocess.PIPE, text=True)
+    first = out / "runs" / "case1" / "sumo" / "seed_0" / "batch.json"
+    deadline = time.monotonic() + 60
+    while not first.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert 1 <= len(runs) < 6 and set(runs.status) == {"ok"}
+    runs_dir = out / "runs" / "case1" / "sumo"
+    finished = sorted(p.name for p in runs_dir.iterdir())
+    # every directory is a complete run (no staging left); a run that completed while the
+    # batch was stopping may have its directory without its row yet: resume adopts it
+    assert {f"seed_{s}" for s in runs.seed} <= set(finished)
+    for d in finished:
+        assert d.startswith("seed_") and (runs_dir / d / "batch.json").is_file()
+        assert (runs_dir / d / "summary.csv").is_file()
+    assert not [p for p in out.rglob("*.tmp")]
+    before = {d: (runs_dir / d / "trace.csv").stat() for d in finished}
+
+    assert main([*args, "--resume", "--quiet"]) == 0
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.seed) == list(range(6)) and set(runs.status) == {"ok"}
+    for d, st in before.items():
+        now = (runs_dir / d / "trace.csv").stat()
+        assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns), d
+
+
+def test_dask_gives_the_same_results(two_workers: tuple[Path, Path], tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    scenario, local = two_workers
+    out = tmp_path / "dask"
+    assert _batch(str(scenario), "--seeds", "0:4", "--controller", "sumo", "--jobs", "2",
+                  "--executor", "dask", "--out", str(out)) == 0
+    a = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    b = pd.read_csv(local / "runs.csv", keep_default_na=False)
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
+    for d in a.run_dir:
+        assert (out / d / "trace.csv").read_bytes() == (local / d / "trace.csv").read_bytes()
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS_UNDER_TEST)
+def test_controllers(controller: str, tmp_path: Path) -> None:
+    scenario = _scenario(tmp_path, CASE1, 2.0)
+    out = tmp_path / "out"
+    assert _batch(str(scenario), "--seeds", "3:5", "--controller", f"{controller}",
+                  "--jobs", "2", "--out", str(out)) == 0
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.seed) == [3, 4] and set(runs.controller) == {controller}
+    assert set(runs.status) == {"ok"} and (runs.sim_time_s == 2.0).all()
+
+
+def test_progress_lines_on_a_non_tty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scenario = _scenario(tmp_path, CASE1, 1.0)
+    assert main(["batch", str(scenario), "--seeds", "0:2", "--controller", "sumo",
+                 "--jobs", "1", "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert "2/2 done, 0 failed, ETA" in err and "2 ok, 0 failed, 0 timeout of 2 runs" in err
+
+
+BAD_OPTIONS = [
+    (["--seeds", "5:2"], "--seeds"),
+    (["--seeds", "a:b"], "--seeds"),
+    (["--seeds", "7"], "--seeds"),
+    (["--jobs", "0"], "--jobs"),
+    (["--controller", "sumo,pilot"], "--controller"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
+    (["--timeout", "0"], "--timeout"),
+]
+
+
+@pytest.mark.parametrize(("extra", "option"), BAD_OPTIONS, ids=[" ".join(b[0]) for b in
+                                                                BAD_OPTIONS])
+def test_bad_options_exit_2_and_write_nothing(extra: list[str], option: str, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    args = {"--seeds": "0:2", "--controller": "sumo"}
+    for key, value in zip(extra[::2], extra[1::2], strict=True):
+        args[key] = value
+    flat = [x for kv in args.items() for x in kv]
+    out = tmp_path / "out"
+    assert main(["batch", str(CASE1), *flat, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"afep-sumo: {option}"), err
+    assert not out.exists()
+
+
+def test_bad_scenarios_exit_2_and_write_nothing(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    assert main(["batch", str(tmp_path / "nope.toml"), "--seeds", "0:2", "--out",
+                 str(out)]) == 2
+    assert "nope.toml: no such file" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CASE1.read_text() + "\n[random.hdv]\ncount = 2\nspeed_mps = -1.0\n")
+    assert main(["batch", str(bad), "--seeds", "0:2", "--out", str(out)]) == 2
+    assert "bad.toml: random.hdv.speed_mps: values must lie in" in capsys.readouterr().err
+    twin = tmp_path / "twin.toml"
+    twin.write_text(CASE1.read_text())
+    assert main(["batch", str(CASE1), str(twin), "--seeds", "0:2", "--out", str(out)]) == 2
+    assert "scenario.name: 'case1' is also the name of" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_dask_missing_is_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    out = tmp_path / "out"
+    assert main(["batch", str(CASE1), "--seeds", "0:2", "--executor", "dask", "--out",
+                 str(out)]) == 2
+    assert "--executor: dask: needs dask.distributed" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("distributed")
+    scenario = _scenario(tmp_path, CASE1, 1.0)
+    out = tmp_path / "out"
+    monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "1:raise,2:crash")
+    assert _batch(str(scenario), "--seeds", "0:3", "--controller", "sumo", "--jobs", "2",
+                  "--executor", "dask", "--out", str(out)) == 1
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.status) == ["ok", "failed", "failed"]
+    assert "injected failure" in runs.error[1] and "worker died" in runs.error[2]
