@@ -195,11 +195,18 @@ class AfepController(Controller):
         plan, elapsed = self._plan(scene, target, bounds,
                                    warm_start=(remaining, self.plan.end_speed))
         if plan.fallback or plan.kind != "lane_change":
-            # abort: back to (or stay in) the lane the ego is nearest to, along the fallback's
-            # lateral quintic (continuous in d, d_dot, d_ddot); speed by IDM as in lane keeping
-            self._event(scene.time, "abort", target_lane=scene.ego.lane + 1, reason=plan.reason)
-            self.lane = scene.ego.lane
-            self.mode, self.plan, self.lateral = "keep_lane", None, plan
+            # abort: back to the lane the change started from (the danger is in the target
+            # lane), quickly - an emergency manoeuvre, which may exceed the comfort steering
+            # limit - along a lateral quintic continuous in d, d_dot, d_ddot; speed by IDM
+            origin = self.lane
+            self._event(scene.time, "abort", target_lane=origin + 1, reason=plan.reason)
+            own = self._with_own_state(scene)
+            home = Scene(own.time, Agent(own.ego.state, own.ego.frenet, origin, own.ego.vid),
+                         own.front, own.rear, own.adjacent_leaders, own.adjacent_followers,
+                         own.road, own.ref_curvature)
+            self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
+                                          return_s=self.params.abort_duration_s)
+            self.mode, self.plan = "keep_lane", None
             self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
             return elapsed
         self.plan = plan

@@ -90,6 +90,7 @@ class PlannerParams:
 
     # --- closed-loop controller (issue 4) ---------------------------------------------
     replan_period_s: float = 2.0  # replan an active lane change at this period [s]
+    abort_duration_s: float = 3.0  # an aborted change returns to its lane in this time [s]
     idm_time_gap_s: float = 1.5  # car following between lane changes (IDM) [s]
     idm_min_gap_m: float = 2.0
     idm_accel_mps2: float = 1.5

@@ -851,6 +851,7 @@ def keep_lane_plan(
     reason: str = "keep lane",
     fallback: bool = True,
     sample_dt_s: float = 0.1,
+    return_s: float | None = None,
 ) -> Plan:
     """The safe fallback: back to the current lane centre, IDM following of the front vehicle.
 
@@ -874,6 +875,9 @@ def keep_lane_plan(
         Stored in the plan (True: this plan replaces a lane change).
     sample_dt_s : float
         Step of the IDM integration and of the samples [s].
+    return_s : float, optional
+        Duration of the lateral return [s]; default ``lc_duration_max_s`` (gentle). An abort
+        of a lane change passes a short one: getting out of the other lane comes first.
 
     Returns
     -------
@@ -890,7 +894,9 @@ def keep_lane_plan(
     ego = scene.ego
     fr = ego.frenet
     _finite("ego Frenet state", fr.s, fr.d, fr.s_dot, fr.d_dot, fr.s_ddot, fr.d_ddot)
-    T_ret = p.lc_duration_max_s
+    T_ret = p.lc_duration_max_s if return_s is None else float(return_s)
+    if not (math.isfinite(T_ret) and T_ret > 0):
+        raise ValueError(f"return_s must be a finite number > 0, got {return_s!r}")
     d_lane = float(scene.road.lane_offsets[ego.lane])
     lat = quintic.solve_coefficients(
         0.0, T_ret, np.array([fr.d, fr.d_dot, fr.d_ddot, d_lane, 0.0, 0.0]))
