@@ -205,7 +205,7 @@ class AfepController(Controller):
                          own.front, own.rear, own.adjacent_leaders, own.adjacent_followers,
                          own.road, own.ref_curvature)
             self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
-                                          return_s=self.params.abort_duration_s)
+                                          return_s=self._abort_duration(own, origin))
             self.mode, self.plan = "keep_lane", None
             self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
             return elapsed
@@ -213,6 +213,15 @@ class AfepController(Controller):
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
         return elapsed
+
+    def _abort_duration(self, scene: Scene, origin: int) -> float:
+        """Time to get back to the origin lane: ``abort_duration_s``, or longer where the body
+        would turn more than ``abort_heading_max_deg`` against the lane (a quintic's peak
+        lateral speed is 1.875 |Delta d| / T)."""
+        p = self.params
+        offset = abs(scene.road.lane_offsets[origin] - scene.ego.frenet.d)
+        along = max(scene.ego.state.speed, 0.5) * math.tan(math.radians(p.abort_heading_max_deg))
+        return min(max(p.abort_duration_s, 1.875 * offset / along), p.lc_duration_max_s)
 
     @staticmethod
     def _context(scene: Scene, target: int) -> tuple[Any, ...]:

@@ -391,6 +391,7 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "v_clamp_frac": (0.0, 10.0, True),
     "replan_period_s": (0.0, 3600.0, True),
     "abort_duration_s": (0.1, 60.0, False),
+    "abort_heading_max_deg": (0.0, 45.0, True),
     "idm_time_gap_s": (0.0, 10.0, True),
     "idm_accel_mps2": (0.0, 20.0, True),
     "idm_decel_mps2": (0.0, 20.0, True),

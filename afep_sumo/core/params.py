@@ -90,7 +90,9 @@ class PlannerParams:
 
     # --- closed-loop controller (issue 4) ---------------------------------------------
     replan_period_s: float = 2.0  # replan an active lane change at this period [s]
-    abort_duration_s: float = 3.0  # an aborted change returns to its lane in this time [s]
+    abort_duration_s: float = 3.0  # an aborted change returns to its lane in this time [s],
+    abort_heading_max_deg: float = 8.0  # or longer, so the body turns at most this much
+    # against the lane (a sharp turn at low speed swings the rear into the other lane)
     idm_time_gap_s: float = 1.5  # car following between lane changes (IDM) [s]
     idm_min_gap_m: float = 2.0
     idm_accel_mps2: float = 1.5
