@@ -19,10 +19,12 @@ SHOWN = (
     ("lane_change_end_s", "lane change end [s]"), ("n_lane_changes", "lane changes"),
     ("collisions", "collisions (own check)"), ("collisions_sumo", "collisions (SUMO)"),
     ("min_gap_m", "min gap [m]"), ("min_ttc_s", "min TTC [s]"),
-    ("max_abs_lat_accel_mps2", "max |a_y| [m/s^2]"), ("max_abs_yaw_rate_radps", "max |yaw rate| [rad/s]"),
+    ("max_abs_lat_accel_mps2", "max |a_y| [m/s^2]"),
+    ("max_abs_yaw_rate_radps", "max |yaw rate| [rad/s]"),
     ("max_abs_steer_manoeuvre_deg", "max |manoeuvre steer| [deg]"),
     ("limit_violations", "limit violations [steps]"), ("mean_speed_mps", "mean speed [m/s]"),
-    ("n_plans", "plans"), ("n_fallbacks", "fallbacks"), ("plan_time_median_ms", "plan time median [ms]"),
+    ("n_plans", "plans"), ("n_fallbacks", "fallbacks"),
+    ("plan_time_median_ms", "plan time median [ms]"),
     ("real_time_factor", "real-time factor"),
 )
 

@@ -216,7 +216,8 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raise ConfigError(source, "", f"not valid TOML: {exc}") from None
     for item in overrides:
         apply_override(raw, item)
-    return parse_scenario(raw, source=source, base_dir=path.resolve().parent, default_name=path.stem)
+    return parse_scenario(raw, source=source, base_dir=path.resolve().parent,
+                          default_name=path.stem)
 
 
 def apply_override(raw: dict[str, Any], item: str) -> None:
@@ -258,7 +259,8 @@ def parse_scenario(
     meta = top.sub("scenario")
     name = meta.string("name", default_name)
     if not name or any(c in name for c in "/\\ "):
-        raise meta.error("name", f"must be a non-empty name without spaces or slashes, got {name!r}")
+        raise meta.error("name",
+                         f"must be a non-empty name without spaces or slashes, got {name!r}")
     description = meta.string("description", "")
     network_name = meta.string("network", "ring")
     network = _resolve_network(network_name, base_dir)
@@ -314,7 +316,8 @@ def parse_scenario(
 
     raw_vehicles = top.table.pop("vehicles", [])
     if not isinstance(raw_vehicles, list):
-        raise ConfigError(source, "vehicles", f"must be an array of tables, got {_kind(raw_vehicles)}")
+        raise ConfigError(source, "vehicles",
+                          f"must be an array of tables, got {_kind(raw_vehicles)}")
     vehicles = []
     for i, item in enumerate(raw_vehicles):
         r = _Reader(source, f"vehicles[{i}]", item)
@@ -331,7 +334,8 @@ def parse_scenario(
                 raise r.error(required, "missing")
         vtype = r.string("vtype", "passenger")
         if vtype not in vtypes:
-            raise r.error("vtype", f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
+            raise r.error("vtype",
+                          f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
         vehicles.append(VehicleSpec(
             id=vid,
             role=role,
@@ -349,7 +353,8 @@ def parse_scenario(
             raise ConfigError(source, f"vehicles[{i}].id", f"duplicate id {vid!r}")
     n_ego = sum(v.role == "ego" for v in vehicles)
     if n_ego != 1:
-        raise ConfigError(source, "vehicles", f"needs exactly one vehicle with role 'ego', found {n_ego}")
+        raise ConfigError(source, "vehicles",
+                          f"needs exactly one vehicle with role 'ego', found {n_ego}")
 
     planner = _parse_planner(top.sub("planner"))
     from afep_sumo.randomize import parse_random  # here: randomize imports this module
@@ -493,7 +498,8 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + items + " }"
     raise TypeError(f"cannot write {type(value).__name__} as TOML")
 
 

@@ -44,8 +44,8 @@ class Controller(ABC):
         self.params = params
         self.log = ControllerLog()
 
-    def setup(self, sim: Simulator, scene: Scene) -> None:
-        """Called once after insertion, before the first step."""
+    def setup(self, sim: Simulator, scene: Scene) -> None:  # noqa: B027 (optional hook)
+        """Called once after insertion, before the first step (default: nothing)."""
 
     @abstractmethod
     def step(self, scene: Scene, sim: Simulator) -> None:
@@ -58,7 +58,8 @@ class Controller(ABC):
             "u_b": decision.u_b, "u_c": decision.u_c, "cond_b": int(decision.cond_b),
             "cond_c": int(decision.cond_c), "cond_a": int(decision.cond_a),
             "trigger": int(decision.fire),
-            "candidate_lane": "" if decision.candidate_lane is None else decision.candidate_lane + 1,
+            "candidate_lane": ("" if decision.candidate_lane is None
+                               else decision.candidate_lane + 1),
         }
 
 

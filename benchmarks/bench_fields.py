@@ -79,8 +79,9 @@ def fields_numpy(sc: Scene, p: PlannerParams) -> float:
         v_ref = min(p.desired_speed_mps, leader.state.speed) if within else p.desired_speed_mps
         d_arc = d if lane == ego.lane else a([road.lane_offsets[lane]])
         u += float(F.attraction(rem, d, a([p.desired_speed_mps]), psi,
-                                a([road.lane_offsets[lane]]), a([v_ref]), kappa_ref=sc.ref_curvature,
-                                r1=road.r1, params=p, d_arc=d_arc)[0])
+                                a([road.lane_offsets[lane]]), a([v_ref]),
+                                kappa_ref=sc.ref_curvature, r1=road.r1, params=p,
+                                d_arc=d_arc)[0])
     dx = ego.state.x - front.state.x
     dy = ego.state.y - front.state.y
     u += float(F.repulsion(a([dx * dx + dy * dy]), a([front.frenet.s - ego.frenet.s]),
@@ -135,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_fields_vs_baseline": speedup,
     }
     for k, v in res.items():
-        print(f"{k:22s} median {v['median_us']:8.2f} us  (q1 {v['q1_us']:.2f}, q3 {v['q3_us']:.2f})")
+        print(f"{k:22s} median {v['median_us']:8.2f} us  "
+              f"(q1 {v['q1_us']:.2f}, q3 {v['q3_us']:.2f})")
     print(f"speed-up of the scalar fields over the numpy 1-element baseline: {speedup:.1f}x")
     ns.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = ns.out.with_suffix(".json.tmp")

@@ -35,7 +35,7 @@ CASE1 = REPO / "scenarios" / "case1.toml"
 def ring_with(n_hdv: int, directory: Path) -> Path:
     """The paper's ring with the ego, a slow PV and ``n_hdv`` HDVs spread over both lanes."""
     lines = [
-        '[scenario]\nname = "ring_%d"\nnetwork = "ring"\n' % n_hdv,
+        f'[scenario]\nname = "ring_{n_hdv}"\nnetwork = "ring"\n',
         "[simulation]\nduration_s = 40.0\n",
         "[hdv]\nlane_change = false\n",
         '[[vehicles]]\nid = "SV"\nrole = "ego"\nlane = 2\nangle_deg = 0.0\nspeed_mps = 5.0\n',

@@ -80,8 +80,8 @@ class Scene:
     """Eq. 1: Xi = [X_ego, X_front, X_rear, X_adjacent] for one decision instant.
 
     ``ref_curvature`` is the reference path's curvature at the ego's s [1/m] (positive for a
-    left curve). ``front``/``rear`` are the leader/follower in the ego's lane. The neighbour fields are
-    None when no such vehicle is within the sensing range; ``adjacent_leaders[k]`` and
+    left curve). ``front``/``rear`` are the leader/follower in the ego's lane. The neighbour
+    fields are None when no such vehicle is within the sensing range; ``adjacent_leaders[k]`` and
     ``adjacent_followers[k]`` are the leader and follower of the ego's position in lane k,
     for every lane k other than the ego's (None when absent).
     """

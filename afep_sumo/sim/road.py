@@ -179,7 +179,8 @@ def _through_lanes(net: sumolib.net.Net, from_lane: sumolib.net.lane.Lane,
                    to_edge_id: str) -> list[sumolib.net.lane.Lane]:
     """The internal lanes a through connection from ``from_lane`` to ``to_edge_id`` runs on."""
     for conn in from_lane.getOutgoing():
-        if conn.getTo().getID() != to_edge_id or conn.getToLane().getIndex() != from_lane.getIndex():
+        if (conn.getTo().getID() != to_edge_id
+                or conn.getToLane().getIndex() != from_lane.getIndex()):
             continue
         chain: list[sumolib.net.lane.Lane] = []
         via = conn.getViaLaneID()
@@ -295,7 +296,7 @@ def load_road(net_path: str | os.PathLike[str]) -> RoadGeometry:
         all_ang = all_ang + shift
         segs = []
         pos = 0
-        for lane, shape in zip(lanes, shapes):
+        for lane, shape in zip(lanes, shapes, strict=True):
             ang = all_ang[pos:pos + len(shape)]
             pos += len(shape)
             segs.append(LaneSegment(

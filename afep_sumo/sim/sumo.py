@@ -1,4 +1,4 @@
-"""SUMO behind the :class:`~afep_sumo.sim.adapter.Simulator` boundary (libsumo, or traci for the GUI).
+"""SUMO behind the :class:`~afep_sumo.sim.adapter.Simulator` boundary (libsumo; traci: GUI).
 
 This module owns SUMO's command line, the routes and vehicle types it is given, the insertion
 of the scenario's vehicles at their paper lane and polar angle, the queries, the injection of

@@ -107,7 +107,8 @@ def test_plain_xml_geometry():
 def test_netconvert_failure_raises_with_stderr(tmp_path, monkeypatch):
     from afep_sumo import network
 
-    bad = ("<nodes>\n</nodes>\n", "<edges>\n    <edge id=\"x\" from=\"nope\" to=\"nada\"/>\n</edges>\n",
+    bad = ("<nodes>\n</nodes>\n",
+           "<edges>\n    <edge id=\"x\" from=\"nope\" to=\"nada\"/>\n</edges>\n",
            "<connections>\n</connections>\n")
     monkeypatch.setattr(network, "plain_xml", lambda spec: bad)
     with pytest.raises(NetconvertError) as info:
@@ -196,7 +197,8 @@ def test_exits_leave_the_outer_lane_outward(nets, name):
         length = edge.getLane(0).getLength()
         assert 40.0 < length < 60.0
         from_lanes = {(conn.getFrom().getID(), conn.getFromLane().getIndex())
-                      for ring in net.getEdges(withInternal=False) if ring.getID().startswith("ring")
+                      for ring in net.getEdges(withInternal=False)
+                      if ring.getID().startswith("ring")
                       for lane in ring.getLanes() for conn in lane.getOutgoing()
                       if conn.getTo() is edge}
         upstream = f"ring{(spec.node_index(angle) - 1) % spec.n_arcs}"
