@@ -7,6 +7,7 @@ nothing written); 1 a run or batch that failed.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -122,6 +123,9 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     if args.dump_config:
         sys.stdout.write(scenario.to_toml())
         return 0
+    if args.gui and sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ConfigError("--gui", "", "sumo-gui needs a display (DISPLAY is not set)")
     out = args.out if args.out is not None else Path("results") / scenario.name
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", str(out), "exists and is not a directory")

@@ -107,7 +107,10 @@ class SumoSimulator(Simulator):
         (self.outputs / "routes.rou.xml").write_text(self._routes_xml(), encoding="utf-8")
         self._traci = importlib.import_module("traci" if self.gui else "libsumo")
         try:
-            self._traci.start(self.command_line())
+            if self.gui:  # traci retries a dead sumo-gui forever unless told otherwise
+                self._traci.start(self.command_line(), numRetries=10)
+            else:
+                self._traci.start(self.command_line())
         except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
             self._traci = None
             raise SimulationError(f"SUMO did not start: {exc}") from exc
