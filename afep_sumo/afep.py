@@ -72,6 +72,7 @@ class AfepController(Controller):
         #: Lateral profile of lane keeping: the quintic back to the lane centre of a
         #: keep-lane plan (after an abort, at the start), None once centred.
         self.lateral: Plan | None = None
+        self._lat_clock = 0.0  # time along ``lateral`` [s], slowed at low speed
         self.motion: EgoMotion | None = None
         self.ego_id = ""
         self._next_replan = math.inf
@@ -90,6 +91,7 @@ class AfepController(Controller):
         self.motion = EgoMotion(s=ego.frenet.s, d=ego.frenet.d, v=ego.state.speed, a=0.0,
                                 d_dot=0.0, d_ddot=0.0)
         # onto the lane centre (SUMO's insertion puts the body's chord a few cm off it)
+        self._lat_clock = 0.0
         self.lateral = keep_lane_plan(self._with_own_state(scene), self.path, self.params,
                                       reason="centre in lane", fallback=False)
 
@@ -195,15 +197,18 @@ class AfepController(Controller):
         plan, elapsed = self._plan(scene, target, bounds,
                                    warm_start=(remaining, self.plan.end_speed))
         if plan.fallback or plan.kind != "lane_change":
-            # abort: back to the lane the change started from (the danger is in the target
-            # lane), quickly - an emergency manoeuvre, which may exceed the comfort steering
-            # limit - along a lateral quintic continuous in d, d_dot, d_ddot; speed by IDM
-            origin = self.lane
+            # abort: to the centre of the lane the ego is nearest to (back, or on into the target
+            # lane once past the line: the way out of the other lane is the shorter one),
+            # quickly - an emergency manoeuvre, which may exceed the comfort steering limit -
+            # along a lateral quintic continuous in d, d_dot, d_ddot; speed by IDM
+            origin = scene.ego.lane
+            self.lane = origin
             self._event(scene.time, "abort", target_lane=origin + 1, reason=plan.reason)
             own = self._with_own_state(scene)
             home = Scene(own.time, Agent(own.ego.state, own.ego.frenet, origin, own.ego.vid),
                          own.front, own.rear, own.adjacent_leaders, own.adjacent_followers,
                          own.road, own.ref_curvature)
+            self._lat_clock = 0.0
             self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
                                           return_s=self._abort_duration(own, origin))
             self.mode, self.plan = "keep_lane", None
@@ -264,7 +269,10 @@ class AfepController(Controller):
         return leaders
 
     def _keep_lane(self, scene: Scene) -> tuple[float, float, float, float]:
-        """One step of lane keeping: IDM behind the leader, critically damped centring."""
+        """One step of lane keeping: IDM behind the leaders; laterally on the lane centre, or
+        along the return quintic on a clock slowed where the ego is slow (so the body never
+        turns more than ``abort_heading_max_deg`` against the lane: a time-based quintic would
+        keep its lateral speed while the ego brakes and swing it across)."""
         m = self.motion
         assert m is not None
         p = self.params
@@ -277,8 +285,14 @@ class AfepController(Controller):
         v_new = max(m.v + a * dt, 0.0)
         a = (v_new - m.v) / dt
         dist = 0.5 * (m.v + v_new) * dt
-        if self.lateral is not None and scene.time + dt < self.lateral.t0 + self.lateral.duration:
-            d_new, d_dot, d_ddot = self.lateral.lateral_at(scene.time + dt)
+        lat = self.lateral
+        if lat is not None and self._lat_clock < lat.duration:
+            tan_max = math.tan(math.radians(p.abort_heading_max_deg))
+            _, rate_q, _ = lat.lateral_at(lat.t0 + self._lat_clock)
+            rate = min(1.0, v_new * tan_max / abs(rate_q)) if rate_q else 1.0
+            self._lat_clock = min(self._lat_clock + rate * dt, lat.duration)
+            d_new, d_dot, d_ddot = lat.lateral_at(lat.t0 + self._lat_clock)
+            d_dot, d_ddot = rate * d_dot, rate * rate * d_ddot
         else:
             self.lateral = None
             d_new, d_dot, d_ddot = scene.road.lane_offsets[self.lane], 0.0, 0.0
