@@ -25,26 +25,38 @@ Methods (:data:`METHODS`; budgets and parameters in :class:`BenchConfig`):
 
 ``ipso``
     The product: :func:`afep_sumo.core.ipso.optimise` with the planner's parameters (30
-    particles, at most 50 iterations, eq. 19 schedule, eq. 23 adaptive penalty with Deb's
-    rules, early stop after 10 iterations without a relative gain of 1e-6 once feasible).
+    particles, at most 50 iterations, the eq. 19 schedule ``w`` 0.9 -> 0.4, ``c1`` 2.5 -> 0.5,
+    ``c2`` 0.5 -> 2.5, eq. 23 adaptive penalty with Deb's rules), stopping rule below.
 ``pso``
-    The same code path with constant coefficients (``adaptive=False``), Clerc and Kennedy's
-    constriction values ``w = 0.729, c1 = c2 = 1.49445`` by default; same budget, same
-    stopping rule.
+    The same code path with constant coefficients (``adaptive=False``): Clerc and Kennedy's
+    constriction values ``w = 0.729, c1 = c2 = 1.49445``, the textbook standard PSO; same
+    swarm, budget and stopping rule.
 ``ga``
-    DEAP's real-coded GA: simulated binary crossover and polynomial mutation (bounded),
-    tournament selection, :func:`deap.algorithms.varAnd`, one elite; the population evaluated
-    in one call per generation; static penalty (:func:`static_penalty`); the IPSO stopping rule
-    on the best penalised fitness.
+    DEAP's real-coded GA: simulated binary crossover (``eta`` 10, probability 0.9) and
+    polynomial mutation (``eta`` 10, per individual 0.8, per gene 0.5), both bounded,
+    tournament selection of 3, :func:`deap.algorithms.varAnd`, one elite; population 50, at
+    most 100 generations; the population evaluated in one call per generation; static penalty
+    (:func:`static_penalty`); the stopping rule below on the best penalised fitness.
 ``active_set``
     scipy's SLSQP (the closest analogue of MATLAB's active-set SQP) on ``J`` with ``G <= 0`` as
     explicit inequality constraints and the box as bounds; gradients by forward finite
-    differences (step ``sqrt(eps) max(1, |x_i|)``), the ``n_dims`` perturbed points of one
-    gradient evaluated in one call; ``slsqp_starts`` starts drawn uniformly in the box, each run
-    to SLSQP's own convergence (``ftol``, ``maxiter``).
+    differences (step ``sqrt(eps) max(1, |x_i|)``, inward at an upper bound), the ``n_dims``
+    perturbed points of one gradient evaluated in one call; 8 starts drawn uniformly in the box,
+    each run to SLSQP's own convergence (``ftol`` 1e-6, at most 100 iterations).
 ``differential_evolution``
-    scipy's DE (``best1bin``, Latin-hypercube start, ``vectorized=True``, deferred updating, no
-    polish) on the static penalty, with scipy's population-spread stopping rule.
+    scipy's DE (``best1bin``, population 10 x n_dims = 20, Latin-hypercube start, mutation
+    dithered in [0.5, 1], recombination 0.7, ``vectorized=True``, deferred updating, no
+    polish, at most 100 generations) on the static penalty, stopped by scipy's population
+    spread rule with ``tol`` 1e-3.
+``ipso_tuned``, ``pso_tuned``
+    IPSO and PSO with the coefficients picked by the same grid search (:func:`tuning_grid`,
+    ``--tune``): schedule ``w`` 0.5 -> 0.3, ``c1`` 2.0 -> 1.0, ``c2`` 1.0 -> 2.0; constants
+    ``w = 0.5, c1 = c2 = 1.8``. Everything else as ``ipso`` / ``pso``.
+
+Stopping rule of ``ipso``, ``pso`` (both variants) and ``ga``: the rule of
+:func:`~afep_sumo.core.ipso.optimise` - once the best is feasible, stop when it has not improved
+by a relative 1e-6 for 20 consecutive iterations (generations) - or the budget. (The planner's
+default patience is 10; with 10, every swarm method stops early too often, see the docs.)
 
 The static penalty (GA, DE) is ``J + 1e3 sum_j max(0, g_j) + W [any g_j > 0]`` with ``W`` the
 sum of the eq. 22 weights: every feasible ``J`` of the lane-change cost is below ``W`` (each
@@ -69,7 +81,7 @@ import random
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -98,7 +110,8 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 CostFunction = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
 
-METHODS: tuple[str, ...] = ("ipso", "pso", "ga", "active_set", "differential_evolution")
+METHODS: tuple[str, ...] = ("ipso", "pso", "ga", "active_set", "differential_evolution",
+                             "ipso_tuned", "pso_tuned")
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PROBLEMS = ROOT / "benchmarks" / "problems"
 DEFAULT_OUT = Path("results") / "bench_optimizers"
@@ -115,24 +128,29 @@ class BenchConfig:
     """
 
     tol_rel: float = 1e-3  # target: J* + tol_rel max(|J*|, 1e-9)
+    # stopping rule of ipso, pso and ga: stop once feasible when the best has not improved by
+    # stall_tol (relative) for stall_patience iterations / generations (ipso.optimise's rule)
+    stall_patience: int = 20
+    stall_tol: float = 1e-6
     pso_constants: PSOConstants = CLERC
-    ga_population: int = 30
+    # tuned variants (grid searches in docs/optimizers.md, on seeds not used by the benchmark)
+    ipso_tuned: tuple[float, float, float, float, float, float] = (0.5, 0.3, 2.0, 1.0, 1.0, 2.0)
+    pso_tuned: PSOConstants = PSOConstants(w=0.5, c1=1.8, c2=1.8)
+    ga_population: int = 50
     ga_generations: int = 100  # at most
     ga_cxpb: float = 0.9  # probability that a pair is crossed
-    ga_mutpb: float = 0.5  # probability that an individual is mutated
+    ga_mutpb: float = 0.8  # probability that an individual is mutated
     ga_indpb: float = 0.5  # per-gene mutation probability
     ga_eta_cx: float = 10.0  # SBX distribution index
-    ga_eta_mut: float = 20.0  # polynomial-mutation distribution index
+    ga_eta_mut: float = 10.0  # polynomial-mutation distribution index
     ga_tournament: int = 3
     ga_elite: int = 1
-    stall_patience: int = 10  # GA: generations without a relative gain of stall_tol
-    stall_tol: float = 1e-6
-    slsqp_starts: int = 4
+    slsqp_starts: int = 8
     slsqp_maxiter: int = 100  # per start
     slsqp_ftol: float = 1e-6
     de_popsize: int = 10  # multiplier: population = de_popsize * n_dims
     de_maxiter: int = 100
-    de_tol: float = 0.01  # scipy's default relative population-spread tolerance
+    de_tol: float = 1e-3  # relative population-spread tolerance (scipy's default is 0.01)
     de_mutation: tuple[float, float] = (0.5, 1.0)  # dithering
     de_recombination: float = 0.7
     penalty_violation: float = 1e3  # static penalty per unit of constraint violation
@@ -140,6 +158,7 @@ class BenchConfig:
     def describe(self) -> dict[str, Any]:
         out = asdict(self)
         out["pso_constants"] = asdict(self.pso_constants)
+        out["pso_tuned"] = asdict(self.pso_tuned)
         return out
 
 
@@ -166,10 +185,6 @@ class BenchProblem:
     params: PlannerParams
     reference_cost: float
     setup_s: float = 0.0  # time to build the problem (shared by all methods, not counted)
-
-    @property
-    def target(self) -> float:
-        return self.reference_cost
 
     def target_cost(self, tol_rel: float) -> float:
         """``J* + tol_rel max(|J*|, 1e-9)``."""
@@ -263,14 +278,34 @@ def static_penalty(J: FloatArray, G: FloatArray, params: PlannerParams,
 
 
 # ----------------------------------------------------------------------------- methods
+def _swarm_params(p: BenchProblem, cfg: BenchConfig) -> PlannerParams:
+    return replace(p.params, early_stop_patience=cfg.stall_patience,
+                   early_stop_tol=cfg.stall_tol)
+
+
 def _ipso(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
           cfg: BenchConfig) -> None:
-    optimise(cost, p.lower, p.upper, rng, p.params, adaptive=True)
+    optimise(cost, p.lower, p.upper, rng, _swarm_params(p, cfg), adaptive=True)
+
+
+def _ipso_tuned(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+                cfg: BenchConfig) -> None:
+    w_max, w_min, c1s, c1e, c2s, c2e = cfg.ipso_tuned
+    params = replace(_swarm_params(p, cfg), w_max=w_max, w_min=w_min, c1_start=c1s,
+                     c1_end=c1e, c2_start=c2s, c2_end=c2e)
+    optimise(cost, p.lower, p.upper, rng, params, adaptive=True)
 
 
 def _pso(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
          cfg: BenchConfig) -> None:
-    optimise(cost, p.lower, p.upper, rng, p.params, adaptive=False, constants=cfg.pso_constants)
+    optimise(cost, p.lower, p.upper, rng, _swarm_params(p, cfg), adaptive=False,
+             constants=cfg.pso_constants)
+
+
+def _pso_tuned(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
+               cfg: BenchConfig) -> None:
+    optimise(cost, p.lower, p.upper, rng, _swarm_params(p, cfg), adaptive=False,
+             constants=cfg.pso_tuned)
 
 
 def _deap_types() -> tuple[type, type]:
@@ -417,7 +452,7 @@ def _de(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
 _RUNNERS: dict[str, Callable[[CostFunction, BenchProblem, np.random.Generator, BenchConfig],
                              None]] = {
     "ipso": _ipso, "pso": _pso, "ga": _ga, "active_set": _active_set,
-    "differential_evolution": _de,
+    "differential_evolution": _de, "ipso_tuned": _ipso_tuned, "pso_tuned": _pso_tuned,
 }
 
 
@@ -546,7 +581,6 @@ class RunRow:
     repeat: int
     outcome: Outcome
     order: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def run_benchmark(problems: Sequence[BenchProblem], methods: Sequence[str], repeats: int,
@@ -662,6 +696,72 @@ def summarise(rows: Sequence[RunRow], references: dict[str, float]
     return per, pooled
 
 
+# ----------------------------------------------------------------------------- tuning
+def tuning_grid() -> list[tuple[str, str, dict[str, Any]]]:
+    """The tuning grids: ``(method family, method run, BenchConfig changes)``.
+
+    IPSO: the eq. 19 schedule (``w_max -> w_min``, ``c1``, ``c2`` ranges) through
+    ``ipso_tuned``; PSO: constant ``(w, c1 = c2)`` through ``pso_tuned``; GA: population,
+    mutation rate and index; SLSQP: the number of starts; DE: population, tolerance,
+    recombination.
+    """
+    grid: list[tuple[str, str, dict[str, Any]]] = []
+    for w in ((0.9, 0.4), (0.7, 0.3), (0.6, 0.4), (0.5, 0.3), (0.45, 0.35), (0.4, 0.2)):
+        for c in ((2.5, 0.5, 0.5, 2.5), (2.0, 1.0, 1.0, 2.0), (2.0, 1.6, 1.6, 2.0)):
+            grid.append(("ipso", "ipso_tuned", {"ipso_tuned": (*w, *c)}))
+    for w, c in ((0.729, 1.49445), (0.6, 1.7), (0.5, 1.5), (0.5, 1.8), (0.4, 1.8), (0.4, 2.0),
+                 (0.3, 1.8), (0.8, 1.4)):
+        grid.append(("pso", "pso_tuned", {"pso_tuned": PSOConstants(w, c, c)}))
+    for pop in (20, 30, 50):
+        for mutpb, eta in ((0.5, 20.0), (0.8, 10.0)):
+            grid.append(("ga", "ga", {"ga_population": pop, "ga_mutpb": mutpb,
+                                      "ga_eta_mut": eta}))
+    for k in (1, 2, 4, 8, 16):
+        grid.append(("active_set", "active_set", {"slsqp_starts": k}))
+    for ps in (5, 10, 15):
+        for tol in (1e-2, 1e-3):
+            grid.append(("differential_evolution", "differential_evolution",
+                         {"de_popsize": ps, "de_tol": tol}))
+    return grid
+
+
+def tune(problems: Sequence[BenchProblem], cfg: BenchConfig, seeds: int = 4,
+         seed: int = 10**4, progress: Callable[[str], None] | None = None
+         ) -> list[dict[str, Any]]:
+    """Run :func:`tuning_grid` on ``problems`` with seeds disjoint from the benchmark's.
+
+    Returns one row per configuration: family, method, the changes, success rate, median and
+    p75 evaluations and time to target (failures +inf). The documented choice per family is
+    the lowest median evaluations to target (swarm methods, whose time is proportional to
+    them) or time to target (the others) among configurations whose success rate is within
+    0.01 of the family's best.
+    """
+    rows: list[dict[str, Any]] = []
+    for g, (family, method, changes) in enumerate(tuning_grid()):
+        c = replace(cfg, **changes)
+        outs = [run_method(method, p, np.random.default_rng([seed, g, i, s]), c)
+                for i, p in enumerate(problems) for s in range(seeds)]
+        tt = _quantiles([o.time_to_target_s * 1e3 for o in outs])
+        ev = _quantiles([o.evals_to_target for o in outs])
+        rows.append({"family": family, "method": method,
+                     "config": ";".join(f"{k}={v}" for k, v in changes.items()),
+                     "runs": len(outs), "success_rate": float(np.mean([o.success for o in outs])),
+                     "evals_median": ev[1], "evals_p75": ev[2],
+                     "time_to_target_median_ms": tt[1], "time_to_target_p75_ms": tt[2]})
+        if progress is not None:
+            r = rows[-1]
+            progress(f"{family:>22} {r['config']:<60} success {r['success_rate']:.3f} "
+                     f"evals {r['evals_median']:.0f} ttt {r['time_to_target_median_ms']:.3g} ms")
+    for family in dict.fromkeys(r["family"] for r in rows):
+        fam = [r for r in rows if r["family"] == family]
+        best = max(r["success_rate"] for r in fam)
+        key = "evals_median" if family in ("ipso", "pso") else "time_to_target_median_ms"
+        pick = min((r for r in fam if r["success_rate"] >= best - 0.01), key=lambda r: r[key])
+        for r in fam:
+            r["chosen"] = r is pick
+    return rows
+
+
 # ----------------------------------------------------------------------------- CLI
 def load_bench_problems(directory: Path, limit: int | None = None,
                         names: Sequence[str] | None = None) -> list[BenchProblem]:
@@ -704,6 +804,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="relative tolerance of the target (default 1e-3)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-plot", action="store_true", help="do not draw optimizers.png")
+    parser.add_argument("--tune", action="store_true",
+                        help="run the tuning grids instead (writes tuning.csv)")
 
 
 def command(args: argparse.Namespace) -> int:
@@ -730,6 +832,14 @@ def command(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     cfg = BenchConfig(tol_rel=float(args.tol))
+    out = Path(args.out)
+    if args.tune:
+        rows = tune(problems, cfg, progress=lambda s: print(s, file=sys.stderr))
+        write_csv_atomic(out / "tuning.csv", rows_frame(rows, (
+            "family", "method", "config", "runs", "success_rate", "evals_median", "evals_p75",
+            "time_to_target_median_ms", "time_to_target_p75_ms", "chosen")))
+        print(out / "tuning.csv")
+        return 0
     print(f"bench-optimizers: {len(problems)} problems x {len(methods)} methods x "
           f"{args.repeats} repeats", file=sys.stderr)
     t0 = time.perf_counter()
@@ -737,7 +847,6 @@ def command(args: argparse.Namespace) -> int:
                          progress=lambda s: print(s, file=sys.stderr))
     wall = time.perf_counter() - t0
     per, pooled = summarise(rows, {p.name: p.reference_cost for p in problems})
-    out = Path(args.out)
     write_csv_atomic(out / "optimizers.csv", rows_frame(per, COLUMNS))
     write_csv_atomic(out / "optimizers_summary.csv", rows_frame(pooled, SUMMARY_COLUMNS))
     write_csv_atomic(out / "optimizers_runs.csv", rows_frame(

@@ -34,6 +34,12 @@ the best is infeasible the swarm keeps searching for the whole budget.
 Standard PSO is the same code with constant coefficients (``adaptive=False``): by default
 Clerc and Kennedy's constriction values ``w = 0.729, c1 = c2 = 1.49445`` (:data:`CLERC`), or
 any :class:`PSOConstants`.
+
+Speed: the cost is called once per iteration with the whole swarm; the loop works in place on
+preallocated arrays, evaluates eq. 19 per iteration with Python floats (the same operations as
+:func:`ipso_schedule`, so the same values), and, when the whole swarm and every personal best
+are feasible, reduces Deb's rules to one comparison of ``J``. For a given generator the
+results are bit-identical to the plain implementation.
 """
 
 from __future__ import annotations
@@ -252,12 +258,12 @@ def optimise(
     patience = params.early_stop_patience if early_stop else 0
     tol = params.early_stop_tol
 
-    if adaptive:
-        t_grid = np.arange(n_iter)
-        w_s, c1_s, c2_s = ipso_schedule(t_grid, max(n_iter - 1, 1), params)
-        sched = [(float(a), float(b), float(c)) for a, b, c in zip(w_s, c1_s, c2_s, strict=True)]
-    else:
-        sched = [(constants.w, constants.c1, constants.c2)] * n_iter
+    # Eq. 19 evaluated per iteration with Python floats: the same operations, in the same
+    # order, as ipso_schedule (so the same values), without tabulating the whole budget.
+    T_sched = float(max(n_iter - 1, 1))
+    w_hi, dw = params.w_max, params.w_max - params.w_min
+    c1_0, dc1 = params.c1_start, params.c1_end - params.c1_start
+    c2_0, dc2 = params.c2_start, params.c2_end - params.c2_start
 
     # Initial swarm, velocities, evaluation.
     X = lo + span * rng.random((n, n_dims))
@@ -279,9 +285,14 @@ def optimise(
     PB[0] = X
     pJ, pG, pfeas, pkey = J.copy(), G.copy(), feas.copy(), key.copy()
     inf_n = np.full(n, np.inf)
+    ones_b = np.ones(n, dtype=bool)
+
+    n_pfeas = int(np.count_nonzero(pfeas))
 
     def best_index() -> int:
-        if np.count_nonzero(pfeas):
+        if n_pfeas == n:
+            return int(pJ.argmin())
+        if n_pfeas:
             return int(np.where(pfeas, pJ, inf_n).argmin())
         return int(pkey.argmin())
 
@@ -299,46 +310,62 @@ def optimise(
     if callback is not None and callback(0, PB[0, g].copy(), float(pJ[g]), bool(pfeas[g])):
         status = "callback"
         n_iter = 0
-    coef = np.empty((2, 1, 1))
+    # the bounds and clamps as full (n, n_dims) arrays: same-shape ufuncs take the fast path
+    vmax_f = np.broadcast_to(vmax, (n, n_dims)).copy()
+    vmin_f = -vmax_f
+    hi_f = np.broadcast_to(hi, (n, n_dims)).copy()
+    lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
     for it in range(1, n_iter + 1):
-        w, c1, c2 = sched[it - 1]
+        if adaptive:
+            f = (it - 1) / T_sched
+            w = w_hi - dw * (2.0 * f - f * f)
+            c1 = c1_0 + dc1 * f
+            c2 = c2_0 + dc2 * f
+        else:
+            w, c1, c2 = constants.w, constants.c1, constants.c2
         # Eq. 20 with eq. 21's clamp; then the absorbing walls.
-        coef[0, 0, 0] = c1
-        coef[1, 0, 0] = c2
         R = rng.random((2, n, n_dims))
-        R *= coef
+        R[0] *= c1
+        R[1] *= c2
         D = PB - X
         D *= R
         V *= w
         V += D[0]
         V += D[1]
-        np.minimum(V, vmax, out=V)
-        np.maximum(V, vmin, out=V)
+        np.minimum(V, vmax_f, out=V)
+        np.maximum(V, vmin_f, out=V)
         Xn = X + V
-        np.minimum(Xn, hi, out=X)
-        np.maximum(X, lo, out=X)
+        np.minimum(Xn, hi_f, out=X)
+        np.maximum(X, lo_f, out=X)
         V *= X == Xn
         J, G = _evaluate(cost, X, n)
         # Eq. 23 weights from the current swarm; Deb's rules for the personal bests.
         viol = np.maximum(G, 0.0)
-        feas = (viol @ ones_m) == 0.0
-        col = ones_n @ viol
-        tot = float(col.sum())
-        if tot > 0.0:
-            L = col / tot
+        row = viol @ ones_m
+        if float(ones_n @ row) > 0.0:
+            feas = row == 0.0
+            col = ones_n @ viol
+            L = col / float(col.sum())
             key = np.where(feas, J, viol @ L)
-            if np.count_nonzero(pfeas) < n:
+            if n_pfeas < n:
                 pkey = np.where(pfeas, pJ, np.maximum(pG, 0.0) @ L)
+            better = (feas > pfeas) | ((feas == pfeas) & (key < pkey))
         else:
+            # the whole swarm is feasible: Deb's rules reduce to "J beats a feasible best"
+            feas = ones_b
             key = J
-        better = (feas > pfeas) | ((feas == pfeas) & (key < pkey))
+            better = J < pkey
+            if n_pfeas < n:
+                better |= ~pfeas
         if np.count_nonzero(better):
             bcol = better[:, None]
             np.copyto(PB[0], X, where=bcol)
             np.copyto(pG, G, where=bcol)
             np.copyto(pJ, J, where=better)
             np.copyto(pkey, key, where=better)
-            np.copyto(pfeas, feas, where=better)
+            if n_pfeas < n:
+                np.copyto(pfeas, feas, where=better)
+                n_pfeas = int(np.count_nonzero(pfeas))
             g = best_index()
             PB[1] = PB[0, g]
         history.append(penalised(g))

@@ -50,12 +50,15 @@ lane over ``lc_duration_max_s`` and IDM car following (``idm_*`` params) of the 
 front vehicle, integrated with piecewise-constant acceleration.
 
 The hot path (:meth:`LaneChangeProblem.cost`) evaluates the whole swarm with one matrix product
-for all six Frenet profiles (the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis`
-times powers of ``T`` and ``v_end``), writes every per-sample quantity into one
-``(n, rows, n_samples)`` array and reduces it with a single ``max``; the monotone maps
-(``atan``) are applied after the reduction. The steering relative to the road uses
-``atan a - atan b = atan((a - b) / (1 + a b))``, exact while ``|wheelbase kappa| < ~8`` (any
-sharper candidate already violates the side-slip limit).
+(the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis` times powers of ``T`` and
+``v_end``) that gives, per sample, the Frenet profiles, ``1 - kappa d`` or the index into the
+curvature table, and for every neighbour the part of its gap margin that is linear in ``s`` and
+``T`` and its scaled lateral offset (all precomputed once per problem,
+``LaneChangeProblem._prepare_fast_path``); every per-sample quantity goes into one
+``(rows, n_samples, n)`` array (contiguous rows for the ufuncs), which is transposed once and
+reduced with a single ``max``; the monotone maps (``atan``) are applied after the reduction. The
+steering relative to the road uses ``atan a - atan b = atan((a - b) / (1 + a b))``, exact while
+``|wheelbase kappa| < ~8`` (any sharper candidate already violates the side-slip limit).
 """
 
 from __future__ import annotations
