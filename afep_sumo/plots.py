@@ -915,7 +915,7 @@ def plot_optimizers(summary: pd.DataFrame) -> Figure:
         ax.annotate(f"{text}\nsuccess {s:.0%}" if np.isfinite(s) else text,
                     (xi, top if np.isfinite(top) and top > 0 else 0.0), xytext=(0, 4),
                     textcoords="offset points", ha="center", va="bottom", fontsize=8)
-    ax.set_xticks(x, summary["method"])
+    ax.set_xticks(x, summary["method"], rotation=25, ha="right")
     ax.set_xlabel("optimiser")
     ax.set_ylabel("time to target [ms] (median over problems; bar to p75)")
     ax.set_title("Fig. 6: computation time to convergence", fontsize=11)
