@@ -76,9 +76,9 @@ def main_bench(argv: list[str] | None = None) -> dict:
             for name, (scenario, controller) in cases.items():
                 results.setdefault(name, []).append(one(scenario, controller, tmpd / f"{name}_{r}"))
 
-    def med(name: str, column: str) -> float:
+    def med(name: str, column: str) -> float | None:
         values = [float(s[column]) for s in results[name] if str(s[column]) != "nan"]
-        return statistics.median(values) if values else float("nan")
+        return statistics.median(values) if values else None
 
     figures = {name: {col: med(name, col) for col in (
         "real_time_factor", "controller_step_median_us", "plan_time_median_ms", "n_plans",
