@@ -68,10 +68,11 @@ class Observer:
         :meth:`Simulator.snapshot` when the caller already has it."""
         if snapshot is None:
             snapshot = sim.snapshot()
-        if self._index is None:
-            self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
         nb = sim.neighbours(self.ego_id, self.sensing_range)
         ids = [self.ego_id, *sorted(nb.ids())]
+        if self._index is None or any(v not in self._index for v in ids):
+            # rows of the snapshot by id (rebuilt if a vehicle has entered since)
+            self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
         agents = self._agents(sim, ids, snapshot, sim.time)
         ego = agents[0]
         lane = ego.lane

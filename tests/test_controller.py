@@ -96,3 +96,34 @@ def test_sumo_controller_only_records() -> None:
     ctl.step(scene, sim)
     assert not sim.controlled_by_us and sim.moves == []
     assert ctl.log.steps[0]["mode"] == "sumo" and ctl.log.steps[0]["u_b"] > 0
+
+
+def test_abort_returns_without_swinging_across_the_line() -> None:
+    """A vehicle appearing in the target lane mid-change forces an abort; the way back turns
+    the body at most abort_heading_max_deg against the lane, even while the ego brakes."""
+    params = PlannerParams()
+    sim = FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, "SV")
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    scene = obs.scene(sim)
+    ctl.setup(sim, scene)
+    intruder_placed = False
+    deviations = []
+    for _ in range(400):
+        scene = obs.scene(sim)
+        if ctl.mode == "lane_change" and not intruder_placed and scene.ego.frenet.d < 2.0:
+            # an HDV cuts into the target lane right beside the ego
+            a = math.atan2(scene.ego.state.y, scene.ego.state.x) + 1.0 / R_OUT
+            sim._state["X"] = [R_OUT * math.cos(a), R_OUT * math.sin(a), a + math.pi / 2, 2.0]
+            sim._lane["X"] = 0
+            intruder_placed = True
+        ctl.step(scene, sim)
+        sim.step()
+        if intruder_placed:
+            _, _, psi, _ = PATH.frame_at(scene.ego.frenet.s)
+            deviations.append(abs((scene.ego.state.heading - psi + math.pi) % (2 * math.pi)
+                                  - math.pi))
+    events = [e["event"] for e in ctl.log.events]
+    assert intruder_placed and "abort" in events
+    # bounded near the cap: the cap is on d_dot / v (tan), the heading is asin of it, one step late
+    assert max(deviations) < math.radians(params.abort_heading_max_deg + 1.5)
