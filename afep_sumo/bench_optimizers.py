@@ -88,7 +88,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from afep_sumo.core.ipso import CLERC, PSOConstants, optimise
+from afep_sumo.core.ipso import CLERC, CostFunction, PSOConstants, optimise
 from afep_sumo.core.params import PlannerParams
 
 __all__ = [
@@ -108,7 +108,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-CostFunction = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
 
 METHODS: tuple[str, ...] = ("ipso", "pso", "ga", "active_set", "differential_evolution",
                              "ipso_tuned", "pso_tuned")

@@ -41,7 +41,7 @@ import subprocess
 import sys
 import tempfile
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -229,16 +229,7 @@ RING = RingSpec(
 )
 """The paper's road (Cases 1 and 2): lane centres at 68.5 m (index 0) and 65.5 m."""
 
-RING_WIDE = RingSpec(
-    name="ring_wide",
-    inner_radius_m=64.0,
-    lane_width_m=4.0,
-    n_lanes=2,
-    n_arcs=4,
-    points_per_degree=2,
-    speed_limit_mps=13.89,
-    exits=(("Exit 2", "exit2", 0.0), ("Exit 1", "exit1", 180.0)),
-)
+RING_WIDE = replace(RING, name="ring_wide", lane_width_m=4.0)
 """Case 3's wider curvy road: two 4 m lanes, lane centres at 70 m (index 0) and 66 m."""
 
 

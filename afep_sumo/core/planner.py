@@ -320,6 +320,20 @@ def _time_grid(horizon: float, dt: float) -> FloatArray:
 
 
 # ----------------------------------------------------------------------------- the problem
+def _powers(X: FloatArray) -> FloatArray:
+    """The (8, K) columns ``T^-2, T^-1, 1, T, T^2, v T^-1, v, v T`` of candidates ``[T, v]``:
+    every profile of a candidate is a fixed matrix times these."""
+    pc = np.empty((8, X.shape[0]))
+    T = X[:, 0]
+    np.divide(1.0, T, out=pc[1])
+    np.multiply(pc[1], pc[1], out=pc[0])
+    pc[2] = 1.0
+    pc[3] = T
+    np.multiply(T, T, out=pc[4])
+    np.multiply(X[:, 1], pc[1:4], out=pc[5:])
+    return pc
+
+
 class LaneChangeProblem:
     """The lane-change optimisation problem of one decision instant (see module docstring).
 
@@ -584,16 +598,7 @@ class LaneChangeProblem:
             ``d, d_dot, d_ddot, s - s0, s_dot, s_ddot`` at ``t = tau T``: ``out[q, j, k]`` is
             profile q of candidate k at sample j.
         """
-        k = X.shape[0]
-        pc = np.empty((8, k))
-        T = X[:, 0]
-        np.divide(1.0, T, out=pc[1])
-        np.multiply(pc[1], pc[1], out=pc[0])
-        pc[2] = 1.0
-        pc[3] = T
-        np.multiply(T, T, out=pc[4])
-        np.multiply(X[:, 1], pc[1:4], out=pc[5:])
-        return (self._Bt @ pc).reshape(6, self.n_samples, k)
+        return (self._Bt @ _powers(X)).reshape(6, self.n_samples, X.shape[0])
 
     def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Eq. 22 objective and the constraint values of a swarm in one pass.
@@ -614,14 +619,7 @@ class LaneChangeProblem:
         nj = self.n_neighbours
         R = self._n_rows
         T = X[:, 0]
-        pc = np.empty((8, k))  # T^-2, T^-1, 1, T, T^2, v T^-1, v, v T
-        np.divide(1.0, T, out=pc[1])
-        np.multiply(pc[1], pc[1], out=pc[0])
-        pc[2] = 1.0
-        pc[3] = T
-        np.multiply(T, T, out=pc[4])
-        np.multiply(X[:, 1], pc[1:4], out=pc[5:])
-        P = self._Bx @ pc
+        P = self._Bx @ _powers(X)
         B = P[:6 * n].reshape(6, n, k)
         d, w, wd, sd = B[0], B[1], B[2], B[3]
         # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs).
