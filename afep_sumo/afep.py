@@ -109,11 +109,14 @@ class AfepController(Controller):
                 self._event(t, "lane_change_done", target_lane=self.plan.target_lane + 1)
                 self.lane = self.plan.target_lane
                 self.mode, self.plan = "keep_lane", None
-            elif self._situation_changed(scene) or (
-                    t >= self._next_replan
-                    and self.plan.t0 + self.plan.duration - t > self.params.lc_duration_min_s):
-                # periodic replans stop in the last lc_duration_min_s: a short T only sharpens
-                plan_time += self._replan(scene)
+            elif self._situation_changed(scene):
+                plan_time += self._replan(scene, reoptimise=True)
+            elif (t >= self._next_replan
+                  and self.plan.t0 + self.plan.duration - t > self.params.lc_duration_min_s):
+                # a periodic replan re-checks the plan against the current predictions and
+                # optimises again only if it no longer holds; none in the last
+                # lc_duration_min_s (a short T only sharpens the profile)
+                plan_time += self._replan(scene, reoptimise=False)
         elif decision.fire and decision.target_lane is not None and t >= self._retry_after:
             self._event(t, "trigger", target_lane=decision.target_lane + 1,
                         reason=f"u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
@@ -155,11 +158,12 @@ class AfepController(Controller):
                      scene.adjacent_followers, scene.road, scene.ref_curvature)
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
-              warm_start: tuple[float, float] | None = None) -> tuple[Plan, float]:
+              warm_start: tuple[float, float] | None = None,
+              reoptimise: bool = True) -> tuple[Plan, float]:
         started = time.perf_counter()
         params = params or self.params
         plan = plan_lane_change(scene, target, self.path, params, self.rng,
-                                warm_start=warm_start)
+                                warm_start=warm_start, reoptimise=reoptimise)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
         if self.on_plan is not None:
@@ -187,7 +191,7 @@ class AfepController(Controller):
         self._plan_context = self._context(scene, target)
         return elapsed
 
-    def _replan(self, scene: Scene) -> float:
+    def _replan(self, scene: Scene, reoptimise: bool) -> float:
         assert self.plan is not None
         target = self.plan.target_lane
         # A replan may not push the end of the change later: the remaining time bounds T.
@@ -195,7 +199,8 @@ class AfepController(Controller):
         bounds = replace(self.params, lc_duration_max_s=remaining,
                          lc_duration_min_s=min(self.params.lc_duration_min_s, remaining))
         plan, elapsed = self._plan(scene, target, bounds,
-                                   warm_start=(remaining, self.plan.end_speed))
+                                   warm_start=(remaining, self.plan.end_speed),
+                                   reoptimise=reoptimise)
         if plan.fallback or plan.kind != "lane_change":
             # abort: to the centre of the lane the ego is nearest to (back, or on into the target
             # lane once past the line: the way out of the other lane is the shorter one),

@@ -81,7 +81,9 @@ def test_events_record_trigger_plan_and_lane_change(runs: dict[str, Path]) -> No
         assert kind in kinds
     plans = events[events.event == "plan"]
     assert (plans.evaluations > 0).all() and plans.status.isin(
-        ["converged", "max_iterations"]).all()
+        ["converged", "max_iterations", "kept"]).all()
+    assert plans.status.iloc[0] != "kept"  # the first plan is optimised
+    assert (plans[plans.status == "kept"].iterations == 0).all()  # re-checked, not re-run
 
 
 def test_rear_hdv_brakes_for_the_merging_ego(tmp_path: Path) -> None:

@@ -64,6 +64,7 @@ steering relative to the road uses ``atan a - atan b = atan((a - b) / (1 + a b))
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -741,6 +742,7 @@ def plan_lane_change(
     sample_dt_s: float = 0.1,
     limit_tightening: float = 0.02,
     warm_start: ArrayLike | None = None,
+    reoptimise: bool = True,
 ) -> Plan:
     """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
 
@@ -764,6 +766,10 @@ def plan_lane_change(
         A candidate ``[T_lc, v_end]`` known to be good (a replan passes the plan it is
         replacing): it is evaluated on the same problem, and taken instead of the swarm's best
         when it is feasible and the swarm's is not, or cheaper. The swarm itself is unchanged.
+    reoptimise : bool
+        With a ``warm_start``: False keeps it without running the swarm when it is still
+        feasible (a periodic re-check of a plan whose situation has not changed; the result's
+        status is ``"kept"``), and optimises only when it is not.
 
     Returns
     -------
@@ -773,18 +779,29 @@ def plan_lane_change(
     """
     if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
         raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
+    started = time.perf_counter()
     prob = LaneChangeProblem(scene, target_lane, path, params,
                              limit_tightening=limit_tightening)
-    res = optimise(prob.cost, prob.lower, prob.upper, rng, params, adaptive=adaptive,
-                   early_stop=early_stop)
+    res: OptimiseResult | None = None
+    kept = None
     if warm_start is not None:
         x0 = np.clip(np.asarray(warm_start, dtype=float).reshape(2), prob.lower, prob.upper)
         j0, g0 = prob.cost(x0[None, :])
         # the plan being replaced passed the dense check: hold it to the same gap tolerance
         slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else 0.0
                           for nm in prob.constraint_names])
-        if np.all(g0[0] <= slack) and (not res.feasible or j0[0] < res.cost):
-            res = replace(res, x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0])
+        if np.all(g0[0] <= slack):
+            kept = OptimiseResult(x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0],
+                                  iterations=0, evaluations=1, history=j0.copy(),
+                                  status="kept", elapsed_s=time.perf_counter() - started)
+            if not reoptimise:
+                res = kept
+    if res is None:
+        res = optimise(prob.cost, prob.lower, prob.upper, rng, params, adaptive=adaptive,
+                       early_stop=early_stop)
+        if kept is not None and (not res.feasible or kept.cost < res.cost):
+            res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
+                          constraints=kept.constraints)
     if not res.feasible:
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
                             reason=_violation_reason(prob.constraint_names, res.constraints))
