@@ -35,11 +35,6 @@ from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
 from afep_sumo.core.trigger import evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
-#: After a failed plan (fallback), wait this long before the trigger may plan again [s].
-RETRY_AFTER_FALLBACK_S = 0.5
-#: Hardest braking the ego may use when a leader forces it (an emergency, beyond comfort).
-EMERGENCY_DECEL_MPS2 = 7.5
-
 
 @dataclass
 class EgoMotion:
@@ -182,7 +177,7 @@ class AfepController(Controller):
     def _start_lane_change(self, scene: Scene, target: int) -> float:
         plan, elapsed = self._plan(scene, target)
         if plan.fallback or plan.kind != "lane_change":
-            self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
+            self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed
         self.mode, self.plan, self.lateral = "lane_change", plan, None
         self._event(scene.time, "lane_change_begin", target_lane=target + 1,
@@ -217,7 +212,7 @@ class AfepController(Controller):
             self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
                                           return_s=self._abort_duration(own, origin))
             self.mode, self.plan = "keep_lane", None
-            self._retry_after = scene.time + RETRY_AFTER_FALLBACK_S
+            self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
@@ -286,7 +281,7 @@ class AfepController(Controller):
         # comfort: a positive acceleration builds up with bounded jerk; braking (and the end
         # of braking) is never delayed
         a = min(a, max(m.a, 0.0) + p.jerk_max_mps3 * dt)
-        a = min(max(a, -EMERGENCY_DECEL_MPS2), p.accel_max_mps2)
+        a = min(max(a, -p.emergency_decel_mps2), p.accel_max_mps2)
         v_new = max(m.v + a * dt, 0.0)
         a = (v_new - m.v) / dt
         dist = 0.5 * (m.v + v_new) * dt

@@ -401,6 +401,7 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "idm_accel_mps2": (0.0, 20.0, True),
     "idm_decel_mps2": (0.0, 20.0, True),
     "jerk_max_mps3": (0.0, 100.0, True),
+    "emergency_decel_mps2": (0.0, 20.0, True),
     "early_stop_patience": (0, 100000, False),
 }
 _STEER_REFERENCES = ("road", "absolute")

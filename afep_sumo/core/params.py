@@ -99,6 +99,8 @@ class PlannerParams:
     idm_decel_mps2: float = 2.0
     idm_delta: float = 4.0
     jerk_max_mps3: float = 1.5  # lane keeping raises its acceleration at most this fast
+    emergency_decel_mps2: float = 7.5  # hardest braking lane keeping may use [m/s^2]
+    retry_after_fallback_s: float = 0.5  # after a fallback, the trigger may plan again [s]
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
