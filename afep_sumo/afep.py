@@ -204,13 +204,14 @@ class AfepController(Controller):
             origin = scene.ego.lane
             self.lane = origin
             self._event(scene.time, "abort", target_lane=origin + 1, reason=plan.reason)
-            own = self._with_own_state(scene)
-            home = Scene(own.time, Agent(own.ego.state, own.ego.frenet, origin, own.ego.vid),
-                         own.front, own.rear, own.adjacent_leaders, own.adjacent_followers,
-                         own.road, own.ref_curvature)
+            # ``scene`` already carries the ego's own state (step() put it there)
+            home = Scene(scene.time,
+                         Agent(scene.ego.state, scene.ego.frenet, origin, scene.ego.vid),
+                         scene.front, scene.rear, scene.adjacent_leaders,
+                         scene.adjacent_followers, scene.road, scene.ref_curvature)
             self._lat_clock = 0.0
             self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
-                                          return_s=self._abort_duration(own, origin))
+                                          return_s=self._abort_duration(scene, origin))
             self.mode, self.plan = "keep_lane", None
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from afep_sumo.sim.adapter import Collision, Neighbours, Observation, Simulator
+from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
 
 
 class FakeRing(Simulator):
@@ -41,10 +41,6 @@ class FakeRing(Simulator):
 
     def dimensions(self, vid: str) -> tuple[float, float]:
         return 5.0, 1.8
-
-    def observe(self, vid: str) -> Observation:
-        x, y, h, v = self._state[vid]
-        return Observation(vid, x, y, h, v, 0.0, "ring", self._lane_of(vid), 0.0, 5.0, 1.8)
 
     def snapshot(self) -> np.ndarray:
         return np.array([[*self._state[v], 0.0, self._lane_of(v)] for v in self._state])

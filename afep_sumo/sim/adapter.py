@@ -17,23 +17,6 @@ from numpy.typing import NDArray
 
 
 @dataclass(frozen=True)
-class Observation:
-    """One vehicle at one instant, as SUMO reports it (converted to centre and math heading)."""
-
-    vid: str
-    x: float  # centre [m]
-    y: float  # centre [m]
-    heading: float  # [rad], CCW from +x
-    speed: float  # SUMO's speed [m/s] (centreline units for SUMO-driven vehicles)
-    accel: float  # [m/s^2]
-    edge: str
-    lane_index: int
-    lane_pos: float  # front bumper position on the lane [m], centreline units
-    length: float  # [m]
-    width: float  # [m]
-
-
-@dataclass(frozen=True)
 class Neighbours:
     """Ids of the vehicles around one vehicle, by SUMO's own neighbour queries.
 
@@ -69,10 +52,6 @@ class Simulator(ABC):
     @abstractmethod
     def vehicle_ids(self) -> tuple[str, ...]:
         """Ids of the vehicles in the network, in a stable order."""
-
-    @abstractmethod
-    def observe(self, vid: str) -> Observation:
-        """The state of one vehicle."""
 
     @abstractmethod
     def dimensions(self, vid: str) -> tuple[float, float]:

@@ -18,7 +18,7 @@ import numpy as np
 from afep_sumo.config import Scenario, VehicleSpec
 from afep_sumo.errors import SimulationError
 from afep_sumo.network import find_sumo_binary
-from afep_sumo.sim.adapter import Collision, Neighbours, Observation, Simulator
+from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
 from afep_sumo.sim.road import RoadGeometry, angle_to_edge_pos, ring_route
 
 #: Colours of the paper's figures: SV red, PV blue, IV purple, RV green; other HDVs grey.
@@ -156,25 +156,6 @@ class SumoSimulator(Simulator):
 
     def vehicle_ids(self) -> tuple[str, ...]:
         return self._ids
-
-    def observe(self, vid: str) -> Observation:
-        v = self._api().vehicle
-        xf, yf = v.getPosition(vid)
-        heading = math.radians(90.0 - v.getAngle(vid))
-        length, width = self._dims[vid]
-        return Observation(
-            vid=vid,
-            x=xf - 0.5 * length * math.cos(heading),
-            y=yf - 0.5 * length * math.sin(heading),
-            heading=heading,
-            speed=v.getSpeed(vid),
-            accel=v.getAcceleration(vid),
-            edge=v.getRoadID(vid),
-            lane_index=v.getLaneIndex(vid),
-            lane_pos=v.getLanePosition(vid),
-            length=length,
-            width=width,
-        )
 
     def dimensions(self, vid: str) -> tuple[float, float]:
         return self._dims[vid]
