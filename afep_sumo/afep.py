@@ -50,6 +50,12 @@ class EgoMotion:
     s_ddot: float | None = None
 
 
+#: Side clearance lane keeping keeps to a neighbour alongside [m].
+LATERAL_CLEARANCE_M = 0.3
+#: A neighbour this far (bumper to bumper) ahead or behind counts as alongside [m].
+NUDGE_LOOKAHEAD_M = 5.0
+
+
 class AfepController(Controller):
     """Drives the ego with the AFEP planner. See the module docstring for the loop."""
 
@@ -149,11 +155,10 @@ class AfepController(Controller):
         state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
                              e.width)
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
-        return Scene(scene.time, ego, scene.front, scene.rear, scene.adjacent_leaders,
-                     scene.adjacent_followers, scene.road, scene.ref_curvature)
+        return replace(scene, ego=ego)
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
-              warm_start: tuple[float, float] | None = None,
+              warm_start: Plan | None = None,
               reoptimise: bool = True) -> tuple[Plan, float]:
         started = time.perf_counter()
         params = params or self.params
@@ -164,12 +169,18 @@ class AfepController(Controller):
         if self.on_plan is not None:
             self.on_plan(scene, target, params, plan)
         opt = plan.optimiser
+        lane_change = plan.kind == "lane_change"
         self._event(scene.time, "plan" if not plan.fallback else "fallback",
                     target_lane=target + 1, reason=plan.reason,
                     cost=opt.cost if opt is not None else "",
                     iterations=opt.iterations if opt is not None else "",
                     evaluations=opt.evaluations if opt is not None else "",
-                    status=opt.status if opt is not None else "")
+                    status=opt.status if opt is not None else "",
+                    duration_s=plan.duration if lane_change else "",
+                    shortest_duration_s=plan.shortest_duration if lane_change else "",
+                    end_speed_mps=plan.end_speed if lane_change else "",
+                    ramp_delay=float(opt.x[2]) if lane_change and opt is not None else "",
+                    on_bound=" ".join(plan.on_bound))
         if plan.fallback:
             self.log.n_fallbacks += 1
         return plan, elapsed
@@ -189,35 +200,52 @@ class AfepController(Controller):
     def _replan(self, scene: Scene, reoptimise: bool) -> float:
         assert self.plan is not None
         target = self.plan.target_lane
-        # A replan may not push the end of the change later: the remaining time bounds T.
+        # A replan may end the change later than planned (the ego may have had to slow down,
+        # and a slower change needs longer for the same steering); the duration term of J
+        # keeps it as short as the limits allow.
         remaining = max(self.plan.t0 + self.plan.duration - scene.time, self.dt)
-        bounds = replace(self.params, lc_duration_max_s=remaining,
+        bounds = replace(self.params,
+                         lc_duration_max_s=max(remaining, self.params.lc_duration_max_s),
                          lc_duration_min_s=min(self.params.lc_duration_min_s, remaining))
         plan, elapsed = self._plan(scene, target, bounds,
-                                   warm_start=(remaining, self.plan.end_speed),
+                                   warm_start=self.plan,
                                    reoptimise=reoptimise)
         if plan.fallback or plan.kind != "lane_change":
-            # abort: to the centre of the lane the ego is nearest to (back, or on into the target
-            # lane once past the line: the way out of the other lane is the shorter one),
-            # quickly - an emergency manoeuvre, which may exceed the comfort steering limit -
-            # along a lateral quintic continuous in d, d_dot, d_ddot; speed by IDM
-            origin = scene.ego.lane
-            self.lane = origin
-            self._event(scene.time, "abort", target_lane=origin + 1, reason=plan.reason)
-            # ``scene`` already carries the ego's own state (step() put it there)
-            home = Scene(scene.time,
-                         Agent(scene.ego.state, scene.ego.frenet, origin, scene.ego.vid),
-                         scene.front, scene.rear, scene.adjacent_leaders,
-                         scene.adjacent_followers, scene.road, scene.ref_curvature)
-            self._lat_clock = 0.0
-            self.lateral = keep_lane_plan(home, self.path, self.params, reason=plan.reason,
-                                          return_s=self._abort_duration(scene, origin))
-            self.mode, self.plan = "keep_lane", None
-            self._retry_after = scene.time + self.params.retry_after_fallback_s
-            return elapsed
+            return elapsed + self._abort(scene, plan.reason)
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
+        return elapsed
+
+    def _abort(self, scene: Scene, reason: str) -> float:
+        """Abandon the lane change: back to the centre of the lane the ego is nearest to (back,
+        or on into the target lane once past the line: the way out of the other lane is the
+        shorter one).
+
+        First as a planned change into that lane (IPSO within the eq. 18 limits and the safety
+        gaps); only when none exists, an *emergency* return: a lateral quintic continuous in
+        d, d_dot, d_ddot within ``abort_duration_s`` (or as long as the body's turn against the
+        lane allows), which may exceed the comfort limits; speed by IDM. The emergency is an
+        event of its own (``emergency``, with its duration), so the report can tell its limit
+        excursions from the comfort violations. ``scene`` carries the ego's own state."""
+        origin = scene.ego.lane
+        self._event(scene.time, "abort", target_lane=origin + 1, reason=reason)
+        back, elapsed = self._plan(scene, origin)
+        self._retry_after = scene.time + self.params.retry_after_fallback_s
+        if not back.fallback and back.kind == "lane_change":
+            self.plan = back
+            self._next_replan = scene.time + self.params.replan_period_s
+            self._plan_context = self._context(scene, origin)
+            return elapsed
+        self.lane = origin
+        home = replace(scene, ego=replace(scene.ego, lane=origin))
+        self._lat_clock = 0.0
+        duration = self._abort_duration(scene, origin)
+        self.lateral = keep_lane_plan(home, self.path, self.params, reason=reason,
+                                      return_s=duration)
+        self._event(scene.time, "emergency", target_lane=origin + 1, duration_s=duration,
+                    reason=f"no return within the limits: {back.reason}")
+        self.mode, self.plan = "keep_lane", None
         return elapsed
 
     def _abort_duration(self, scene: Scene, origin: int) -> float:
@@ -259,7 +287,9 @@ class AfepController(Controller):
                                 m.v - leader.state.speed, self.params)
 
     def _leaders_ahead(self, scene: Scene) -> list[Agent | None]:
-        """The leader of every lane the ego's body overlaps (two while it straddles a line)."""
+        """The leader of every lane the ego's body overlaps (two while it straddles a line),
+        and every vehicle ahead whose body reaches into the ego's lateral space (a neighbour
+        drifting over the line is followed, not grazed)."""
         m = self.motion
         assert m is not None
         reach = 0.5 * (scene.road.lane_width + scene.ego.state.width)
@@ -267,7 +297,38 @@ class AfepController(Controller):
         for k, leader in scene.adjacent_leaders.items():
             if leader is not None and abs(m.d - scene.road.lane_offsets[k]) < reach:
                 leaders.append(leader)
+        half_w = 0.5 * scene.ego.state.width + LATERAL_CLEARANCE_M
+        for a in scene.others:
+            if (a.frenet.s > scene.ego.frenet.s
+                    and abs(a.frenet.d - m.d) < half_w + 0.5 * a.state.width):
+                leaders.append(a)
         return leaders
+
+    def _nudge(self, scene: Scene) -> float:
+        """Offset from the lane centre [m] that keeps ``LATERAL_CLEARANCE_M`` to a neighbour
+        whose body reaches towards the ego's lane alongside it (SUMO's sublane model lets vans
+        drift up to about 0.55 m over the line), within the ego's own lane."""
+        ego = scene.ego
+        d_lane = scene.road.lane_offsets[self.lane]
+        half_e = 0.5 * ego.state.width
+        room = max(0.5 * scene.road.lane_width - half_e - 0.1, 0.0)
+        left = right = 0.0
+        for a in scene.others:
+            ds = a.frenet.s - ego.frenet.s
+            if abs(ds) > 0.5 * (a.state.length + ego.state.length) + NUDGE_LOOKAHEAD_M:
+                continue
+            edge = a.frenet.d - d_lane
+            if abs(edge) < 0.5 * scene.road.lane_width:
+                continue  # in the ego's lane: followed, not passed
+            if edge > 0:  # on the left: its right edge against the ego's left edge
+                short = LATERAL_CLEARANCE_M - (edge - 0.5 * a.state.width - half_e)
+                right = max(right, short)
+            else:
+                short = LATERAL_CLEARANCE_M - (-edge - 0.5 * a.state.width - half_e)
+                left = max(left, short)
+        if right > 0 and left > 0:
+            return 0.0  # squeezed from both sides: the centre (and the speed) it is
+        return float(np.clip(left - right, -room, room))
 
     def _keep_lane(self, scene: Scene) -> tuple[float, float, float, float]:
         """One step of lane keeping: IDM behind the leaders; laterally on the lane centre, or
@@ -296,7 +357,7 @@ class AfepController(Controller):
             d_dot, d_ddot = rate * d_dot, rate * rate * d_ddot
         else:
             self.lateral = None
-            d_new, d_dot, d_ddot = scene.road.lane_offsets[self.lane], 0.0, 0.0
+            d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new)
         d_step = d_new - m.d
         along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
         kappa = self.path.frame_at(m.s)[3]
@@ -305,6 +366,26 @@ class AfepController(Controller):
         along_rate = math.sqrt(max(v_new * v_new - d_dot * d_dot, 0.0))
         x, y, heading = self.path.pose_at(s_new, d_new, along_rate, d_dot)
         return x, y, heading, v_new
+
+    def _lateral_keep(self, scene: Scene, m: EgoMotion,
+                      v: float) -> tuple[float, float, float]:
+        """One step of the lateral offset in lane keeping: towards the lane centre plus the
+        :meth:`_nudge`, critically damped, with the lateral speed and acceleration bounded so
+        that the path's added curvature stays well inside the steering limit
+        (``|d_ddot| <= 0.5 tan(delta_max) v^2 / wheelbase``)."""
+        p = self.params
+        dt = self.dt
+        target = scene.road.lane_offsets[self.lane] + self._nudge(scene)
+        if abs(target - m.d) < 1e-4 and abs(m.d_dot) < 1e-4:
+            return target, 0.0, 0.0
+        omega = 1.0
+        a_max = 0.5 * math.tan(math.radians(p.delta_max_deg)) * v * v / p.wheelbase_m
+        v_max = max(v, 0.0) * math.tan(math.radians(2.0))
+        acc = omega * omega * (target - m.d) - 2.0 * omega * m.d_dot
+        acc = min(max(acc, -a_max), a_max)
+        d_dot = min(max(m.d_dot + acc * dt, -v_max), v_max)
+        acc = (d_dot - m.d_dot) / dt
+        return m.d + 0.5 * (m.d_dot + d_dot) * dt, d_dot, acc
 
     def _follow_plan(self, t: float) -> tuple[float, float, float, float]:
         plan = self.plan

@@ -390,6 +390,8 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "max_speed_mps": (0.0, 70.0, True),
     "lc_duration_min_s": (0.1, 60.0, False),
     "lc_duration_max_s": (0.1, 60.0, False),
+    "lc_speed_delay_max": (0.0, 0.95, False),
+    "lc_duration_scale_s": (0.0, 1000.0, True),
     "plan_samples": (3, 1000, False),
     "n_particles": (1, 10000, False),
     "n_iterations": (1, 100000, False),

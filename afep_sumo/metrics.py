@@ -173,6 +173,21 @@ def _finite(value: float) -> float | str:
     return float(value) if np.isfinite(value) else ""
 
 
+#: Below this speed [m/s] a vehicle's steering is not computed from its path (see below).
+STEER_MIN_SPEED_MPS = 0.5
+
+
+def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """(duration, shortest duration) [s] of the plan that began the first lane change."""
+    last_plan = None
+    for ev in events:
+        if ev["event"] == "plan" and ev.get("duration_s", "") != "":
+            last_plan = ev
+        elif ev["event"] == "lane_change_begin" and last_plan is not None:
+            return float(last_plan["duration_s"]), float(last_plan["shortest_duration_s"])
+    return None
+
+
 def build_reports(rec: RunRecord) -> Reports:
     scenario = rec.scenario
     params = scenario.planner
@@ -234,12 +249,19 @@ def build_reports(rec: RunRecord) -> Reports:
     dyn = global_trajectory_dynamics(rec.times, kin.x[:, e], kin.y[:, e], params,
                                      kappa_road=kappa_lane).dynamics
     lim = limits(params)
-    steer_limited = dyn.steer_manoeuvre if lim.steer_road else dyn.steer_abs
+    # A vehicle (nearly) standing still has no defined path curvature: its steering is taken
+    # as road following there (the manoeuvre part 0), never a 92 deg artefact of dividing a
+    # heading wobble by a speed near 0.
+    moving = np.abs(dyn.speed) >= STEER_MIN_SPEED_MPS
+    steer_manoeuvre = np.where(moving, dyn.steer_manoeuvre, 0.0)
+    steer_abs = np.where(moving, dyn.steer_abs, np.arctan(params.wheelbase_m * kappa_lane))
+    steer_limited = steer_manoeuvre if lim.steer_road else steer_abs
+    slip = np.where(moving, dyn.slip, 0.0)  # nor a side slip
     v_x = np.maximum(np.abs(dyn.speed), 0.1)
     violated = (
         (np.abs(dyn.lat_accel) > lim.lat_accel * (1 + 1e-9))
         | (np.abs(dyn.yaw_rate) * v_x > lim.yaw_accel * (1 + 1e-9))
-        | (np.abs(dyn.slip) > lim.slip * (1 + 1e-9))
+        | (np.abs(slip) > lim.slip * (1 + 1e-9))
         | (np.abs(steer_limited) > lim.steer * (1 + 1e-9))
     )
 
@@ -257,6 +279,16 @@ def build_reports(rec: RunRecord) -> Reports:
                        "target_lane": b + 1, "reason": f"from lane {a + 1}"})
         events.append({"time_s": end, "vehicle": ego_id, "event": "lane_change_end",
                        "target_lane": b + 1})
+
+    # emergency manoeuvres (the controller's ``emergency`` events, with their duration) and the
+    # steps they cover; the first lane change's plan: its duration and the shortest allowed
+    emergencies = [ev for ev in rec.log.events if ev["event"] == "emergency"]
+    in_emergency = np.zeros(rec.times.shape, dtype=bool)
+    for ev in emergencies:
+        t0 = float(ev["time_s"])
+        in_emergency |= (rec.times >= t0 - 1e-9) & (
+            rec.times <= t0 + float(ev.get("duration_s") or 0.0) + 1e-9)
+    planned = _first_lane_change_plan(rec.log.events)
 
     plan_ms = np.asarray(rec.log.plan_times_s) * 1e3
     own = np.asarray(rec.log.step_times_s)
@@ -276,9 +308,9 @@ def build_reports(rec: RunRecord) -> Reports:
         "max_abs_lat_accel_mps2": float(np.max(np.abs(dyn.lat_accel))),
         "max_abs_lat_jerk_mps3": float(np.max(np.abs(dyn.lat_jerk))),
         "max_abs_yaw_rate_radps": float(np.max(np.abs(dyn.yaw_rate))),
-        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(dyn.slip)))),
-        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(dyn.steer_abs)))),
-        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(dyn.steer_manoeuvre)))),
+        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(slip)))),
+        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(steer_abs)))),
+        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(steer_manoeuvre)))),
         "limit_violations": int(np.count_nonzero(violated)),
         "mean_speed_mps": float(np.mean(kin.speed[:, e])),
         "n_plans": len(plan_ms),
@@ -296,6 +328,10 @@ def build_reports(rec: RunRecord) -> Reports:
         "controller_step_median_us": float(np.median(step_us)) if step_us.size else "",
         "scenario_hash": scenario.digest(),
         "schema_version": SCHEMA_VERSION,
+        "n_emergencies": len(emergencies),
+        "limit_violations_outside_emergency": int(np.count_nonzero(violated & ~in_emergency)),
+        "lc_duration_planned_s": planned[0] if planned else "",
+        "lc_duration_shortest_s": planned[1] if planned else "",
     }
 
     # --- trace ---------------------------------------------------------------------------------
@@ -317,9 +353,9 @@ def build_reports(rec: RunRecord) -> Reports:
         column[ego_rows[: len(values)]] = values
         cols[name] = column
     for name, values in (("lat_accel_mps2", dyn.lat_accel), ("lat_jerk_mps3", dyn.lat_jerk),
-                         ("slip_deg", np.degrees(dyn.slip)),
-                         ("steer_deg", np.degrees(dyn.steer_abs)),
-                         ("steer_manoeuvre_deg", np.degrees(dyn.steer_manoeuvre))):
+                         ("slip_deg", np.degrees(slip)),
+                         ("steer_deg", np.degrees(steer_abs)),
+                         ("steer_manoeuvre_deg", np.degrees(steer_manoeuvre))):
         column = np.full(T * N, np.nan)
         column[ego_rows] = values
         cols[name] = column

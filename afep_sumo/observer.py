@@ -21,6 +21,11 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 from afep_sumo.sim.adapter import Simulator
 
+#: A neighbour moving sideways faster than this is taken to be changing lanes [m/s].
+MERGE_LAT_SPEED_MPS = 0.3
+#: A neighbour whose body crosses a lane line by more than this counts in that lane too [m].
+REACH_M = 0.2
+
 
 class Observer:
     """Builds one :class:`Scene` per step for one ego vehicle.
@@ -74,12 +79,15 @@ class Observer:
             # rows of the snapshot by id (rebuilt if a vehicle has entered since)
             self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
         agents = self._agents(sim, ids, snapshot, sim.time)
+        if len(agents) > 1:
+            agents[1:] = self._with_intent(sim, agents[1:])
         ego = agents[0]
         lane = ego.lane
         n_lanes = len(self.road.lane_offsets)
         # SUMO's neighbour lists say which vehicles are near; which of them leads or follows
         # in which lane is decided here, by the scene's own lanes and arc lengths (SUMO can
-        # list a vehicle exactly alongside as a follower while its centre is ahead).
+        # list a vehicle exactly alongside as a follower while its centre is ahead). A vehicle
+        # entering a lane (or reaching into it) counts in that lane too.
         near = agents[1:]
         leaders: dict[int, Agent | None] = {}
         followers: dict[int, Agent | None] = {}
@@ -93,8 +101,34 @@ class Observer:
         return Scene(
             time=sim.time, ego=ego, front=front, rear=rear,
             adjacent_leaders=leaders, adjacent_followers=followers, road=self.road,
-            ref_curvature=self._ego_kappa,
+            ref_curvature=self._ego_kappa, others=tuple(near),
         )
+
+    def _with_intent(self, sim: Simulator, agents: list[Agent]) -> list[Agent]:
+        """Mark the neighbours that are entering another lane or reaching into it.
+
+        A vehicle enters lane ``lane + side`` when it signals that side (SUMO's blinkers, which
+        SUMO's lane-change models set for the whole manoeuvre) or moves towards that side at
+        more than ``MERGE_LAT_SPEED_MPS``; it reaches into a lane when its body crosses the line
+        by more than ``REACH_M`` (SUMO's sublane model lets vans drift over the line).
+        """
+        lat = sim.lateral_state([a.vid for a in agents])
+        offsets = self.road.lane_offsets
+        half_lane = 0.5 * self.road.lane_width
+        n = len(offsets)
+        out = []
+        for a, (v_lat, side) in zip(agents, lat.tolist(), strict=True):
+            if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS:
+                side = 1.0 if v_lat > 0 else -1.0
+            if not side:
+                off = a.frenet.d - offsets[a.lane]
+                if abs(off) + 0.5 * a.state.width > half_lane + REACH_M:
+                    side = 1.0 if off > 0 else -1.0
+            other = a.lane + int(side)
+            if side and 0 <= other < n:
+                a = Agent(a.state, a.frenet, a.lane, a.vid, merging_into=other)
+            out.append(a)
+        return out
 
     # ------------------------------------------------------------------------------------
     def _locate(self, vid: str, x: float, y: float,
@@ -171,7 +205,7 @@ class Observer:
         best: Agent | None = None
         best_ds = math.inf
         for a in candidates:
-            if a.lane != lane:
+            if lane not in a.lanes():
                 continue
             ds = a.frenet.s - ego.frenet.s
             if (ds >= 0.0) != ahead:

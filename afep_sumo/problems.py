@@ -124,7 +124,7 @@ def _agent_to(a: Agent | None) -> dict[str, Any] | None:
     if a is None:
         return None
     return {"state": _record(a.state), "frenet": _record(a.frenet), "lane": int(a.lane),
-            "vid": a.vid}
+            "vid": a.vid, "merging_into": a.merging_into}
 
 
 def problem_to_dict(problem: CapturedProblem) -> dict[str, Any]:
@@ -142,6 +142,7 @@ def problem_to_dict(problem: CapturedProblem) -> dict[str, Any]:
                                for k, v in sc.adjacent_followers.items()},
         "road": road,
         "ref_curvature": float(sc.ref_curvature),
+        "others": [_agent_to(a) for a in sc.others],
     }
     out: dict[str, Any] = {
         "format": FORMAT, "version": VERSION, "name": problem.name,
@@ -180,11 +181,14 @@ def _typed(cls: type, raw: dict[str, Any], what: str) -> Any:
 def _agent_from(raw: dict[str, Any] | None, what: str) -> Agent | None:
     if raw is None:
         return None
-    if not isinstance(raw, dict) or set(raw) - {"state", "frenet", "lane", "vid"}:
+    if not isinstance(raw, dict) or set(raw) - {"state", "frenet", "lane", "vid",
+                                                "merging_into"}:
         raise ValueError(f"{what} must be an agent object")
+    merging = raw.get("merging_into")
     return Agent(state=_typed(VehicleState, raw["state"], f"{what}.state"),
                  frenet=_typed(FrenetState, raw["frenet"], f"{what}.frenet"),
-                 lane=int(raw["lane"]), vid=str(raw.get("vid", "")))
+                 lane=int(raw["lane"]), vid=str(raw.get("vid", "")),
+                 merging_into=None if merging is None else int(merging))
 
 
 def problem_from_dict(raw: dict[str, Any]) -> CapturedProblem:
@@ -208,6 +212,9 @@ def problem_from_dict(raw: dict[str, Any]) -> CapturedProblem:
                                 for k, v in sc["adjacent_followers"].items()},
             road=_typed(RoadInfo, road_raw, "scene.road"),
             ref_curvature=float(sc["ref_curvature"]),
+            others=tuple(a for a in (_agent_from(v, f"scene.others[{i}]")
+                                     for i, v in enumerate(sc.get("others", [])))
+                         if a is not None),
         )
         if scene.ego is None:
             raise ValueError("scene.ego must not be null")

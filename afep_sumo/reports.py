@@ -31,12 +31,17 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     # additions
     "lane_change_end_s", "collisions_sumo", "min_ttc_ssm_s", "max_abs_accel_mps2",
     "final_lane", "controller_step_median_us", "scenario_hash", "schema_version",
+    # issue 10: emergencies apart from comfort-limit violations; the first lane change's
+    # planned duration beside the shortest the limits allow
+    "n_emergencies", "limit_violations_outside_emergency", "lc_duration_planned_s",
+    "lc_duration_shortest_s",
 )
 
 #: events.csv columns.
 EVENT_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "event", "other", "target_lane", "cost", "iterations", "evaluations",
-    "status", "reason",
+    "status", "reason", "duration_s", "shortest_duration_s", "end_speed_mps", "ramp_delay",
+    "on_bound",
 )
 
 

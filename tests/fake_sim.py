@@ -66,8 +66,10 @@ class FakeRing(Simulator):
             key = (self._lane_of(other) - lane, da >= 0)
             if key not in best or gap < best[key][0]:
                 best[key] = (gap, other)
-        leaders = {k: best.get((k, True), (0, None))[1] for k in (-1, 0, 1)}
-        followers = {k: best.get((k, False), (0, None))[1] for k in (-1, 0, 1)}
+        leaders = {k: tuple(v for v in [best.get((k, True), (0, None))[1]] if v)
+                   for k in (-1, 0, 1)}
+        followers = {k: tuple(v for v in [best.get((k, False), (0, None))[1]] if v)
+                     for k in (-1, 0, 1)}
         return Neighbours(leaders=leaders, followers=followers)
 
     def take_control(self, vid: str) -> None:

@@ -61,7 +61,9 @@ def test_ego_motion_is_smooth(runs: dict[str, Path], name: str) -> None:
     late = ego[ego.time_s > 1.0]
     assert np.max(np.abs(np.diff(late.accel_mps2))) / dt < 5.0  # jerk [m/s^3]
     assert np.max(np.abs(np.diff(late.speed_mps))) / dt <= 2.0 + 1e-6  # within accel limits
-    assert np.max(np.abs(np.diff(late.steer_manoeuvre_deg))) < 0.2  # [deg per step]
+    # a brisk lane change (T near the shortest the 2 deg limit allows) starts its steering at
+    # about 3 deg/s; no step jumps beyond that
+    assert np.max(np.abs(np.diff(late.steer_manoeuvre_deg))) < 0.5  # [deg per step]
     assert np.max(np.abs(np.diff(late.yaw_rate_radps))) / dt < 0.2  # [rad/s^2]
 
 
@@ -100,8 +102,22 @@ def test_rear_hdv_brakes_for_the_merging_ego(tmp_path: Path) -> None:
     assert (rv.loc[rv.index < in_lane.min() - 5.0].speed_mps > 7.9).all()  # not before
 
 
-def test_fallback_keeps_the_ego_safe_when_the_gap_never_opens(tmp_path: Path) -> None:
+def test_phi_gates_the_trigger_when_the_gap_never_opens(tmp_path: Path) -> None:
+    """A platoon closes the target lane: Phi > 1 all the time, so eq. 24 never fires."""
     run = _run(tmp_path, "blocked")
+    s = _summary(run)
+    assert s.n_plans == 0 and s.n_lane_changes == 0 and s.final_lane == 2
+    assert s.collisions == 0 and s.collisions_sumo == 0 and s.min_gap_m > 1.0
+    trace = pd.read_csv(run / "trace.csv")
+    ego = trace[trace.role == "ego"]
+    assert (ego.u_b > 2.0).any()  # the PV presses ...
+    assert not (ego.cond_c.fillna(0) == 1).any()  # ... but the target lane is never "safe"
+
+
+def test_fallback_keeps_the_ego_safe_when_the_gap_never_opens(tmp_path: Path) -> None:
+    # without Phi's gap acceptance (phi_gain 0) the trigger fires; the planner's own safety
+    # gaps then refuse every candidate
+    run = _run(tmp_path, "blocked", "--set", "planner.phi_gain=0")
     s = _summary(run)
     assert s.n_plans > 5 and s.n_fallbacks == s.n_plans
     assert s.n_lane_changes == 0 and s.final_lane == 2

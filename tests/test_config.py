@@ -113,7 +113,7 @@ BAD_EDITS = [
      "integer"),
     ('[simulation]', '[planner]\nsteer_reference = "wheel"\n[simulation]',
      "planner.steer_reference", "must be one of"),
-    ('[simulation]', '[planner]\nlc_duration_min_s = 25.0\n[simulation]',
+    ('[simulation]', '[planner]\nlc_duration_min_s = 45.0\n[simulation]',
      "planner.lc_duration_min_s", "must not exceed"),
     ('[simulation]', '[hdv.car_following]\nsigma = 2.0\n[simulation]',
      "hdv.car_following.sigma", "must be in"),

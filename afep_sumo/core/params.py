@@ -63,11 +63,16 @@ class PlannerParams:
 
     # --- lane-change trajectory (eqs. 15-17) and its decision variables -----------------
     lc_duration_min_s: float = 2.0
-    lc_duration_max_s: float = 20.0  # long: |manoeuvre steer| <= 2 deg at 2 m/s needs ~37 m
-    lc_end_speed_delta_mps: float = 3.0  # v_end in [v0 - delta, v0 + delta]
+    lc_duration_max_s: float = 30.0  # long: |manoeuvre steer| <= 2 deg needs ~37 m of travel
+    # for 3 m (18 s at 2 m/s, 25 s at 1.5 m/s); the duration term of J keeps T short
+    lc_end_speed_delta_mps: float = 3.0  # v_end in [v0 - delta, max(v0, v_des)]
+    lc_speed_delay_max: float = 0.6  # upper bound of the speed-ramp delay r, in [0, 1) [-]
     plan_samples: int = 25  # time samples per candidate trajectory
     safety_gap_m: float = 2.0  # bumper gap kept to predicted neighbours along a plan [m]
     safety_time_gap_s: float = 0.5  # plus this time gap times the follower's speed [s]
+    follower_yield_decel_mps2: float = 1.0  # a faster follower is predicted to brake this
+    # hard at most, down to the ego's speed (SUMO's followers brake for a vehicle entering
+    # their lane); 0 = followers keep their speed [m/s^2]
 
     # --- IPSO (eqs. 19-23) ----------------------------------------------------------------
     n_particles: int = 30
@@ -84,12 +89,15 @@ class PlannerParams:
     cost_w3: float = 1.0  # weight of J3 (yaw rate)
     cost_w4: float = 1.0  # weight of J4 (side slip)
     cost_w5: float = 1.0  # weight of J5 (steering)
+    cost_w_duration: float = 1.0  # weight of J6 = T / lc_duration_scale_s (brisk changes)
+    lc_duration_scale_s: float = 2.0  # T that costs as much as one limit at its bound [s]
+    cost_w_speed: float = 1.0  # weight of J7 = |v_end - v_ref| / max(v_ref, 1 m/s)
     penalty_scale: float = 100.0  # multiplies the adaptive penalty weights L_j
     early_stop_tol: float = 1e-6  # relative gbest improvement counted as no progress
     early_stop_patience: int = 10  # iterations without progress before stopping; 0 = never
 
     # --- closed-loop controller (issue 4) ---------------------------------------------
-    replan_period_s: float = 2.0  # replan an active lane change at this period [s]
+    replan_period_s: float = 0.5  # re-check an active lane change at this period [s]
     abort_duration_s: float = 3.0  # an aborted change returns to its lane in this time [s],
     abort_heading_max_deg: float = 8.0  # or longer, so the body turns at most this much
     # against the lane (a sharp turn at low speed swings the rear into the other lane)

@@ -89,6 +89,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+#: The decision variables of a lane change, the columns of a particle.
+DECISION_VARIABLES: tuple[str, ...] = ("T_lc", "v_end", "ramp_delay")
+
 BASE_CONSTRAINTS: tuple[str, ...] = dyn.LIMIT_NAMES + (
     "accel_max", "accel_min", "speed_max", "speed_min",
 )
@@ -177,6 +180,10 @@ class Plan:
     lon_knots: FloatArray | None
     trajectory: Trajectory
     path: ReferencePath = field(repr=False, compare=False)
+    #: Lane change: the shortest duration the limits allow at the plan's speeds [s] (NaN
+    #: for keep-lane plans), and the decision variables that sit on a bound of their box.
+    shortest_duration: float = math.nan
+    on_bound: tuple[str, ...] = ()
 
     @property
     def end_speed(self) -> float:
@@ -268,11 +275,12 @@ class Plan:
 
 # ----------------------------------------------------------------------------- helpers
 def _neighbours(scene: Scene) -> list[Agent]:
-    """Front, rear and every adjacent lane's leader and follower, without duplicates."""
+    """Front, rear, every adjacent lane's leader and follower and every other observed vehicle
+    (``scene.others``: a vehicle alongside may be none of the named ones), without duplicates."""
     out: list[Agent] = []
     seen: set[object] = set()
     cands = [scene.front, scene.rear, *scene.adjacent_leaders.values(),
-             *scene.adjacent_followers.values()]
+             *scene.adjacent_followers.values(), *scene.others]
     for a in cands:
         if a is None:
             continue
@@ -282,6 +290,19 @@ def _neighbours(scene: Scene) -> list[Agent]:
         seen.add(key)
         out.append(a)
     return out
+
+
+def _lateral_band(scene: Scene, a: Agent) -> tuple[float, float]:
+    """The offsets ``[lo, hi]`` [m] a neighbour's centre may take over a plan: its lane centre
+    and its own offset (a vehicle off centre, a van drifting over the line), and the centre of
+    the lane it is merging into (``Agent.merging_into``) from the moment it starts."""
+    offsets = scene.road.lane_offsets
+    d = float(a.frenet.d)
+    lo = hi = d
+    for lane in a.lanes():
+        if isinstance(lane, (int, np.integer)) and 0 <= lane < len(offsets):
+            lo, hi = min(lo, float(offsets[lane])), max(hi, float(offsets[lane]))
+    return lo, hi
 
 
 def _finite(name: str, *vals: float) -> None:
@@ -321,17 +342,26 @@ def _time_grid(horizon: float, dt: float) -> FloatArray:
 
 
 # ----------------------------------------------------------------------------- the problem
+N_POWERS = 14  # columns of :func:`_powers`
+
+
 def _powers(X: FloatArray) -> FloatArray:
-    """The (8, K) columns ``T^-2, T^-1, 1, T, T^2, v T^-1, v, v T`` of candidates ``[T, v]``:
-    every profile of a candidate is a fixed matrix times these."""
-    pc = np.empty((8, X.shape[0]))
+    """The (14, K) columns ``T^-2, T^-1, 1, T, T^2, v T^-1, v, v T, r T^-1, r, r T, r v T^-1,
+    r v, r v T`` of candidates ``[T, v, r]`` (``r`` the speed-ramp delay; 0 when ``X`` has two
+    columns): every profile of a candidate is a fixed matrix times these."""
+    pc = np.empty((N_POWERS, X.shape[0]))
     T = X[:, 0]
     np.divide(1.0, T, out=pc[1])
     np.multiply(pc[1], pc[1], out=pc[0])
     pc[2] = 1.0
     pc[3] = T
     np.multiply(T, T, out=pc[4])
-    np.multiply(X[:, 1], pc[1:4], out=pc[5:])
+    np.multiply(X[:, 1], pc[1:4], out=pc[5:8])
+    if X.shape[1] > 2:
+        np.multiply(X[:, 2], pc[1:4], out=pc[8:11])
+        np.multiply(X[:, 2], pc[5:8], out=pc[11:14])
+    else:
+        pc[8:] = 0.0
     return pc
 
 
@@ -404,30 +434,39 @@ class LaneChangeProblem:
         self.v_floor = float(v_floor_mps)
 
         v_lo = max(0.0, v0 - p.lc_end_speed_delta_mps)
-        v_hi = min(p.max_speed_mps, v0 + p.lc_end_speed_delta_mps)
+        # the end speed may rise to the desired speed whatever v0 is (not above it: lane
+        # keeping would brake back to it right after the change)
+        v_hi = min(p.max_speed_mps, max(v0, p.desired_speed_mps))
         v_lo = min(v_lo, v_hi)  # v0 above max speed + delta: the box shrinks to one speed
-        self.lower = np.array([t_min, v_lo])
-        self.upper = np.array([t_max, v_hi])
+        if not (math.isfinite(p.lc_speed_delay_max) and 0.0 <= p.lc_speed_delay_max < 1.0):
+            raise ValueError("lc_speed_delay_max must be in [0, 1), got "
+                             f"{p.lc_speed_delay_max!r}")
+        self.lower = np.array([t_min, v_lo, 0.0])
+        self.upper = np.array([t_max, v_hi, p.lc_speed_delay_max])
 
-        # Basis and the (8, 3 * 2 * n) matrix giving d, d_dot, d_ddot, s-s0, s_dot, s_ddot.
+        # Basis and the (14, 3 * 2 * n) matrix giving d, d_dot, d_ddot, s-s0, s_dot, s_ddot.
         basis = quintic.QuinticBasis.on_grid(p.plan_samples)
         self.basis = basis
         n = basis.n_samples
         self.n_samples = n
         H = basis.table  # (4, 6, n)
-        B = np.zeros((8, 6, n))
+        B = np.zeros((N_POWERS, 6, n))
         dd0, ddd0 = self.lat_state[1], self.lat_state[2]
         for r in range(3):
-            # columns 0..4 <-> T^-2..T^2 (index p + 2); 5..7 <-> v T^-1, v, v T (index 6 + p)
+            # columns 0..4 <-> T^-2..T^2 (index p + 2); 5..7 <-> v T^-1, v, v T (index 6 + p);
+            # 8..10 <-> r T^-1, r, r T (index 9 + p); 11..13 <-> r v T^-1, r v, r v T
             B[2 - r, r] += d0 * H[r, 0] + d1 * H[r, 3]
             B[3 - r, r] += dd0 * H[r, 1]
             B[4 - r, r] += ddd0 * H[r, 2]
+            # s(T) - s0 = v0 T (1 + r) / 2 + v T (1 - r) / 2 + a0 T^2 / 12
             B[3 - r, 3 + r] += v0 * (H[r, 1] + 0.5 * H[r, 3])
             B[4 - r, 3 + r] += a0 * (H[r, 2] + H[r, 3] / 12.0)
             B[7 - r, 3 + r] += 0.5 * H[r, 3] + H[r, 4]
-        # Time-major (6 n, 8): profiles come out as (6, n, K), each (n, K) block contiguous,
+            B[10 - r, 3 + r] += 0.5 * v0 * H[r, 3]
+            B[13 - r, 3 + r] -= 0.5 * H[r, 3]
+        # Time-major (6 n, 14): profiles come out as (6, n, K), each (n, K) block contiguous,
         # so the later ufuncs run on contiguous memory and reduce over the leading axis.
-        self._Bt = np.ascontiguousarray(B.reshape(8, 6 * n).T)
+        self._Bt = np.ascontiguousarray(B.reshape(N_POWERS, 6 * n).T)
         self._tau = basis.tau
 
         # Reference curvature along the reachable s range.
@@ -459,7 +498,7 @@ class LaneChangeProblem:
         if not p.max_speed_mps > 0:
             raise ValueError(f"max_speed_mps must be > 0, got {p.max_speed_mps!r}")
 
-        # Neighbours: predicted at constant s_dot on their lane centre.
+        # Neighbours: predicted at constant s_dot, laterally anywhere in their band.
         kr0 = float(scene.ref_curvature)
         _finite("scene.ref_curvature", kr0)
         half_w_e = 0.5 * ego.state.width
@@ -471,10 +510,9 @@ class LaneChangeProblem:
         rows = []
         for j, a in enumerate(_neighbours(scene)):
             _finite("neighbour Frenet state", a.frenet.s, a.frenet.s_dot, a.state.speed)
-            lane_ok = isinstance(a.lane, (int, np.integer)) and \
-                0 <= a.lane < len(scene.road.lane_offsets)
-            dj = float(scene.road.lane_offsets[a.lane]) if lane_ok else float(a.frenet.d)
-            thr = half_w_e + 0.5 * a.state.width + lateral_clearance_m
+            lo_j, hi_j = _lateral_band(scene, a)
+            dj = 0.5 * (lo_j + hi_j)
+            thr = half_w_e + 0.5 * a.state.width + lateral_clearance_m + 0.5 * (hi_j - lo_j)
             if dj < d_band[0] - thr - 1.0 or dj > d_band[1] + thr + 1.0:
                 continue  # laterally out of reach of the manoeuvre
             fj = 1.0 - kr0 * dj
@@ -494,14 +532,19 @@ class LaneChangeProblem:
                 continue  # cannot come near within the longest manoeuvre
             sgn = 1.0 if ahead else -1.0
             norm = max(p.safety_gap_m + p.safety_time_gap_s * max(v_e_ground, vj_ground, 1.0), 1e-6)
+            # a follower faster than the ego yields: it is predicted to brake at up to
+            # follower_yield_decel_mps2, never below the ego's present speed within t_max
+            b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2,
+                                        max(vj - v0, 0.0) / t_max)
             rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
                          p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
-                         p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground))
+                         p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground,
+                         0.5 * fj * b_j))
             names.append(f"gap[{a.vid or f'#{j}'}]")
         self.constraint_names: tuple[str, ...] = BASE_CONSTRAINTS + tuple(names)
         self.n_neighbours = nj = len(rows)
         if nj:
-            arr = np.array(rows).T[:, :, None]  # (9, J, 1): broadcast as (n, J, K)
+            arr = np.array(rows).T[:, :, None]  # (10, J, 1): broadcast as (n, J, K)
             self._g_base = arr[0]
             self._g_slope = arr[1][None] * basis.tau[:, None, None]  # (n, J, 1)
             self._g_c = arr[2]
@@ -511,6 +554,7 @@ class LaneChangeProblem:
             self._g_lead = arr[6]
             self._g_inv = arr[7]
             self._g_vj = arr[8]
+            self._g_yield = arr[9]
             # between two samples the gap may shrink by up to |v - v_j| dt / 2 more than the
             # samples show: the required gap carries that margin (dt = T / (n - 1))
             self._g_half_dt = 0.5 / (n - 1)
@@ -528,11 +572,16 @@ class LaneChangeProblem:
         self._row_scale = scale[:, None]
         self._row_off = off[:, None]
         self._n_rows = n_rows
-        # Objective: J = c1 T |(v0 + v_end)/2 - v_ref| + G[:, :4] @ wv + const.
+        # Objective (see the module docstring): J1 + the weighted eq. 18 maxima + the duration
+        # and end-speed terms.
         x_te_max = p.max_speed_mps * t_max
         self.x_te_max = x_te_max
         self._j1 = p.cost_w1 / x_te_max
         self.v_ref = float(lane_reference(scene, self.target_lane, p)[1])
+        if not p.lc_duration_scale_s > 0:
+            raise ValueError(f"lc_duration_scale_s must be > 0, got {p.lc_duration_scale_s!r}")
+        self._j_dur = p.cost_w_duration / p.lc_duration_scale_s
+        self._j_speed = p.cost_w_speed / max(self.v_ref, 1.0)
         self._wv = keep * np.array([p.cost_w2, p.cost_w3, p.cost_w4, p.cost_w5])
         self._wc = float(self._wv.sum())
         self._prepare_fast_path()
@@ -546,11 +595,13 @@ class LaneChangeProblem:
         margin that is linear in ``s`` and ``T`` and the lateral offset ``(d - d_j) / thr_j``.
         """
         n = self.n_samples
-        B6 = self._Bt.reshape(6, n, 8)  # d, d_dot, d_ddot, s - s0, s_dot, s_ddot
-        e_one = np.zeros(8)
+        B6 = self._Bt.reshape(6, n, N_POWERS)  # d, d_dot, d_ddot, s - s0, s_dot, s_ddot
+        e_one = np.zeros(N_POWERS)
         e_one[2] = 1.0  # the column of pc that is 1
-        e_t = np.zeros(8)
+        e_t = np.zeros(N_POWERS)
         e_t[3] = 1.0  # the column of pc that is T
+        e_t2 = np.zeros(N_POWERS)
+        e_t2[4] = 1.0  # the column of pc that is T^2
         blocks = [B6[0], B6[1], B6[2], B6[4], B6[5]]
         if self._kr_const is not None:
             blocks.append(e_one - self._kr_const * B6[0])
@@ -565,10 +616,12 @@ class LaneChangeProblem:
             lin = ((inv * c)[:, None, None] * B6[3][None]
                    + (inv * (self._g_r0[:, 0] - self._g_base[:, 0]))[:, None, None] * e_one
                    - (inv * self._g_slope[-1, :, 0])[:, None, None]
-                   * self._tau[None, :, None] * e_t)
+                   * self._tau[None, :, None] * e_t
+                   - (inv * self._g_yield[:, 0])[:, None, None]
+                   * (self._tau * self._tau)[None, :, None] * e_t2)
             lat = ((B6[0][None] - self._g_d[:, 0][:, None, None] * e_one)
                    / self._g_thr[:, 0][:, None, None])
-            blocks += [lin.reshape(nj * n, 8), lat.reshape(nj * n, 8)]
+            blocks += [lin.reshape(nj * n, N_POWERS), lat.reshape(nj * n, N_POWERS)]
             # rows of [v, T v, T]: inv lead v and inv half_dt T (v - v_j)
             C = np.zeros((2 * nj, 3))
             C[:nj, 0] = inv * self._g_lead[:, 0]
@@ -580,9 +633,8 @@ class LaneChangeProblem:
         self._atan_scale_x = self._atan_scale.copy()
         if self._steer_road:
             self._atan_scale_x[1, 0] = self._wb
-        # J1 = j1 T |0.5 (v0 + v_end) - v_ref| = T |j1a v_end + j1b|
-        self._j1a = 0.5 * self._j1
-        self._j1b = (0.5 * self.v0 - self.v_ref) * self._j1
+        # J1 = j1 |s(T) - s0 - v_ref T|, s(T) - s0 = v0 T (1 + r)/2 + v T (1 - r)/2 + a0 T^2/12
+        self._j1_a0 = self.a0 / 12.0
 
     # ------------------------------------------------------------------ evaluation
     def profiles(self, X: FloatArray) -> FloatArray:
@@ -701,20 +753,53 @@ class LaneChangeProblem:
         ang *= self._atan_scale_x
         np.arctan(ang, out=ang)
         ang *= self._atan_div
-        J = X[:, 1] * self._j1a
-        J += self._j1b
-        np.abs(J, out=J)
-        J *= T
+        J = self._objective(X)
         J += self._wv @ M[:4]  # the row offsets -1 cancel the constant sum(wv)
         M += self._row_off
         if nj:
             np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
         return J, M.T
 
+    def _objective(self, X: FloatArray) -> FloatArray:
+        """The terms of J that need no samples: J1, the duration and the end-speed terms."""
+        T = X[:, 0]
+        v = X[:, 1]
+        r = X[:, 2] if X.shape[1] > 2 else 0.0
+        mean_v = 0.5 * (self.v0 * (1.0 + r) + v * (1.0 - r))
+        J = np.abs(T * (mean_v - self.v_ref + self._j1_a0 * T)) * self._j1
+        J += self._j_dur * T
+        J += self._j_speed * np.abs(v - self.v_ref)
+        return J
+
     def cost_one(self, x: FloatArray) -> tuple[float, FloatArray]:
-        """The cost of one candidate ``x`` of shape (2,) (reference for tests and baselines)."""
-        J, G = self.cost(np.asarray(x, dtype=float).reshape(1, 2))
+        """The cost of one candidate ``x`` of shape (2,) or (3,) (reference for tests)."""
+        x = np.asarray(x, dtype=float).ravel()
+        J, G = self.cost(x.reshape(1, x.size))
         return float(J[0]), G[0]
+
+    def warm_start_for(self, plan: Plan) -> FloatArray:
+        """The candidate that continues ``plan`` from this problem's start: the remaining
+        duration, its end speed and the ramp delay that puts the end at the plan's own end
+        position. When the ego has followed the plan exactly, the continuation's quintics are
+        the plan's own (six boundary values fix a quintic)."""
+        T = max(plan.t0 + plan.duration - self.scene.time, self.lower[0])
+        s_end, v_end = (float(x) for x in plan.frenet_at(plan.t0 + plan.duration)[:2])
+        dv = (self.v0 - v_end) * 0.5 * T
+        base = self.s0 + 0.5 * (self.v0 + v_end) * T + self._j1_a0 * T * T
+        r = (s_end - base) / dv if abs(dv) > 1e-9 else 0.0
+        return np.clip(np.array([T, v_end, r]), self.lower, self.upper)
+
+    def shortest_duration(self, x: FloatArray, n_grid: int = 64) -> float:
+        """The shortest T in ``[lower T, x[0]]`` for which the candidate with ``x``'s other
+        variables meets every limit (eq. 18, acceleration, speed; not the gaps) on the sample
+        grid: the duration the limits allow at that speed. ``x[0]`` when none shorter does."""
+        x = np.asarray(x, dtype=float).ravel()
+        grid = np.linspace(self.lower[0], x[0], n_grid)
+        X = np.repeat(x[None, :], n_grid, axis=0)
+        X[:, 0] = grid
+        G = self.cost(X)[1][:, :_N_BASE]
+        ok = np.all(G <= 0.0, axis=1)
+        return float(grid[np.argmax(ok)]) if ok.any() else float(x[0])
 
 
 # ----------------------------------------------------------------------------- planners
@@ -741,7 +826,7 @@ def plan_lane_change(
     early_stop: bool = True,
     sample_dt_s: float = 0.1,
     limit_tightening: float = 0.02,
-    warm_start: ArrayLike | None = None,
+    warm_start: ArrayLike | Plan | None = None,
     reoptimise: bool = True,
 ) -> Plan:
     """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
@@ -762,10 +847,11 @@ def plan_lane_change(
         Spacing of the output trajectory samples [s].
     limit_tightening : float
         See :class:`LaneChangeProblem`.
-    warm_start : array_like of shape (2,), optional
-        A candidate ``[T_lc, v_end]`` known to be good (a replan passes the plan it is
-        replacing): it is evaluated on the same problem, and taken instead of the swarm's best
-        when it is feasible and the swarm's is not, or cheaper. The swarm itself is unchanged.
+    warm_start : Plan or array_like of shape (2,) or (3,), optional
+        A candidate ``[T_lc, v_end(, r)]`` known to be good, or the plan being replaced (its
+        continuation, :meth:`LaneChangeProblem.warm_start_for`): it is evaluated on the same
+        problem, and taken instead of the swarm's best when it is feasible and the swarm's is
+        not, or cheaper. The swarm itself is unchanged.
     reoptimise : bool
         With a ``warm_start``: False keeps it without running the swarm when it is still
         feasible (a periodic re-check of a plan whose situation has not changed; the result's
@@ -785,10 +871,19 @@ def plan_lane_change(
     res: OptimiseResult | None = None
     kept = None
     if warm_start is not None:
-        x0 = np.clip(np.asarray(warm_start, dtype=float).reshape(2), prob.lower, prob.upper)
+        if isinstance(warm_start, Plan):
+            x0 = prob.warm_start_for(warm_start)
+        else:
+            w = np.asarray(warm_start, dtype=float).ravel()
+            x0 = np.clip(np.append(w, np.zeros(3 - w.size)), prob.lower, prob.upper)
         j0, g0 = prob.cost(x0[None, :])
-        # the plan being replaced passed the dense check: hold it to the same gap tolerance
-        slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else 0.0
+        # the plan being replaced passed the dense check: hold it to the same gap tolerance,
+        # and its limits to the untightened ones it was verified against (its samples now fall
+        # elsewhere on the curve, so a plan on the tightened bound would read just over it)
+        lim_slack = limit_tightening / (1.0 - limit_tightening) + 1e-9
+        slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else
+                          (lim_slack if nm in dyn.LIMIT_NAMES + ("accel_max", "accel_min")
+                           else 0.0)
                           for nm in prob.constraint_names])
         if np.all(g0[0] <= slack):
             kept = OptimiseResult(x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0],
@@ -806,11 +901,30 @@ def plan_lane_change(
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
                             reason=_violation_reason(prob.constraint_names, res.constraints))
         return replace(fb, optimiser=res)
-    T, v_end = float(res.x[0]), float(res.x[1])
+    plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
+                          limit_tightening)
+    if isinstance(plan, str) and kept is not None and res is not kept:
+        # the swarm's candidate fails between its samples: the plan being replaced still holds
+        res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
+                      constraints=kept.constraints)
+        plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
+                              limit_tightening)
+    if isinstance(plan, str):
+        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s, reason=plan)
+        return replace(fb, optimiser=res)
+    return plan
+
+
+def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: PlannerParams,
+                   prob: LaneChangeProblem, res: OptimiseResult, sample_dt_s: float,
+                   limit_tightening: float) -> Plan | str:
+    """The lane-change plan of candidate ``res.x`` checked on the dense output grid against the
+    untightened limits and the safety gaps, or the reason it fails there."""
+    T, v_end, ramp = float(res.x[0]), float(res.x[1]), float(res.x[2])
     b_lat = np.array([prob.d0, prob.lat_state[1], prob.lat_state[2], prob.d1, 0.0, 0.0])
     lat = quintic.solve_coefficients(0.0, T, b_lat)
     lon = quintic.solve_coefficients(
-        0.0, T, quintic.longitudinal_boundary(prob.s0, prob.v0, prob.a0, v_end, T)[0])
+        0.0, T, quintic.longitudinal_boundary(prob.s0, prob.v0, prob.a0, v_end, T, ramp)[0])
     tr = _time_grid(T, sample_dt_s)
     d, dd, ddd, dddd = (x[0] for x in quintic.evaluate(lat, tr))
     s, sd, sdd, sddd = (x[0] for x in quintic.evaluate(lon, tr))
@@ -827,9 +941,7 @@ def plan_lane_change(
     dense = np.concatenate([marg, extra])
     if np.any(dense > 1e-9) or not np.all(np.isfinite(dense)):
         bad = [nm for nm, g in zip(BASE_CONSTRAINTS, dense, strict=True) if not g <= 1e-9]
-        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
-                            reason="limits violated between samples: " + ", ".join(bad))
-        return replace(fb, optimiser=res)
+        return "limits violated between samples: " + ", ".join(bad)
     # ... and the safety gaps on the same dense grid (the swarm saw plan_samples points only)
     if prob.n_neighbours:
         fine = LaneChangeProblem(scene, target_lane, path,
@@ -839,13 +951,18 @@ def plan_lane_change(
         gaps = [nm for nm, g in zip(fine.constraint_names, g_fine, strict=True)
                 if nm.startswith("gap[") and not g <= DENSE_GAP_TOLERANCE]
         if gaps:
-            fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
-                                reason="gap closes between samples: " + ", ".join(gaps))
-            return replace(fb, optimiser=res)
+            return "gap closes between samples: " + ", ".join(gaps)
+    span = prob.upper - prob.lower
+    on_bound = tuple(
+        f"{name}={'min' if x - lo <= 1e-6 * max(sp, 1.0) else 'max'}"
+        for name, x, lo, hi, sp in zip(DECISION_VARIABLES, res.x, prob.lower, prob.upper, span,
+                                       strict=True)
+        if sp > 0 and (x - lo <= 1e-6 * max(sp, 1.0) or hi - x <= 1e-6 * max(sp, 1.0)))
     return Plan(
         kind="lane_change", target_lane=int(target_lane), t0=float(scene.time), duration=T,
         horizon=T, fallback=False, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,
         lon_knots=None, trajectory=traj, path=path,
+        shortest_duration=prob.shortest_duration(res.x), on_bound=on_bound,
     )
 
 

@@ -189,7 +189,8 @@ def evaluate_at(a: tuple[float, ...] | FloatArray, t: float) -> tuple[float, flo
 
 
 def longitudinal_boundary(
-    s0: ArrayLike, s_dot0: ArrayLike, s_ddot0: ArrayLike, v_end: ArrayLike, duration: ArrayLike
+    s0: ArrayLike, s_dot0: ArrayLike, s_ddot0: ArrayLike, v_end: ArrayLike, duration: ArrayLike,
+    ramp_delay: ArrayLike = 0.0,
 ) -> FloatArray:
     """Boundary vector ``b`` of the planner's longitudinal quintic (module docstring).
 
@@ -201,17 +202,23 @@ def longitudinal_boundary(
         End speed along the reference [m/s] (the end acceleration is 0).
     duration : float or ndarray of shape (K,)
         ``T`` [s], > 0.
+    ramp_delay : float or ndarray of shape (K,)
+        ``r`` in [0, 1): the share of the speed change left out of the distance covered, as
+        if the speed held ``s_dot0`` for ``r T`` and then ramped to ``v_end``. With ``r = 0`` the
+        profile is a quartic (``a_5 = 0``); a larger ``r`` holds the speed back early in the
+        manoeuvre and changes it late.
 
     Returns
     -------
     ndarray of shape (K, 6)
-        ``[s0, s_dot0, s_ddot0, s0 + (s_dot0 + v_end) T / 2 + s_ddot0 T^2 / 12, v_end, 0]``.
+        ``[s0, s_dot0, s_ddot0, s_end, v_end, 0]`` with
+        ``s_end = s0 + (s_dot0 (1 + r) + v_end (1 - r)) T / 2 + s_ddot0 T^2 / 12``.
     """
-    s0, sd0, sdd0, ve, dur = np.broadcast_arrays(
+    s0, sd0, sdd0, ve, dur, rd = np.broadcast_arrays(
         *(np.atleast_1d(np.asarray(x, dtype=float)) for x in (s0, s_dot0, s_ddot0, v_end,
-                                                               duration))
+                                                               duration, ramp_delay))
     )
-    end = s0 + 0.5 * (sd0 + ve) * dur + sdd0 * dur * dur / 12.0
+    end = s0 + 0.5 * (sd0 * (1.0 + rd) + ve * (1.0 - rd)) * dur + sdd0 * dur * dur / 12.0
     return np.stack([s0, sd0, sdd0, end, ve, np.zeros_like(s0)], axis=-1)
 
 

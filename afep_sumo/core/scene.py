@@ -55,6 +55,15 @@ class Agent:
     frenet: FrenetState
     lane: int  # lane index (0 = rightmost)
     vid: str = ""
+    #: The lane this vehicle is changing into (SUMO's blinker or lane-change state, or a
+    #: lateral speed carrying it over the line), None when it keeps its lane.
+    merging_into: int | None = None
+
+    def lanes(self) -> tuple[int, ...]:
+        """Every lane the vehicle occupies now or is predicted to occupy (its lane first)."""
+        if self.merging_into is None or self.merging_into == self.lane:
+            return (self.lane,)
+        return (self.lane, self.merging_into)
 
 
 @dataclass(frozen=True)
@@ -83,7 +92,11 @@ class Scene:
     left curve). ``front``/``rear`` are the leader/follower in the ego's lane. The neighbour
     fields are None when no such vehicle is within the sensing range; ``adjacent_leaders[k]`` and
     ``adjacent_followers[k]`` are the leader and follower of the ego's position in lane k,
-    for every lane k other than the ego's (None when absent).
+    for every lane k other than the ego's (None when absent). A vehicle merging into lane k
+    (``Agent.merging_into``) counts as a vehicle of lane k too. ``others`` holds every observed
+    neighbour (the ones named above included): the planner's safety constraints cover all of
+    them, so a vehicle alongside the ego that is neither the nearest leader nor the nearest
+    follower of its lane is never dropped.
     """
 
     time: float  # [s]
@@ -94,3 +107,4 @@ class Scene:
     adjacent_followers: dict[int, Agent | None]
     road: RoadInfo
     ref_curvature: float  # [1/m]
+    others: tuple[Agent, ...] = ()

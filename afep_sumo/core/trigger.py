@@ -3,10 +3,13 @@
 A lane change into an adjacent lane fires when all three hold::
 
     u_b > u_b_threshold               (the front vehicle presses)
-    u_c < u_c_threshold               (the target gap is safe)
+    u_c < u_c_threshold and Phi = 1   (the target gap is safe: Phi gates, see below)
     u_a(current) > u_a(adjacent)      (the adjacent lane attracts more)
 
-U_a, U_b, U_c are the fields of :mod:`afep_sumo.core.fields` (eqs. 9-14). Both U_a values
+U_a, U_b, U_c are the fields of :mod:`afep_sumo.core.fields` (eqs. 9-14). The feasibility
+Phi (the gap acceptance inside U_c) is a gate of its own: U_c = ratio * Phi can be small with an
+unacceptable gap when the ratio's numerator is near 0, so "the target lane is safe" also needs
+Phi = 1 (both required gaps there). Both U_a values
 evaluate the same ego state against each lane's own reference, so they are comparable.
 Among the lanes that fire the one with the lowest U_a is chosen; when none fires the lane with
 the lowest U_a + U_c is reported as the candidate. Ties go to the left lane (higher index, the
@@ -125,7 +128,9 @@ def evaluate_trigger(scene: Scene, params: PlannerParams) -> TriggerDecision:
     for k in adjacent_lanes(scene):
         u_a = float(_attraction_lane(scene, k, params, rem, psi_e))
         risk = _lane_change_risk(scene, k, params)
-        cond_c = risk.u_c < params.u_c_threshold
+        # Phi gates: the target lane is safe only when every required gap is there (Phi = 1),
+        # whatever the ratio of eq. 14 (which is near 0 when its numerator is)
+        cond_c = risk.u_c < params.u_c_threshold and risk.phi <= 1.0
         cond_a = u_a_cur > u_a
         per_lane.append(LaneAssessment(k, u_a, risk, cond_c, cond_a, cond_b and cond_c and cond_a))
 

@@ -20,15 +20,17 @@ from numpy.typing import NDArray
 class Neighbours:
     """Ids of the vehicles around one vehicle, by SUMO's own neighbour queries.
 
-    ``leaders[k]`` / ``followers[k]`` hold the nearest leader / follower id in the lane at
-    offset k from the vehicle's lane (k = 0 own lane, -1 right, +1 left), or None.
+    ``leaders[k]`` / ``followers[k]`` hold every leader / follower id SUMO lists in the lane at
+    offset k from the vehicle's lane (k = 0 own lane, -1 right, +1 left), nearest first. SUMO
+    can list several per lane, some with a negative gap (alongside the vehicle): all are kept.
     """
 
-    leaders: dict[int, str | None]
-    followers: dict[int, str | None]
+    leaders: dict[int, tuple[str, ...]]
+    followers: dict[int, tuple[str, ...]]
 
     def ids(self) -> set[str]:
-        return {v for v in (*self.leaders.values(), *self.followers.values()) if v is not None}
+        return {v for group in (*self.leaders.values(), *self.followers.values())
+                for v in group}
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,13 @@ class Simulator(ABC):
     @abstractmethod
     def neighbours(self, vid: str, distance: float) -> Neighbours:
         """Leaders and followers of one vehicle in its lane and the lanes beside it."""
+
+    def lateral_state(self, vids: list[str]) -> NDArray[np.float64]:
+        """Lateral intent of SUMO-driven vehicles, one row each: lateral speed [m/s] (positive
+        to the left) and the side of a lane change under way or signalled (+1 left, -1 right,
+        0 none; from the blinkers and SUMO's lane-change state), shape (len(vids), 2).
+        A simulator that knows nothing of it returns zeros."""
+        return np.zeros((len(vids), 2))
 
     @abstractmethod
     def take_control(self, vid: str) -> None:

@@ -26,6 +26,11 @@ ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,1
                 "HDV": "160,160,160"}
 
 
+#: A one-step change of a SUMO-reported heading by this much more than the step before is an
+#: artefact of SUMO's angle output, not a turn [rad].
+HEADING_JUMP_RAD = math.radians(5.0)
+
+
 def sumo_version() -> str:
     import libsumo
 
@@ -69,6 +74,10 @@ class SumoSimulator(Simulator):
         self._time = 0.0
         self._specs = {v.id: v for v in scenario.vehicles}
         self._lengths = np.zeros(0)
+        self._prev_heading: np.ndarray | None = None
+        self._prev_turn = np.zeros(0)
+        self._held = np.zeros(0, dtype=bool)
+        self._sumo_driven = np.zeros(0, dtype=bool)
 
     # -- lifecycle ------------------------------------------------------------------------
     def command_line(self) -> list[str]:
@@ -125,6 +134,9 @@ class SumoSimulator(Simulator):
         self._ids = tuple(sorted(ids, key=lambda v: order.get(v, len(order))))
         self._lengths = np.array([self.scenario.vtype_of(self._specs[i]).length_m
                                   for i in self._ids])
+        ego = self.scenario.ego.id
+        self._sumo_driven = np.array([not (self.ego_controlled and i == ego)
+                                      for i in self._ids])
         for v in self.scenario.vehicles:
             vt = self.scenario.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
@@ -168,6 +180,24 @@ class SumoSimulator(Simulator):
             rows[i] = (xf, yf, v.getAngle(vid), v.getSpeed(vid), v.getAcceleration(vid),
                        v.getLaneIndex(vid))
         heading = np.radians(90.0 - rows[:, 2])
+        if self._prev_heading is not None and self._prev_heading.shape == heading.shape:
+            # SUMO's reported angle of a vehicle it drives can spike for a single step (25 deg
+            # during a sublane lane change in random_traffic seed 0); converted to a centre
+            # along that angle the body jumps sideways by a metre and back. A jump of more than
+            # HEADING_JUMP_RAD in one step is taken as such a spike and the heading is carried
+            # on from the last steps instead, for one step only (a jump that persists is real).
+            # The controlled ego's angle is the one the controller set, and is kept.
+            jump = (heading - self._prev_heading + math.pi) % (2.0 * math.pi) - math.pi
+            spike = (np.abs(jump - self._prev_turn) > HEADING_JUMP_RAD) & self._sumo_driven \
+                & ~self._held
+            heading = np.where(spike, self._prev_heading + self._prev_turn, heading)
+            turn = (heading - self._prev_heading + math.pi) % (2.0 * math.pi) - math.pi
+            self._prev_turn = np.where(spike, self._prev_turn, turn)
+            self._held = spike
+        else:
+            self._prev_turn = np.zeros_like(heading)
+            self._held = np.zeros(heading.shape, dtype=bool)
+        self._prev_heading = heading
         half = 0.5 * self._lengths
         rows[:, 0] -= half * np.cos(heading)
         rows[:, 1] -= half * np.sin(heading)
@@ -178,13 +208,27 @@ class SumoSimulator(Simulator):
         v = self._api().vehicle
         leader = v.getLeader(vid, distance)
         follower = v.getFollower(vid, distance)
-        leaders: dict[int, str | None] = {0: leader[0] if leader else None}
-        followers: dict[int, str | None] = {0: follower[0] if follower and follower[0] else None}
+        leaders: dict[int, tuple[str, ...]] = {0: (leader[0],) if leader else ()}
+        followers: dict[int, tuple[str, ...]] = {
+            0: (follower[0],) if follower and follower[0] else ()}
         for side, get_lead, get_follow in ((1, v.getLeftLeaders, v.getLeftFollowers),
                                            (-1, v.getRightLeaders, v.getRightFollowers)):
-            leaders[side] = _nearest(get_lead(vid))
-            followers[side] = _nearest(get_follow(vid))
+            leaders[side] = _all_within(get_lead(vid), distance)
+            followers[side] = _all_within(get_follow(vid), distance)
         return Neighbours(leaders=leaders, followers=followers)
+
+    def lateral_state(self, vids: list[str]) -> np.ndarray:
+        v = self._api().vehicle
+        out = np.zeros((len(vids), 2))
+        for i, vid in enumerate(vids):
+            signals = v.getSignals(vid)
+            side = 0.0
+            if signals & 2:  # VEH_SIGNAL_BLINKER_LEFT
+                side = 1.0
+            elif signals & 1:  # VEH_SIGNAL_BLINKER_RIGHT
+                side = -1.0
+            out[i] = (v.getLateralSpeed(vid), side)
+        return out
 
     # -- actions ----------------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
@@ -269,10 +313,9 @@ class SumoSimulator(Simulator):
         return "\n".join(lines) + "\n"
 
 
-def _nearest(pairs: object) -> str | None:
-    best = None
-    best_gap = math.inf
-    for vid, gap in pairs or ():  # type: ignore[union-attr]
-        if abs(gap) < best_gap:
-            best, best_gap = vid, abs(gap)
-    return best
+def _all_within(pairs: object, distance: float) -> tuple[str, ...]:
+    """Every (id, gap) pair SUMO listed within ``distance``, nearest (smallest |gap|) first.
+    Negative gaps (a vehicle overlapping along the road, alongside) are kept."""
+    found = sorted(((abs(gap), vid) for vid, gap in pairs or ()  # type: ignore[union-attr]
+                    if vid and abs(gap) <= distance))
+    return tuple(vid for _, vid in found)

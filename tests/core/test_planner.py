@@ -121,7 +121,8 @@ def test_pose_at_matches_the_samples():
 
 def test_swarm_cost_equals_the_per_candidate_cost_and_the_dynamics_module():
     prob = LaneChangeProblem(case1_scene(), 0, PATH, P, limit_tightening=0.0)
-    X = np.random.default_rng(0).uniform(prob.lower, prob.upper, (30, 2))
+    assert prob.lower.shape == prob.upper.shape == (3,)
+    X = np.random.default_rng(0).uniform(prob.lower, prob.upper, (30, 3))
     J, G = prob.cost(X)
     assert J.shape == (30,) and G.shape == (30, len(prob.constraint_names))
     assert prob.constraint_names[: len(BASE_CONSTRAINTS)] == BASE_CONSTRAINTS
@@ -132,11 +133,12 @@ def test_swarm_cost_equals_the_per_candidate_cost_and_the_dynamics_module():
     # Oracle: quintic coefficients + frenet_dynamics + limit_margins on the same samples.
     fr = prob.scene.ego.frenet
     for i in (0, 5):
-        T, v_end = X[i]
+        T, v_end, ramp = X[i]
         lat = quintic.solve_coefficients(0.0, T, np.array([fr.d, fr.d_dot, fr.d_ddot,
                                                            OFFSETS[0], 0.0, 0.0]))
         lon = quintic.solve_coefficients(
-            0.0, T, quintic.longitudinal_boundary(fr.s, fr.s_dot, fr.s_ddot, v_end, T)[0])
+            0.0, T, quintic.longitudinal_boundary(fr.s, fr.s_dot, fr.s_ddot, v_end, T,
+                                                  ramp)[0])
         t = prob.basis.tau * T
         d = quintic.evaluate(lat, t)
         s = quintic.evaluate(lon, t)
@@ -147,11 +149,45 @@ def test_swarm_cost_equals_the_per_candidate_cost_and_the_dynamics_module():
         assert G[i, 4] == pytest.approx(prof.accel.max() / P.accel_max_mps2 - 1.0, abs=1e-6)
         assert G[i, 5] == pytest.approx(prof.accel.min() / P.accel_min_mps2 - 1.0, abs=1e-6)
         assert G[i, 6] == pytest.approx(prof.speed.max() / P.max_speed_mps - 1.0, abs=1e-6)
+        # the end of the longitudinal quintic: the planned s(T) (with s_ddot0 T^2 / 12)
+        assert s[0][0, -1] - fr.s == pytest.approx(
+            0.5 * (fr.s_dot * (1 + ramp) + v_end * (1 - ramp)) * T + fr.s_ddot * T * T / 12)
         w = np.array([P.cost_w2, P.cost_w3, P.cost_w4, P.cost_w5])
-        j_ref = P.cost_w1 * abs(s[0][0, -1] - fr.s - prob.v_ref * T) \
-            / (P.max_speed_mps * P.lc_duration_max_s) \
-            + w @ (dyn.limit_margins(prof, P) + 1.0)
+        j_ref = (P.cost_w1 * abs(s[0][0, -1] - fr.s - prob.v_ref * T)
+                 / (P.max_speed_mps * P.lc_duration_max_s)
+                 + w @ (dyn.limit_margins(prof, P) + 1.0)
+                 + P.cost_w_duration * T / P.lc_duration_scale_s
+                 + P.cost_w_speed * abs(v_end - prob.v_ref) / max(prob.v_ref, 1.0))
         assert J[i] == pytest.approx(j_ref, abs=1e-5)
+
+
+def test_a_plan_started_while_braking_is_scored_with_its_braking():
+    """J1 scores the planned s(T), which includes s_ddot0 T^2 / 12 (issue 10, item 3)."""
+    base = case1_scene()
+    fr = base.ego.frenet
+    braking = replace(base, ego=replace(base.ego, frenet=replace(fr, s_ddot=-2.0)))
+    x = np.array([8.0, 4.0, 0.0])
+    p0 = LaneChangeProblem(base, 0, PATH, P, limit_tightening=0.0)
+    p1 = LaneChangeProblem(braking, 0, PATH, P, limit_tightening=0.0)
+    j1_0 = P.cost_w1 * abs(0.5 * (fr.s_dot + 4.0) * 8.0 + fr.s_ddot * 64 / 12
+                           - p0.v_ref * 8.0) / p0.x_te_max
+    j1_1 = P.cost_w1 * abs(0.5 * (fr.s_dot + 4.0) * 8.0 - 2.0 * 64 / 12
+                           - p1.v_ref * 8.0) / p1.x_te_max
+    assert p1._objective(x[None])[0] - p0._objective(x[None])[0] == pytest.approx(
+        j1_1 - j1_0, abs=1e-12)
+    assert j1_1 != pytest.approx(j1_0)
+
+
+def test_the_cost_wants_the_shortest_change_the_limits_allow():
+    """Issue 10: T sits near the shortest duration the limits allow, not on the box bound."""
+    plan = plan_lane_change(case1_scene(), 0, PATH, P, np.random.default_rng(3))
+    assert plan.kind == "lane_change"
+    assert plan.duration < P.lc_duration_max_s - 0.5
+    assert plan.shortest_duration <= plan.duration <= 1.3 * plan.shortest_duration
+    # with the duration term off the optimum runs to the long end (the literal eq. 22)
+    slow = plan_lane_change(case1_scene(), 0, PATH, replace(P, cost_w_duration=0.0),
+                            np.random.default_rng(3))
+    assert slow.duration > 1.3 * plan.duration
 
 
 def test_gap_constraint_against_a_hand_computation():
@@ -200,7 +236,8 @@ def test_fallback_when_the_target_lane_is_blocked_alongside():
 def test_fallback_reason_names_the_limit():
     # At 1 m/s no lane change of 3 m within 8 s keeps the manoeuvre steering under 2 deg.
     sc = scene(agent(1, 0.0, 1.0, "sv"))
-    plan = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0))
+    plan = plan_lane_change(sc, 0, PATH, replace(P, lc_duration_max_s=8.0, desired_speed_mps=1.0),
+                            np.random.default_rng(0))
     assert plan.fallback
     assert plan.reason.startswith("no candidate meets the limits:")
     assert "steer" in plan.reason
