@@ -91,10 +91,10 @@ class AfepController(Controller):
         self.lane = ego.lane
         self.motion = EgoMotion(s=ego.frenet.s, d=ego.frenet.d, v=ego.state.speed, a=0.0,
                                 d_dot=0.0, d_ddot=0.0)
-        # onto the lane centre (SUMO's insertion puts the body's chord a few cm off it)
+        # lane keeping brings the ego onto the lane centre (SUMO's insertion puts the body's
+        # chord a few cm off it) with its bounded lateral motion
         self._lat_clock = 0.0
-        self.lateral = keep_lane_plan(self._with_own_state(scene), self.path, self.params,
-                                      reason="centre in lane", fallback=False)
+        self.lateral = None
 
     def step(self, scene: Scene, sim: Simulator) -> None:
         started = time.perf_counter()
@@ -288,8 +288,8 @@ class AfepController(Controller):
 
     def _leaders_ahead(self, scene: Scene) -> list[Agent | None]:
         """The leader of every lane the ego's body overlaps (two while it straddles a line),
-        and every vehicle ahead whose body reaches into the ego's lateral space (a neighbour
-        drifting over the line is followed, not grazed)."""
+        and every vehicle ahead whose body overlaps the ego's laterally (a neighbour that
+        drifts over the line further than lane keeping can make room for is followed)."""
         m = self.motion
         assert m is not None
         reach = 0.5 * (scene.road.lane_width + scene.ego.state.width)
@@ -297,7 +297,7 @@ class AfepController(Controller):
         for k, leader in scene.adjacent_leaders.items():
             if leader is not None and abs(m.d - scene.road.lane_offsets[k]) < reach:
                 leaders.append(leader)
-        half_w = 0.5 * scene.ego.state.width + LATERAL_CLEARANCE_M
+        half_w = 0.5 * scene.ego.state.width
         for a in scene.others:
             if (a.frenet.s > scene.ego.frenet.s
                     and abs(a.frenet.d - m.d) < half_w + 0.5 * a.state.width):

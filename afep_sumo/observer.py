@@ -21,10 +21,10 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 from afep_sumo.sim.adapter import Simulator
 
+#: Every vehicle whose centre is this close to the ego's is in the scene, listed by SUMO or not [m].
+NEAR_RADIUS_M = 15.0
 #: A neighbour moving sideways faster than this is taken to be changing lanes [m/s].
 MERGE_LAT_SPEED_MPS = 0.3
-#: A neighbour whose body crosses a lane line by more than this counts in that lane too [m].
-REACH_M = 0.2
 
 
 class Observer:
@@ -74,10 +74,18 @@ class Observer:
         if snapshot is None:
             snapshot = sim.snapshot()
         nb = sim.neighbours(self.ego_id, self.sensing_range)
-        ids = [self.ego_id, *sorted(nb.ids())]
-        if self._index is None or any(v not in self._index for v in ids):
+        near = nb.ids()
+        if self._index is None or any(v not in self._index for v in near):
             # rows of the snapshot by id (rebuilt if a vehicle has entered since)
             self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
+        # SUMO's side queries list the vehicle that blocks a side, not the ones beside it:
+        # every vehicle within NEAR_RADIUS_M of the ego (alongside, or just ahead or behind in
+        # any lane) is taken from the snapshot too
+        e = self._index[self.ego_id]
+        dist = np.hypot(snapshot[:, 0] - snapshot[e, 0], snapshot[:, 1] - snapshot[e, 1])
+        ids_all = sim.vehicle_ids()
+        near |= {ids_all[i] for i in np.flatnonzero(dist < NEAR_RADIUS_M) if i != e}
+        ids = [self.ego_id, *sorted(near)]
         agents = self._agents(sim, ids, snapshot, sim.time)
         if len(agents) > 1:
             agents[1:] = self._with_intent(sim, agents[1:])
@@ -109,8 +117,9 @@ class Observer:
 
         A vehicle enters lane ``lane + side`` when it signals that side (SUMO's blinkers, which
         SUMO's lane-change models set for the whole manoeuvre) or moves towards that side at
-        more than ``MERGE_LAT_SPEED_MPS``; it reaches into a lane when its body crosses the line
-        by more than ``REACH_M`` (SUMO's sublane model lets vans drift over the line).
+        more than ``MERGE_LAT_SPEED_MPS`` with its body already over the line. A vehicle that
+        only drifts over the line (SUMO's sublane model lets vans do so by up to 0.55 m) keeps
+        its lane: the planner takes its real offset, lane keeping its side clearance.
         """
         lat = sim.lateral_state([a.vid for a in agents])
         offsets = self.road.lane_offsets
@@ -118,12 +127,10 @@ class Observer:
         n = len(offsets)
         out = []
         for a, (v_lat, side) in zip(agents, lat.tolist(), strict=True):
-            if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS:
-                side = 1.0 if v_lat > 0 else -1.0
-            if not side:
-                off = a.frenet.d - offsets[a.lane]
-                if abs(off) + 0.5 * a.state.width > half_lane + REACH_M:
-                    side = 1.0 if off > 0 else -1.0
+            off = a.frenet.d - offsets[a.lane]
+            if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS and (v_lat > 0) == (off > 0) \
+                    and abs(off) + 0.5 * a.state.width > half_lane:
+                side = 1.0 if v_lat > 0 else -1.0  # moving over the line
             other = a.lane + int(side)
             if side and 0 <= other < n:
                 a = Agent(a.state, a.frenet, a.lane, a.vid, merging_into=other)

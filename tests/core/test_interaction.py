@@ -1,0 +1,103 @@
+"""Issue 10's interaction rules in the core: Phi gates eq. 24, every neighbour is a constraint,
+a merging neighbour occupies both lanes, and a follower's yield is bounded."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from afep_sumo.core.fields import lane_change_risk
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.planner import LaneChangeProblem, plan_lane_change
+from afep_sumo.core.trigger import evaluate_trigger
+from tests.core.test_planner import OFFSETS, PATH, R_REF, agent, scene
+from tests.core.test_trigger import agent as ring_agent
+from tests.core.test_trigger import scene as ring_scene
+
+P = PlannerParams()
+
+
+def test_phi_gates_the_trigger_whatever_the_ratio() -> None:
+    """An IV alongside (follow gap < 0) with eq. 14's numerator near 0: U_c is tiny, Phi is
+    not 1, and the target lane is not safe (issue 10, item 4)."""
+    ego = ring_agent(30.0, 1, 5.0)
+    front = ring_agent(33.0, 1, 2.0)  # presses: U_b over its threshold
+    # v_ego - max(v_rear, v_adj) + xi dtheta = 0: the IV's speed cancels the numerator
+    v_iv = 5.0 + P.xi_mps_per_rad * math.radians(P.delta_theta_deg)
+    iv = ring_agent(29.0, 0, v_iv)  # centre 1 deg behind: alongside, bodies overlapping
+    sc = ring_scene(ego, front=front, leaders={0: None}, followers={0: iv})
+    risk = lane_change_risk(sc, 0, P)
+    assert risk.follow_gap_m < 0 and risk.u_c < P.u_c_threshold and risk.phi > 1
+    decision = evaluate_trigger(sc, P)
+    assert decision.cond_b and not decision.cond_c and not decision.fire
+    # the same scene with the IV far behind fires (the gate, not the scene, says no)
+    far = ring_scene(ego, front=front, leaders={0: None},
+                     followers={0: ring_agent(-30.0, 0, v_iv)})
+    assert evaluate_trigger(far, P).fire
+
+
+def test_a_vehicle_alongside_that_no_lane_slot_holds_is_still_a_constraint() -> None:
+    """``scene.others``: the nearest leader/follower slots hold other vehicles, the one
+    alongside is still checked (issue 10, item 1)."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    lead = agent(0, math.degrees(30.0 / R_REF), 5.0, "lead")
+    fol = agent(0, -math.degrees(30.0 / R_REF), 5.0, "fol")
+    beside = agent(0, math.degrees(1.0 / R_REF), 5.0, "beside")
+    named = scene(ego, leaders={0: lead}, followers={0: fol})
+    with_all = replace(named, others=(lead, fol, beside))
+    assert "gap[beside]" not in LaneChangeProblem(named, 0, PATH, P).constraint_names
+    prob = LaneChangeProblem(with_all, 0, PATH, P)
+    assert "gap[beside]" in prob.constraint_names
+    plan = plan_lane_change(with_all, 0, PATH, P, np.random.default_rng(0))
+    assert plan.fallback and "beside" in plan.reason
+
+
+def test_a_merging_neighbour_occupies_both_lanes() -> None:
+    """A vehicle changing into the target lane counts there from the moment it starts
+    (issue 10, item 6): its lateral band spans both lane centres."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    # in the ego's lane, 25 m behind: laterally out of the way once the ego has left
+    rv = agent(1, -math.degrees(25.0 / R_REF), 8.0, "rv")
+    keeping = scene(ego, rear=rv)
+    merging = scene(ego, rear=replace(rv, merging_into=0))
+    x = np.array([[6.0, 5.0, 0.0]])
+    i = LaneChangeProblem(keeping, 0, PATH, P).constraint_names.index("gap[rv]")
+    g_keep = LaneChangeProblem(keeping, 0, PATH, P).cost(x)[1][0, i]
+    g_merge = LaneChangeProblem(merging, 0, PATH, P).cost(x)[1][0, i]
+    # a faster vehicle behind closes in: while it stays in its lane the ego leaves in time,
+    # when it follows the ego into the target lane the gap fails
+    assert g_keep <= 0.0 < g_merge
+
+
+def test_a_faster_follower_yields_but_never_below_the_ego_speed() -> None:
+    ego = agent(1, 0.0, 5.0, "sv")
+    fol = agent(0, -math.degrees(20.0 / R_REF), 9.0, "fol")
+    sc = scene(ego, followers={0: fol})
+    x = np.array([[8.0, 5.0, 0.0]])
+    g = {b: LaneChangeProblem(sc, 0, PATH, replace(P, follower_yield_decel_mps2=b)).cost(x)[1]
+         for b in (0.0, 1.0, 50.0)}
+    assert g[1.0][0, -1] < g[0.0][0, -1]  # yielding opens the gap
+    # the yield is capped by (v_fol - v_ego) / t_max: a harder braking buys nothing more
+    cap = (fol.frenet.s_dot - ego.frenet.s_dot) / P.lc_duration_max_s
+    assert cap < 1.0
+    np.testing.assert_allclose(
+        g[50.0], LaneChangeProblem(sc, 0, PATH, replace(P, follower_yield_decel_mps2=cap))
+        .cost(x)[1])
+
+
+@pytest.mark.parametrize("speed", [3.0, 6.0, 9.0])
+def test_lane_change_duration_is_sized_by_the_steering_limit(speed: float) -> None:
+    """A free lane change at speed v takes about the time the 2 deg manoeuvre-steering limit
+    needs for 3 m (about 37 m of travel), within 30 % (issue 10's goal ratio 1.3)."""
+    ego = agent(1, 0.0, speed, "sv")
+    params = replace(P, desired_speed_mps=speed)
+    plan = plan_lane_change(scene(ego), 0, PATH, params, np.random.default_rng(1))
+    assert plan.kind == "lane_change"
+    travel = math.sqrt(5.7735 * abs(OFFSETS[0] - OFFSETS[1]) * P.wheelbase_m
+                       / math.tan(math.radians(P.delta_max_deg)))
+    assert plan.shortest_duration <= plan.duration <= 1.3 * plan.shortest_duration
+    assert plan.duration == pytest.approx(travel / speed, rel=0.3)
+    assert np.max(np.abs(plan.trajectory.steer_manoeuvre)) <= math.radians(P.delta_max_deg)

@@ -1,0 +1,163 @@
+"""Issue 10's fixes on the SUMO path (real SUMO through libsumo): every neighbour SUMO lists is
+kept, SUMO's one-step heading spikes do not move bodies, a standing ego has no steering
+artefact, and an emergency is counted apart from the comfort-limit violations."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from afep_sumo.config import load_scenario
+from afep_sumo.observer import Observer
+from afep_sumo.randomize import sample_scenario
+from afep_sumo.runner import load_road_for, run
+from afep_sumo.sim.road import load_road
+from afep_sumo.sim.sumo import SumoSimulator
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.sumo
+
+ALONGSIDE = """
+[scenario]
+name = "alongside"
+network = "ring"
+[simulation]
+duration_s = 2.0
+[hdv]
+lane_change = false
+[[vehicles]]
+id = "SV"
+role = "ego"
+lane = 2
+angle_deg = 0.0
+speed_mps = 3.0
+[[vehicles]]
+id = "A"
+role = "HDV"
+lane = 1
+angle_deg = 0.5
+speed_mps = 3.0
+[[vehicles]]
+id = "B"
+role = "HDV"
+lane = 1
+angle_deg = 7.0
+speed_mps = 3.0
+[[vehicles]]
+id = "C"
+role = "HDV"
+lane = 1
+angle_deg = -6.0
+speed_mps = 3.0
+"""
+
+
+def test_a_vehicle_alongside_is_not_dropped_for_one_ahead(tmp_path: Path) -> None:
+    """A overlaps the ego along the road in the other lane, B is ahead of it and C behind:
+    SUMO's side queries list only A (it blocks the others); the scene holds all three, the
+    ones near the ego being taken from the snapshot too (issue 10, item 1)."""
+    path = tmp_path / "alongside.toml"
+    path.write_text(ALONGSIDE, encoding="utf-8")
+    scenario = load_scenario(path)
+    road = load_road_for(scenario)
+    sim = SumoSimulator(scenario, road.geometry, tmp_path / "sumo", 0, ego_controlled=True)
+    with sim:
+        sim.start()
+        assert "A" in sim.neighbours("SV", 100.0).ids()
+        observer = Observer(road.path, road.info, road.centreline_offset, 0.1, "SV",
+                            ego_controlled=True)
+        scene = observer.scene(sim)
+    assert {a.vid for a in scene.others} >= {"A", "B", "C"}
+    beside = next(a for a in scene.others if a.vid == "A")
+    assert abs(beside.frenet.s - scene.ego.frenet.s) < 2.5  # overlapping along the road
+
+
+def _sampled(name: str, seed: int, **simulation: float):
+    scenario = load_scenario(REPO / "scenarios" / f"{name}.toml").with_seed(seed)
+    scenario = sample_scenario(scenario, seed, tuple(load_road(scenario.network).lane_radii_m))
+    return replace(scenario, simulation=replace(scenario.simulation, **simulation))
+
+
+def test_sumo_heading_spikes_do_not_move_the_body(tmp_path: Path) -> None:
+    """random_traffic seed 0, SUMO driving the ego: SUMO reports a 25 deg heading spike for
+    one step at t = 37.7 s during its lane change; the centre taken along it jumped by 1.2 m
+    (d 1.38 -> 2.57 -> 1.57 m, a_y -52.7 m/s^2). The body now moves smoothly (item 10)."""
+    result = run(_sampled("random_traffic", 0, duration_s=40.0), tmp_path / "run",
+                 controller="sumo", progress=False)
+    trace = pd.read_csv(result.run_dir / "trace.csv")
+    ego = trace[trace.role == "ego"]
+    assert ego.lane.nunique() == 2  # SUMO changed lanes in this window
+    assert np.max(np.abs(np.diff(ego.d_m.to_numpy()))) < 0.3  # [m per 0.1 s step]
+    assert ego.lat_accel_mps2.abs().max() < 10.0
+
+
+STANDING = """
+[scenario]
+name = "standing"
+network = "ring"
+[simulation]
+duration_s = 8.0
+[hdv]
+lane_change = false
+keep_initial_speed = true
+[[vehicles]]
+id = "SV"
+role = "ego"
+lane = 2
+angle_deg = 0.0
+speed_mps = 0.0
+[[vehicles]]
+id = "PV"
+role = "PV"
+lane = 2
+angle_deg = 7.0
+speed_mps = 0.0
+[planner]
+u_b_threshold = 1e9
+"""
+
+
+def test_a_standing_ego_reports_no_steering_artefact(tmp_path: Path) -> None:
+    """An ego that never moves (stopped PV ahead) has no path curvature: its manoeuvre
+    steering and side slip are 0, not the 92 deg of dividing a wobble by v ~ 0 (item 11)."""
+    path = tmp_path / "standing.toml"
+    path.write_text(STANDING, encoding="utf-8")
+    s = pd.read_csv(run(load_scenario(path), tmp_path / "run", progress=False).run_dir
+                    / "summary.csv").iloc[0]
+    assert s.mean_speed_mps < 0.5
+    assert s.max_abs_steer_manoeuvre_deg < 0.5 and s.max_abs_slip_deg < 0.5
+    assert s.limit_violations == 0
+
+
+def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path) -> None:
+    """Case 1 with every plan after the lane change has begun refused: the re-check aborts,
+    no return within the limits exists (refused too), so the ego returns as an emergency.
+    Its limit excursions are counted in limit_violations, not outside the emergency."""
+    scenario = load_scenario(REPO / "scenarios" / "case1.toml")
+
+    def configure(ctl) -> None:
+        plan = ctl._plan
+
+        def refusing(scene, target, params=None, warm_start=None, reoptimise=True):
+            got, elapsed = plan(scene, target, params, warm_start, reoptimise)
+            begins = [e["time_s"] for e in ctl.log.events if e["event"] == "lane_change_begin"]
+            if begins and scene.time > begins[0] + 3.0:
+                from afep_sumo.core.planner import keep_lane_plan
+
+                got = keep_lane_plan(scene, ctl.path, ctl.params, reason="refused (test)")
+            return got, elapsed
+
+        ctl._plan = refusing
+
+    result = run(scenario, tmp_path / "run", configure=configure, progress=False)
+    s = pd.read_csv(result.run_dir / "summary.csv").iloc[0]
+    events = pd.read_csv(result.run_dir / "events.csv")
+    assert s.n_emergencies == 1 and (events.event == "emergency").sum() == 1
+    assert (events.event == "abort").sum() == 1
+    assert s.limit_violations > 0  # the emergency return is sharper than the comfort limits
+    assert s.limit_violations_outside_emergency == 0
+    assert s.collisions == 0 and s.collisions_sumo == 0
