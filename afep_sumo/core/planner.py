@@ -81,6 +81,7 @@ from afep_sumo.core.scene import Agent, Scene
 __all__ = [
     "BASE_CONSTRAINTS",
     "LaneChangeProblem",
+    "expected_duration",
     "Plan",
     "Trajectory",
     "keep_lane_plan",
@@ -290,6 +291,17 @@ def _neighbours(scene: Scene) -> list[Agent]:
         seen.add(key)
         out.append(a)
     return out
+
+
+def expected_duration(shift_m: float, speed_mps: float, params: PlannerParams) -> float:
+    """The duration [s] of a lateral shift at constant speed whose quintic just meets the
+    manoeuvre-steering limit: a quintic over a length X peaks at 5.7735 shift / X^2 of path
+    curvature, so ``X = sqrt(5.7735 shift wheelbase / tan(delta_max))``, ``T = X / v``;
+    clipped to ``[lc_duration_min_s, lc_duration_max_s]``."""
+    p = params
+    travel = math.sqrt(5.7735 * max(shift_m, 1e-3) * p.wheelbase_m
+                       / math.tan(math.radians(max(p.delta_max_deg, 1e-3))))
+    return min(max(travel / max(speed_mps, 0.5), p.lc_duration_min_s), p.lc_duration_max_s)
 
 
 def _lateral_band(scene: Scene, a: Agent) -> tuple[float, float]:
@@ -506,6 +518,7 @@ class LaneChangeProblem:
         v_cap = 1.2 * max(v0, v_hi)
         v_e_ground = max(float(ego.state.speed), 0.0)
         d_band = (min(d0, d1), max(d0, d1))
+        t_yield = expected_duration(abs(d1 - d0), v0, p)
         names: list[str] = []
         rows = []
         for j, a in enumerate(_neighbours(scene)):
@@ -533,9 +546,10 @@ class LaneChangeProblem:
             sgn = 1.0 if ahead else -1.0
             norm = max(p.safety_gap_m + p.safety_time_gap_s * max(v_e_ground, vj_ground, 1.0), 1e-6)
             # a follower faster than the ego yields: it is predicted to brake at up to
-            # follower_yield_decel_mps2, never below the ego's present speed within t_max
+            # follower_yield_decel_mps2, not below the ego's present speed within the
+            # manoeuvre's expected duration t_yield
             b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2,
-                                        max(vj - v0, 0.0) / t_max)
+                                        max(vj - v0, 0.0) / t_yield)
             rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
                          p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
                          p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground,

@@ -11,7 +11,7 @@ import pytest
 
 from afep_sumo.core.fields import lane_change_risk
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import LaneChangeProblem, plan_lane_change
+from afep_sumo.core.planner import LaneChangeProblem, expected_duration, plan_lane_change
 from afep_sumo.core.trigger import evaluate_trigger
 from tests.core.test_planner import OFFSETS, PATH, R_REF, agent, scene
 from tests.core.test_trigger import agent as ring_agent
@@ -64,15 +64,16 @@ def test_a_merging_neighbour_occupies_both_lanes() -> None:
     keeping = scene(ego, rear=rv)
     merging = scene(ego, rear=replace(rv, merging_into=0))
     x = np.array([[6.0, 5.0, 0.0]])
-    i = LaneChangeProblem(keeping, 0, PATH, P).constraint_names.index("gap[rv]")
-    g_keep = LaneChangeProblem(keeping, 0, PATH, P).cost(x)[1][0, i]
-    g_merge = LaneChangeProblem(merging, 0, PATH, P).cost(x)[1][0, i]
+    p = replace(P, follower_yield_decel_mps2=0.0)  # the band alone, no yield
+    i = LaneChangeProblem(keeping, 0, PATH, p).constraint_names.index("gap[rv]")
+    g_keep = LaneChangeProblem(keeping, 0, PATH, p).cost(x)[1][0, i]
+    g_merge = LaneChangeProblem(merging, 0, PATH, p).cost(x)[1][0, i]
     # a faster vehicle behind closes in: while it stays in its lane the ego leaves in time,
     # when it follows the ego into the target lane the gap fails
     assert g_keep <= 0.0 < g_merge
 
 
-def test_a_faster_follower_yields_but_never_below_the_ego_speed() -> None:
+def test_a_faster_follower_yields_down_to_the_ego_speed_at_most() -> None:
     ego = agent(1, 0.0, 5.0, "sv")
     fol = agent(0, -math.degrees(20.0 / R_REF), 9.0, "fol")
     sc = scene(ego, followers={0: fol})
@@ -80,8 +81,10 @@ def test_a_faster_follower_yields_but_never_below_the_ego_speed() -> None:
     g = {b: LaneChangeProblem(sc, 0, PATH, replace(P, follower_yield_decel_mps2=b)).cost(x)[1]
          for b in (0.0, 1.0, 50.0)}
     assert g[1.0][0, -1] < g[0.0][0, -1]  # yielding opens the gap
-    # the yield is capped by (v_fol - v_ego) / t_max: a harder braking buys nothing more
-    cap = (fol.frenet.s_dot - ego.frenet.s_dot) / P.lc_duration_max_s
+    # the yield is capped by (v_fol - v_ego) / T_expected: a harder braking buys nothing more
+    t_exp = expected_duration(3.0, ego.frenet.s_dot, P)
+    assert t_exp == pytest.approx(36.6 / ego.frenet.s_dot, rel=0.01)
+    cap = (fol.frenet.s_dot - ego.frenet.s_dot) / t_exp
     assert cap < 1.0
     np.testing.assert_allclose(
         g[50.0], LaneChangeProblem(sc, 0, PATH, replace(P, follower_yield_decel_mps2=cap))
