@@ -1,38 +1,44 @@
 """The lane-change planner: quintic candidates (eqs. 15-17) chosen by IPSO (eqs. 19-23) under the
 dynamics limits (eq. 18) and the cost of eq. 22, with a keep-lane fallback.
 
-Decision variables (one particle): ``[T_lc, v_end]``, the lane-change duration [s] in
-``[lc_duration_min_s, lc_duration_max_s]`` and the end speed along the reference [m/s] in
-``[max(0, v0 - lc_end_speed_delta_mps), min(max_speed_mps, v0 + lc_end_speed_delta_mps)]``.
+Decision variables (one particle): ``[T_lc, v_end, r]``, the lane-change duration [s] in
+``[lc_duration_min_s, lc_duration_max_s]``, the end speed along the reference [m/s] in
+``[max(0, v0 - lc_end_speed_delta_mps), min(max_speed_mps, max(v0, desired_speed_mps))]`` and
+the speed-ramp delay ``r`` in ``[0, lc_speed_delay_max]`` (:data:`DECISION_VARIABLES`).
 
 Candidate trajectory (time from the plan start, the ego's geometric centre):
 
 - lateral quintic ``d(t)``: ``d(0), d_dot(0), d_ddot(0)`` of the ego, ``d(T) =
   lane_offsets[target]``, ``d_dot(T) = d_ddot(T) = 0``;
 - longitudinal quintic ``s(t)`` of :func:`afep_sumo.core.quintic.longitudinal_boundary`:
-  ``s(T) = s0 + (s_dot0 + v_end) T / 2 + s_ddot0 T^2 / 12``, ``s_dot(T) = v_end``,
-  ``s_ddot(T) = 0`` (a quartic; see that function);
+  ``s(T) = s0 + (s_dot0 (1 + r) + v_end (1 - r)) T / 2 + s_ddot0 T^2 / 12``, ``s_dot(T) =
+  v_end``, ``s_ddot(T) = 0`` (``r = 0``: a quartic; a larger ``r`` holds the speed back early and
+  changes it late, so the ego can stay behind the PV while it still overlaps its lane);
 
-Cost (eq. 22) ``J = sum_i cost_w_i J_i``:
+Cost (eq. 22 and the departures of issue 10) ``J = sum_i cost_w_i J_i + J6 + J7``:
 ``J1 = |s(T) - s0 - v_ref T| / x_te_max``: the terminal position ``x_te`` read as its error
 against the reference trajectory of U_a (eq. 9) in the target lane, which moves at that lane's
 reference speed ``v_ref`` (:func:`afep_sumo.core.fields.lane_reference`), normalised by
-``x_te_max = max_speed_mps * lc_duration_max_s`` (the longest distance any candidate can cover).
-Read literally, ``max(x_te)/x_te_max`` rewards the shortest distance, that is the slowest
-manoeuvre, and a replanning controller then brakes a little more at every replan.
-``J2 = max|a_y| / a_y_max``, ``J3 = max_t |psi_dot| / psi_dot_max(t)`` (the
-yaw-rate limit depends on the speed, so the ratio is taken per sample), ``J4 = max|beta| /
-beta_max``, ``J5 = max|delta_ref| / delta_max``.
+``x_te_max = max_speed_mps * lc_duration_max_s``; ``s(T)`` is the planned one, its
+``s_ddot0 T^2 / 12`` included. Read literally, ``max(x_te)/x_te_max`` rewards the shortest
+distance, that is the slowest manoeuvre. ``J2 = max|a_y| / a_y_max``, ``J3 = max_t |psi_dot| /
+psi_dot_max(t)`` (the yaw-rate limit depends on the speed, so the ratio is taken per sample),
+``J4 = max|beta| / beta_max``, ``J5 = max|delta_ref| / delta_max``. J2-J5 all fall as T grows,
+so the literal J puts T on its upper bound: ``J6 = cost_w_duration T / lc_duration_scale_s``
+wants a brisk change (T becomes the shortest the limits allow, :meth:`LaneChangeProblem.
+shortest_duration`), and ``J7 = cost_w_speed |v_end - v_ref| / max(v_ref, 1)`` tracks the speed.
 
 Constraints ``G`` (feasible where <= 0), in :attr:`LaneChangeProblem.constraint_names` order:
 the four eq. 18 margins of :func:`afep_sumo.core.dynamics.limit_margins`; ``accel_max`` /
 ``accel_min`` (tangential acceleration within ``[accel_min_mps2, accel_max_mps2]``);
 ``speed_max`` (ground speed <= ``max_speed_mps``); ``speed_min`` (no reversing, ``s_dot >= 0``);
-and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (front, rear and
-the adjacent lanes' leaders and followers) are predicted at constant ``s_dot`` on their lane
-centre. While a neighbour shares the ego's lateral space, ``|d_ego - d_j| < (w_ego + w_j)/2 +
-lateral_clearance``, the bumper gap along the neighbour's lane centre,
-``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2`` (``kappa_0`` the reference curvature at the
+and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (front, rear, the
+adjacent lanes' leaders and followers and every other observed vehicle, ``scene.others``) are
+predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``),
+laterally anywhere in their band (:func:`_lateral_band`: own offset, lane centre, and the centre
+of the lane they merge into), ``d_j`` the band's middle. While a neighbour shares the ego's
+lateral space, ``|d_ego - d_j| < (w_ego + w_j)/2 + lateral_clearance + band / 2``, the bumper
+gap along the neighbour's lane centre, ``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2`` (``kappa_0`` the reference curvature at the
 ego), must stay at least ``safety_gap_m + safety_time_gap_s * v_behind`` (``v_behind`` the
 ground speed of whichever is behind, fixed by the order at the plan start). The gap margin is
 ``(required - gap) / (safety_gap_m + safety_time_gap_s max(v_ego, v_j, 1 m/s))`` (ground
@@ -43,15 +49,16 @@ Neighbours that cannot come near within ``lc_duration_max_s`` (bounding the ego'
 The optimiser sees the dynamics and acceleration limits tightened by ``limit_tightening``
 (2 % by default) because it checks ``plan_samples`` samples only; the chosen plan is then
 verified on the dense output trajectory (``sample_dt_s``) against the untightened limits, and
-a plan that fails there is replaced by the fallback.
+a plan that fails there is replaced by the plan being replaced (when it still holds) or the
+fallback.
 
 Fallback (:func:`keep_lane_plan`): a lateral quintic back to the centre of the ego's current
 lane over ``lc_duration_max_s`` and IDM car following (``idm_*`` params) of the predicted
 front vehicle, integrated with piecewise-constant acceleration.
 
 The hot path (:meth:`LaneChangeProblem.cost`) evaluates the whole swarm with one matrix product
-(the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis` times powers of ``T`` and
-``v_end``) that gives, per sample, the Frenet profiles, ``1 - kappa d`` or the index into the
+(the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis` times powers of ``T``,
+``v_end`` and ``r``, :func:`_powers`) that gives, per sample, the Frenet profiles, ``1 - kappa d`` or the index into the
 curvature table, and for every neighbour the part of its gap margin that is linear in ``s`` and
 ``T`` and its scaled lateral offset (all precomputed once per problem,
 ``LaneChangeProblem._prepare_fast_path``); every per-sample quantity goes into one
