@@ -40,7 +40,8 @@ of the lane they merge into), ``d_j`` the band's middle. While a neighbour share
 lateral space, ``|d_ego - d_j| < (w_ego + w_j)/2 + lateral_clearance + band / 2``, the bumper
 gap along the neighbour's lane centre, ``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2``
 (``kappa_0`` the reference curvature at the ego), must stay at least
-``safety_gap_m + safety_time_gap_s * v_behind`` (``v_behind`` the ground speed of whichever is behind, fixed by the order at the plan start). The gap margin is
+``safety_gap_m + safety_time_gap_s * v_behind`` (``v_behind`` the ground speed of whichever is
+behind, fixed by the order at the plan start). The gap margin is
 ``(required - gap) / (safety_gap_m + safety_time_gap_s max(v_ego, v_j, 1 m/s))`` (ground
 speeds at the plan start), clipped below at -1 (-1 also when never laterally shared).
 Neighbours that cannot come near within ``lc_duration_max_s`` (bounding the ego's speed by
@@ -60,8 +61,8 @@ The hot path (:meth:`LaneChangeProblem.cost`) evaluates the whole swarm with one
 (the Hermite basis of :class:`afep_sumo.core.quintic.QuinticBasis` times powers of ``T``,
 ``v_end`` and ``r``, :func:`_powers`) that gives, per sample, the Frenet profiles,
 ``1 - kappa d`` or the index into the curvature table, and for every neighbour the part of its
-gap margin that is linear in ``s`` and ``T`` and its scaled lateral offset (all precomputed once per problem,
-``LaneChangeProblem._prepare_fast_path``); every per-sample quantity goes into one
+gap margin that is linear in ``s`` and ``T`` and its scaled lateral offset (all precomputed
+once per problem, ``LaneChangeProblem._prepare_fast_path``); every per-sample quantity goes into one
 ``(rows, n_samples, n)`` array (contiguous rows for the ufuncs), which is transposed once and
 reduced with a single ``max``; the monotone maps (``atan``) are applied after the reduction. The
 steering relative to the road uses ``atan a - atan b = atan((a - b) / (1 + a b))``, exact while
