@@ -30,7 +30,13 @@ import numpy as np
 from afep_sumo.controllers import Controller
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import Plan, idm_acceleration, keep_lane_plan, plan_lane_change
+from afep_sumo.core.planner import (
+    Plan,
+    idm_acceleration,
+    keep_lane_plan,
+    plan_conflicts,
+    plan_lane_change,
+)
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
 from afep_sumo.core.trigger import evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
@@ -200,6 +206,16 @@ class AfepController(Controller):
     def _replan(self, scene: Scene, reoptimise: bool) -> float:
         assert self.plan is not None
         target = self.plan.target_lane
+        if not reoptimise:
+            # a periodic re-check: the plan's own trajectory against the new predictions;
+            # nothing is rebuilt while it holds
+            started = time.perf_counter()
+            conflicts = plan_conflicts(self.plan, scene, self.params)
+            if not conflicts:
+                elapsed = time.perf_counter() - started
+                self.log.plan_times_s.append(elapsed)
+                self._next_replan = scene.time + self.params.replan_period_s
+                return elapsed
         # A replan may end the change later than planned (the ego may have had to slow down,
         # and a slower change needs longer for the same steering); the duration term of J
         # keeps it as short as the limits allow.

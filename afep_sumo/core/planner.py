@@ -93,6 +93,7 @@ __all__ = [
     "Plan",
     "Trajectory",
     "keep_lane_plan",
+    "plan_conflicts",
     "plan_lane_change",
 ]
 
@@ -825,6 +826,53 @@ class LaneChangeProblem:
 
 
 # ----------------------------------------------------------------------------- planners
+def plan_conflicts(plan: Plan, scene: Scene, params: PlannerParams, *,
+                   lateral_clearance_m: float = 0.3) -> tuple[str, ...]:
+    """The neighbours of ``scene`` that the rest of ``plan`` comes too close to (empty: the plan
+    still holds): the re-check of a plan against new predictions without rebuilding anything.
+
+    The plan's own dense trajectory (already verified against the limits) is compared, from
+    ``scene.time`` on, with every neighbour predicted as in :class:`LaneChangeProblem`: constant
+    ``s_dot``, laterally anywhere in its band, a faster follower yielding; while laterally
+    shared the bumper gap must be at least the required gap less the dense check's tolerance
+    (``DENSE_GAP_TOLERANCE`` of the gap margin's norm), as for a plan the optimiser returns.
+    """
+    p = params
+    tr = plan.trajectory
+    keep = tr.t >= scene.time - 1e-9
+    if not keep.any():
+        return ()
+    tau = tr.t[keep] - scene.time
+    s_e, d_e, v_e = tr.s[keep], tr.d[keep], tr.speed[keep]
+    ego = scene.ego
+    kr0 = float(scene.ref_curvature)
+    v0 = float(ego.frenet.s_dot)
+    v_e0 = max(float(ego.state.speed), 0.0)
+    shift = abs(float(scene.road.lane_offsets[plan.target_lane]) - float(ego.frenet.d))
+    t_yield = expected_duration(max(shift, 1.0), v0, p)
+    bad = []
+    for a in _neighbours(scene):
+        lo_j, hi_j = _lateral_band(scene, a)
+        dj = 0.5 * (lo_j + hi_j)
+        thr = 0.5 * (ego.state.width + a.state.width) + lateral_clearance_m + 0.5 * (hi_j - lo_j)
+        shared = np.abs(d_e - dj) < thr
+        if not shared.any():
+            continue
+        fj = 1.0 - kr0 * dj
+        ahead = a.frenet.s >= ego.frenet.s
+        vj = float(a.frenet.s_dot)
+        vj_ground = max(float(a.state.speed), 0.0)
+        b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
+        s_j = a.frenet.s + vj * tau - 0.5 * b_j * tau * tau
+        gap = (s_j - s_e if ahead else s_e - s_j) * fj - 0.5 * (ego.state.length
+                                                                + a.state.length)
+        need = p.safety_gap_m + p.safety_time_gap_s * (v_e if ahead else vj_ground)
+        norm = p.safety_gap_m + p.safety_time_gap_s * max(v_e0, vj_ground, 1.0)
+        if np.any(shared & (gap < need - DENSE_GAP_TOLERANCE * norm)):
+            bad.append(a.vid or "?")
+    return tuple(bad)
+
+
 def _violation_reason(names: tuple[str, ...], G: FloatArray) -> str:
     bad = [nm for nm, g in zip(names, G, strict=True) if g > 0.0]
     lim = [nm for nm in bad if not nm.startswith("gap[")]

@@ -11,7 +11,12 @@ import pytest
 
 from afep_sumo.core.fields import lane_change_risk
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import LaneChangeProblem, expected_duration, plan_lane_change
+from afep_sumo.core.planner import (
+    LaneChangeProblem,
+    expected_duration,
+    plan_conflicts,
+    plan_lane_change,
+)
 from afep_sumo.core.trigger import evaluate_trigger
 from tests.core.test_planner import OFFSETS, PATH, R_REF, agent, scene
 from tests.core.test_trigger import agent as ring_agent
@@ -104,3 +109,24 @@ def test_lane_change_duration_is_sized_by_the_steering_limit(speed: float) -> No
     assert plan.shortest_duration <= plan.duration <= 1.3 * plan.shortest_duration
     assert plan.duration == pytest.approx(travel / speed, rel=0.3)
     assert np.max(np.abs(plan.trajectory.steer_manoeuvre)) <= math.radians(P.delta_max_deg)
+
+
+def test_a_recheck_finds_the_neighbour_that_now_blocks_the_plan() -> None:
+    """``plan_conflicts`` re-checks a plan's own trajectory against new predictions (issue 11,
+    item 2): nothing on a free road; a vehicle that appears ahead in the target lane, slower,
+    is named; and it agrees with a rebuilt problem's verdict on the same plan."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    free = scene(ego, leaders={0: None}, followers={0: None})
+    plan = plan_lane_change(free, 0, PATH, P, np.random.default_rng(0))
+    assert plan.kind == "lane_change"
+    assert plan_conflicts(plan, free, P) == ()
+    slow = agent(0, math.degrees(25.0 / R_REF), 1.0, "slow")
+    blocked = scene(ego, leaders={0: slow}, followers={0: None})
+    assert plan_conflicts(plan, blocked, P) == ("slow",)
+    # the rebuilt problem refuses the same candidate because of the same vehicle
+    prob = LaneChangeProblem(blocked, 0, PATH, P)
+    g = prob.cost(prob.warm_start_for(plan)[None, :])[1][0]
+    assert g[prob.constraint_names.index("gap[slow]")] > 0
+    # far enough ahead it does not matter
+    far = agent(0, math.degrees(120.0 / R_REF), 1.0, "far")
+    assert plan_conflicts(plan, scene(ego, leaders={0: far}, followers={0: None}), P) == ()
