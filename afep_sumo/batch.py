@@ -59,6 +59,10 @@ WORKER_LOG = "workers.log"
 STATUSES = ("ok", "failed", "timeout")
 #: Longest error message kept in runs.csv [characters].
 MAX_ERROR_CHARS = 400
+#: ``error`` of a run that did not fail (a word, so that pandas reads the column as strings).
+NO_ERROR = "none"
+#: Local worker processes allowed per CPU (``--jobs``).
+MAX_JOBS_PER_CPU = 4
 
 #: runs.csv: the run's identity and outcome, then the run's summary.csv columns.
 RUN_COLUMNS_HEAD = ("scenario", "seed", "controller", "status", "error", "run_dir", "base_hash",
@@ -94,7 +98,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", required=True, metavar="A:B",
                         help="seeds A to B-1 (half-open, as in Python)")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
-                        help="worker processes (default: the number of CPUs)")
+                        help="worker processes, 1 to 4 x the number of CPUs (default: the "
+                             "number of CPUs; with --scheduler, at most 4096 tasks in flight)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"batch directory (default {DEFAULT_OUT})")
     parser.add_argument("--resume", action="store_true",
@@ -182,8 +187,11 @@ def plan(args: argparse.Namespace) -> list[Task]:
     """Check every option and scenario; the runs to do. Raises ConfigError, writes nothing."""
     seeds = parse_seeds(args.seeds)
     controllers = parse_controllers(args.controller)
-    if args.jobs is not None and args.jobs < 1:
-        raise ConfigError("--jobs", str(args.jobs), "must be at least 1")
+    max_jobs = MAX_JOBS_PER_CPU * (os.cpu_count() or 1) if args.scheduler is None else 4096
+    if args.jobs is not None and not 1 <= args.jobs <= max_jobs:
+        where = "with --scheduler" if args.scheduler is not None else \
+            f"{os.cpu_count() or 1} CPUs here; each worker runs one SUMO"
+        raise ConfigError("--jobs", str(args.jobs), f"must be in [1, {max_jobs}] ({where})")
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ConfigError("--timeout", str(args.timeout), "must be a positive number of seconds")
     if args.scheduler is not None and args.executor != "dask":
@@ -194,8 +202,11 @@ def plan(args: argparse.Namespace) -> list[Task]:
         except ImportError:
             raise ConfigError("--executor", "dask", "needs dask.distributed: "
                                                     "pip install 'afep-sumo[dask]'") from None
-    if args.out.exists() and not args.out.is_dir():
-        raise ConfigError("--out", str(args.out), "exists and is not a directory")
+    from afep_sumo.cli import check_writable_dir
+
+    # absolute before any work ships: a dask worker's working directory is not the client's
+    args.out = Path(os.path.abspath(args.out))
+    check_writable_dir("--out", args.out)
     hook = parse_hook(os.environ.get(HOOK_ENV))
 
     from afep_sumo.config import check_against_road
@@ -346,7 +357,7 @@ class Book:
     def add(self, task: Task, result: dict[str, Any]) -> None:
         row = dict(result.get("summary") or {})
         row.update(scenario=task.scenario.name, seed=task.seed, controller=task.controller,
-                   status=result["status"], error=result.get("error", ""),
+                   status=result["status"], error=result.get("error") or NO_ERROR,
                    run_dir=(os.path.relpath(task.run_dir, self.out)
                             if result["status"] == "ok" else ""), base_hash=task.base_hash,
                    run_wall_s=result.get("run_wall_s"),

@@ -795,16 +795,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "problem (default 50)")
     parser.add_argument("--problems", type=Path, default=DEFAULT_PROBLEMS,
                         help="directory of captured problems (default benchmarks/problems)")
-    parser.add_argument("--only", default="", help="comma-separated problem names")
+    parser.add_argument("--only", default="", metavar="NAMES",
+                        help="comma-separated problem names (default: all)")
     parser.add_argument("--limit", type=int, default=None, help="use the first N problems")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated subset of {','.join(METHODS)}")
     parser.add_argument("--tol", type=float, default=BenchConfig.tol_rel,
                         help="relative tolerance of the target (default 1e-3)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the repeats' random generators (default 0)")
     parser.add_argument("--no-plot", action="store_true", help="do not draw optimizers.png")
     parser.add_argument("--tune", action="store_true",
                         help="run the tuning grids instead (writes tuning.csv)")
+
+
+def _ms(value: float) -> str:
+    """A time to target for the terminal: ``inf`` (target not reached) in words."""
+    return f"{value:.3g} ms" if math.isfinite(value) else "target not reached"
+
+
+def _ratio(value: float) -> str:
+    return f"x{value:.3g} of IPSO" if math.isfinite(value) else "no ratio to IPSO"
 
 
 def command(args: argparse.Namespace) -> int:
@@ -814,24 +825,27 @@ def command(args: argparse.Namespace) -> int:
     methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
-        print(f"bench-optimizers: --methods must name some of {','.join(METHODS)}; got {bad}",
+        print(f"afep-sumo: --methods must name some of {','.join(METHODS)}; got {bad}",
               file=sys.stderr)
         return 2
     if args.repeats < 1 or not (args.tol > 0):
-        print("bench-optimizers: --repeats must be >= 1 and --tol > 0", file=sys.stderr)
+        print("afep-sumo: --repeats must be >= 1 and --tol > 0", file=sys.stderr)
         return 2
     names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
     try:
         problems = load_bench_problems(Path(args.problems), args.limit, names)
     except ValueError as exc:
-        print(f"bench-optimizers: {exc}", file=sys.stderr)
+        print(f"afep-sumo: --problems: {exc}", file=sys.stderr)
         return 2
     if not problems:
-        print(f"bench-optimizers: no problems with a reference optimum in {args.problems}",
+        print(f"afep-sumo: --problems: no problems with a reference optimum in {args.problems}",
               file=sys.stderr)
         return 2
     cfg = BenchConfig(tol_rel=float(args.tol))
     out = Path(args.out)
+    from afep_sumo.cli import check_writable_dir
+
+    check_writable_dir("--out", out)
     if args.tune:
         rows = tune(problems, cfg, progress=lambda s: print(s, file=sys.stderr))
         write_csv_atomic(out / "tuning.csv", rows_frame(rows, (
@@ -865,15 +879,15 @@ def command(args: argparse.Namespace) -> int:
         "summary": pooled,
     })
     for row in pooled:
-        print(f"{row['method']:>24}: median {row['time_to_target_median_ms']:.3g} ms "
-              f"(p25 {row['time_to_target_p25_ms']:.3g}, p75 {row['time_to_target_p75_ms']:.3g}),"
-              f" success {row['success_rate']:.1%}, x{row['ratio_to_ipso']:.3g} of IPSO, "
+        print(f"{row['method']:>24}: median {_ms(row['time_to_target_median_ms'])} "
+              f"(p25 {_ms(row['time_to_target_p25_ms'])}, p75 {_ms(row['time_to_target_p75_ms'])}),"
+              f" success {row['success_rate']:.1%}, {_ratio(row['ratio_to_ipso'])}, "
               f"evals {row['evals_median']:.0f}")
     if not args.no_plot:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            print("bench-optimizers: matplotlib not installed, no optimizers.png",
+            print("afep-sumo: matplotlib not installed, no optimizers.png",
                   file=sys.stderr)
         else:
             from afep_sumo.plots import plot_bench

@@ -1,18 +1,27 @@
 """The ``afep-sumo`` command line: a thin layer over the library, config file first.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the problem;
-nothing written); 1 a run or batch that failed.
+nothing written), also an output directory that cannot be written; 1 a run or batch that failed,
+also a failure of the operating system during it (disk full, say: one line with the path);
+130 interrupted by Ctrl-C (SIGINT), 143 terminated by SIGTERM (what a cluster's time limit
+sends). An interrupted or terminated run removes its staging directory, as on Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
 
-from afep_sumo.errors import ConfigError, SimulationError
+from afep_sumo import __version__
+from afep_sumo.errors import ConfigError, SimulationError, Terminated
 
 #: Summary columns shown by ``run`` on the terminal, with their labels.
 SHOWN = (
@@ -42,7 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="afep-sumo", description="The Adaptive Field Effect Planner (AFEP) driving "
                 "an automated vehicle among SUMO's traffic on curved roads: runs, batches, the "
                 "optimiser comparison and the paper's figures.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p.add_argument("--version", action="version", version=f"afep-sumo {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     r = sub.add_parser("run", help="run one scenario headless and write its reports")
     r.add_argument("scenario", type=Path, help="scenario TOML file")
@@ -56,6 +66,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--dump-config", action="store_true",
                    help="print the effective scenario as TOML and exit")
     r.add_argument("--quiet", action="store_true", help="no progress and no summary table")
+
+    sc = sub.add_parser("schema", help="print the scenario format as JSON Schema (or Markdown)")
+    sc.add_argument("--format", choices=("json", "markdown"), default="json",
+                    help="JSON Schema (default) or the Markdown reference of docs/scenarios.md")
+    sc.add_argument("--out", type=Path, default=None,
+                    help="write to this file (atomically) instead of stdout")
 
     b = sub.add_parser("build-net", help="regenerate the SUMO networks in sumo_nets/")
     b.add_argument("--out", type=Path, default=None, help="output directory (default sumo_nets/)")
@@ -72,34 +88,99 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
     try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:  # --help, or a bad option already reported in one line
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a bad option already reported in one line
         return int(exc.code or 0)
-    try:
-        if args.command == "run":
-            return _run(args, argv)
-        if args.command == "build-net":
-            return _build_net(args)
-        if args.command == "batch":
-            from afep_sumo.batch import command
-            return command(args)
-        if args.command == "bench-optimizers":
-            from afep_sumo.bench_optimizers import command
-            return command(args)
-        if args.command == "plot":
-            from afep_sumo.plots import command
-            return command(args)
-    except ConfigError as exc:
-        print(f"afep-sumo: {exc}", file=sys.stderr)
+    if args.command is None:
+        parser.print_help(sys.stderr)
         return 2
-    except SimulationError as exc:
-        print(f"afep-sumo: run failed: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("afep-sumo: interrupted", file=sys.stderr)
-        return 130
+    with _sigterm_as_interrupt():
+        try:
+            return _dispatch(args, argv)
+        except ConfigError as exc:
+            print(f"afep-sumo: {exc}", file=sys.stderr)
+            return 2
+        except SimulationError as exc:
+            print(f"afep-sumo: run failed: {exc}", file=sys.stderr)
+            return 1
+        except OSError as exc:
+            print(f"afep-sumo: {os_error_line(exc)}", file=sys.stderr)
+            return 1
+        except Terminated as exc:
+            print(f"afep-sumo: terminated by {signal.Signals(exc.signum).name}", file=sys.stderr)
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            print("afep-sumo: interrupted", file=sys.stderr)
+            return 130
+
+
+def _dispatch(args: argparse.Namespace, argv: list[str] | None) -> int:
+    if args.command == "run":
+        return _run(args, argv)
+    if args.command == "build-net":
+        return _build_net(args)
+    if args.command == "schema":
+        return _schema(args)
+    if args.command == "batch":
+        from afep_sumo.batch import command
+        return command(args)
+    if args.command == "bench-optimizers":
+        from afep_sumo.bench_optimizers import command
+        return command(args)
+    if args.command == "plot":
+        from afep_sumo.plots import command
+        return command(args)
     raise AssertionError(args.command)
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for a failure of the operating system: the path(s), then what went wrong."""
+    reason = exc.strerror or (errno.errorcode.get(exc.errno, "") if exc.errno else "") or str(exc)
+    paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+    return f"{' -> '.join(paths)}: {reason}" if paths else reason
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM unwinds like Ctrl-C (staging directories removed, reports finished)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def check_writable_dir(option: str, out: Path) -> None:
+    """Refuse (ConfigError, exit 2) an output directory that cannot be created or written.
+
+    Creates nothing that stays: the directories it had to make to try are removed again.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(option, str(out), "exists and is not a directory")
+    probe = out if out.is_dir() else next((p for p in out.parents if p.exists()), Path("."))
+    if not probe.is_dir():
+        raise ConfigError(option, str(out), f"{probe} is not a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError(option, str(out), f"cannot write in {probe}: permission denied")
+    try:
+        import tempfile
+
+        fd, name = tempfile.mkstemp(prefix=".afep-sumo-probe.", dir=probe)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise ConfigError(option, str(out), f"cannot write in {probe}: "
+                          f"{exc.strerror or exc}") from None
 
 
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
@@ -127,8 +208,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise ConfigError("--gui", "", "sumo-gui needs a display (DISPLAY is not set)")
     out = args.out if args.out is not None else Path("results") / scenario.name
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", str(out), "exists and is not a directory")
+    check_writable_dir("--out", out)
 
     from afep_sumo.runner import run
 
@@ -155,6 +235,21 @@ def format_summary(summary: dict, title: str) -> str:
     out += [f"| {label:<{width}} | {value:>{vwidth}} |" for label, value in rows]
     out.append(line)
     return "\n".join(out)
+
+
+def _schema(args: argparse.Namespace) -> int:
+    from afep_sumo.schema import json_schema_text, markdown_reference
+
+    text = json_schema_text() if args.format == "json" else markdown_reference()
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    from afep_sumo.reports import write_text_atomic
+
+    check_writable_dir("--out", Path(args.out).parent)
+    write_text_atomic(Path(args.out), text)
+    print(args.out)
+    return 0
 
 
 def _build_net(args: argparse.Namespace) -> int:

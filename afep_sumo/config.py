@@ -5,11 +5,16 @@ says how SUMO's human-driven vehicles (HDVs) behave, sets the simulation, and ov
 coefficients (defaults live in :class:`afep_sumo.core.params.PlannerParams` only).
 
 Every problem raises :class:`~afep_sumo.errors.ConfigError` naming the file, the key path
-(``vehicles[2].lane``) and what is wrong. Unknown keys are refused with their path.
+(``vehicles.PV.lane``: vehicles by id, as ``--set`` names them) and what is wrong. Unknown keys
+are refused with their path and the nearest known key ("did you mean"). A problem with a value
+given by ``--set`` is blamed on ``--set``, not on the file. The format reference
+(``docs/scenarios.md``, ``afep-sumo schema``) is generated from this module by
+:mod:`afep_sumo.schema`.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import math
 import tomllib
@@ -20,10 +25,25 @@ from typing import Any
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.errors import ConfigError
 
-#: Where ``network = "ring"`` is looked up: the repository's committed networks.
-NETS_DIR = Path(__file__).resolve().parent.parent / "sumo_nets"
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _nets_dir() -> Path:
+    """The shipped networks: ``afep_sumo/nets/`` in an installed wheel (package data), else the
+    repository's ``sumo_nets/`` (a source tree or an editable install)."""
+    installed = _PACKAGE_DIR / "nets"
+    if (installed / "ring.net.xml").is_file():
+        return installed
+    return _PACKAGE_DIR.parent / "sumo_nets"
+
+
+#: Where ``network = "ring"`` is looked up: the networks shipped with the package.
+NETS_DIR = _nets_dir()
 
 ROLES = ("ego", "PV", "IV", "RV", "HDV")
+#: The tables of a scenario file.
+TOP_LEVEL = ("scenario", "simulation", "hdv", "vtypes", "vehicles", "planner", "output",
+             "random")
 CAR_FOLLOWING_MODELS = ("Krauss", "KraussOrig1", "KraussPS", "IDM", "EIDM", "ACC")
 #: SUMO vType attributes accepted under ``[hdv.car_following]``, with their allowed range.
 CAR_FOLLOWING_PARAMS: dict[str, tuple[float, float]] = {
@@ -143,6 +163,7 @@ class _Reader:
         if not isinstance(table, dict):
             raise ConfigError(source, path, f"must be a table, got {_kind(table)}")
         self.table = dict(table)
+        self.known: list[str] = []
 
     def key(self, name: str) -> str:
         return f"{self.path}.{name}" if self.path else name
@@ -154,6 +175,7 @@ class _Reader:
         self, name: str, default: float, lo: float = -math.inf, hi: float = math.inf,
         *, integer: bool = False, lo_open: bool = False,
     ) -> Any:
+        self.known.append(name)
         if name not in self.table:
             return default
         value = self.table.pop(name)
@@ -169,6 +191,7 @@ class _Reader:
         return int(value) if integer else float(value)
 
     def string(self, name: str, default: str, choices: tuple[str, ...] | None = None) -> str:
+        self.known.append(name)
         if name not in self.table:
             return default
         value = self.table.pop(name)
@@ -179,6 +202,7 @@ class _Reader:
         return value
 
     def boolean(self, name: str, default: bool) -> bool:
+        self.known.append(name)
         if name not in self.table:
             return default
         value = self.table.pop(name)
@@ -187,12 +211,19 @@ class _Reader:
         return value
 
     def sub(self, name: str) -> _Reader:
+        self.known.append(name)
         return _Reader(self.source, self.key(name), self.table.pop(name, {}))
 
-    def done(self) -> None:
+    def done(self, extra_known: tuple[str, ...] = ()) -> None:
         if self.table:
             name = min(self.table)
-            raise self.error(name, "unknown key")
+            raise self.error(name, unknown_key(name, [*self.known, *extra_known]))
+
+
+def unknown_key(name: str, known: list[str] | tuple[str, ...]) -> str:
+    """"unknown key", with the nearest known key when one is close (difflib)."""
+    close = difflib.get_close_matches(name, list(dict.fromkeys(known)), n=1, cutoff=0.6)
+    return f"unknown key; did you mean {close[0]!r}?" if close else "unknown key"
 
 
 def _kind(value: Any) -> str:
@@ -214,10 +245,23 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, "", f"not valid TOML: {exc}") from None
+    set_keys = {}
     for item in overrides:
-        apply_override(raw, item)
-    return parse_scenario(raw, source=source, base_dir=path.resolve().parent,
-                          default_name=path.stem)
+        set_keys[override_path(raw, item)] = item
+    try:
+        return parse_scenario(raw, source=source, base_dir=path.resolve().parent,
+                              default_name=path.stem)
+    except ConfigError as exc:
+        item = set_keys.get(exc.key)
+        if item is None:
+            raise
+        raise ConfigError("--set", item, exc.problem) from None
+
+
+def override_path(raw: dict[str, Any], item: str) -> str:
+    """Apply one override (:func:`apply_override`); the key path errors would name."""
+    apply_override(raw, item)
+    return item.split("=", 1)[0].strip()
 
 
 def apply_override(raw: dict[str, Any], item: str) -> None:
@@ -245,6 +289,8 @@ def apply_override(raw: dict[str, Any], item: str) -> None:
             continue
         if not isinstance(node, dict):
             raise ConfigError("--set", key, f"{'.'.join(parts[:i])} is not a table")
+        if i == 0 and part not in raw and part not in TOP_LEVEL:
+            raise ConfigError("--set", key, unknown_key(part, TOP_LEVEL))
         node = node.setdefault(part, {})
     if not isinstance(node, dict):
         raise ConfigError("--set", key, f"{'.'.join(parts[:-1])} is not a table")
@@ -319,13 +365,19 @@ def parse_scenario(
         raise ConfigError(source, "vehicles",
                           f"must be an array of tables, got {_kind(raw_vehicles)}")
     vehicles = []
+    seen_ids: set[str] = set()
     for i, item in enumerate(raw_vehicles):
         r = _Reader(source, f"vehicles[{i}]", item)
         if "id" not in r.table:
             raise r.error("id", "missing")
         vid = r.string("id", "")
-        if not vid or any(c.isspace() for c in vid):
-            raise r.error("id", f"must be a non-empty name without spaces, got {vid!r}")
+        if not vid or any(c.isspace() or c in ".[]" for c in vid):
+            raise r.error("id", f"must be a non-empty name without spaces, dots or brackets, "
+                                f"got {vid!r}")
+        if vid in seen_ids:
+            raise r.error("id", f"duplicate id {vid!r}")
+        seen_ids.add(vid)
+        r.path = f"vehicles.{vid}"
         if "role" not in r.table:
             raise r.error("role", f"missing (one of {', '.join(ROLES)})")
         role = r.string("role", "HDV", ROLES)
@@ -347,10 +399,6 @@ def parse_scenario(
                                        vtypes[vtype].max_speed_mps),
         ))
         r.done()
-    ids = [v.id for v in vehicles]
-    for i, vid in enumerate(ids):
-        if vid in ids[:i]:
-            raise ConfigError(source, f"vehicles[{i}].id", f"duplicate id {vid!r}")
     n_ego = sum(v.role == "ego" for v in vehicles)
     if n_ego != 1:
         raise ConfigError(source, "vehicles",
@@ -443,10 +491,24 @@ def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> Non
     """
     source = scenario.source
     n_lanes = len(lane_radii)
-    for i, v in enumerate(scenario.vehicles):
+    for v in scenario.vehicles:
         if not 1 <= v.lane <= n_lanes:
-            raise ConfigError(source, f"vehicles[{i}].lane",
+            raise ConfigError(source, f"vehicles.{v.id}.lane",
                               f"lane {v.lane} does not exist (the network has lanes 1-{n_lanes})")
+    for v in scenario.vehicles:
+        # SUMO gets speeds in centreline units (lane positions are along the edge centreline):
+        # x R_centre / R_lane, 1.023 on the paper's inner lane; above the vType's maxSpeed it
+        # refuses the departure ("Departure speed ... too high") and the run dies
+        vt = scenario.vtypes[v.vtype]
+        units = centreline_units(lane_radii, v.lane_index)
+        for key in ("speed_mps", "desired_speed_mps"):
+            ground = getattr(v, key)
+            if ground * units > vt.max_speed_mps * (1 + 1e-9):
+                raise ConfigError(
+                    source, f"vehicles.{v.id}.{key}",
+                    f"{ground:g} m/s in lane {v.lane} is {ground * units:.3f} m/s in SUMO's "
+                    f"centreline units, above vtype {vt.name!r}'s max_speed_mps "
+                    f"{vt.max_speed_mps:g}; at most {vt.max_speed_mps / units:.3f} m/s there")
     for i, a in enumerate(scenario.vehicles):
         for j in range(i):
             b = scenario.vehicles[j]
@@ -457,9 +519,15 @@ def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> Non
             need = 0.5 * (scenario.vtypes[a.vtype].length_m + scenario.vtypes[b.vtype].length_m)
             if centre_distance < need:
                 raise ConfigError(
-                    source, f"vehicles[{i}].angle_deg",
+                    source, f"vehicles.{a.id}.angle_deg",
                     f"{a.id} overlaps {b.id} at the start (centres {centre_distance:.2f} m apart "
                     f"in lane {a.lane}, need at least {need:.2f} m)")
+
+
+def centreline_units(lane_radii: tuple[float, ...], lane_index: int) -> float:
+    """SUMO speed per ground speed on lane ``lane_index`` of a ring: lane positions and speeds
+    are in units of the edge centreline (the middle of the road), R_centre / R_lane."""
+    return 0.5 * (lane_radii[0] + lane_radii[-1]) / lane_radii[lane_index]
 
 
 # ---------------------------------------------------------------------------------------------

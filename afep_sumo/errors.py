@@ -20,3 +20,12 @@ class ConfigError(ValueError):
 
 class SimulationError(RuntimeError):
     """SUMO or the controller failed during a run."""
+
+
+class Terminated(KeyboardInterrupt):
+    """A termination signal (SIGTERM) turned into an exception, so that a run unwinds and
+    cleans up exactly as on Ctrl-C. ``signum`` is the signal's number."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"terminated by signal {signum}")

@@ -40,6 +40,11 @@ from afep_sumo.reports import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, ro
 from afep_sumo.sim.adapter import Collision
 
 LANE_TOLERANCE_M = 0.1
+#: Event names of events.csv for a controller's lane-change manoeuvre (its plan started and
+#: finished executing); ``lane_change_start`` / ``lane_change_end`` are the observed switch of
+#: lanes (from the trace). Older controller names are written under the new ones.
+MANOEUVRE_START, MANOEUVRE_END = "manoeuvre_start", "manoeuvre_end"
+EVENT_ALIASES = {"lane_change_begin": MANOEUVRE_START, "lane_change_done": MANOEUVRE_END}
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps", "accel_mps2",
@@ -183,7 +188,8 @@ def build_reports(rec: RunRecord) -> Reports:
     specs = {v.id: v for v in scenario.vehicles}
     lengths = np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids])
     widths = np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids])
-    events: list[dict[str, Any]] = list(rec.log.events)
+    events: list[dict[str, Any]] = [
+        {**ev, "event": EVENT_ALIASES.get(ev["event"], ev["event"])} for ev in rec.log.events]
 
     # --- own contact check and gaps ---------------------------------------------------------
     n_contacts = 0
@@ -247,7 +253,7 @@ def build_reports(rec: RunRecord) -> Reports:
     changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
     # A controller that decides lane changes marks their start itself (the decision instant,
     # before the first visible lateral motion): use its mark when one precedes the switch.
-    begins = [ev["time_s"] for ev in rec.log.events if ev["event"] == "lane_change_begin"]
+    begins = [ev["time_s"] for ev in events if ev["event"] == MANOEUVRE_START]
     for i, (start, end, a, b) in enumerate(changes):
         marks = [t for t in begins if t <= start + 1e-9 and (i == 0 or t > changes[i - 1][1])]
         if marks:

@@ -77,8 +77,8 @@ FIELD_WINDOW_S_M = (-30.0, 60.0)
 YAW_LIMIT_SPEED_FLOOR_MPS = 0.1
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
-BAD_DIR = "{}: not a run, batch or bench-optimizers directory"
-NO_MATPLOTLIB = ("afep-sumo plot: matplotlib is not installed; install the 'plot' extra "
+BAD_DIR = "afep-sumo: {}: not a run, batch or bench-optimizers directory"
+NO_MATPLOTLIB = ("afep-sumo: plot: matplotlib is not installed; install the 'plot' extra "
                  "(pip install 'afep-sumo[plot]')")
 
 

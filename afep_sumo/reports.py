@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import socket
 import tempfile
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,9 +58,19 @@ def write_text_atomic(path: Path, text: str) -> None:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise with_path(exc, path) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def with_path(exc: OSError, path: Path | str) -> OSError:
+    """``exc`` naming ``path`` when it names no file (a failed write() names none)."""
+    if exc.filename is not None or exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror or os.strerror(exc.errno), str(path))
 
 
 def csv_text(frame: pd.DataFrame) -> str:
@@ -78,12 +91,74 @@ def rows_frame(rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> pd.
     return frame
 
 
+#: A staging directory is named ``.<final>.<host>-<pid>.<random>.staging``.
+_STAGING_RE = re.compile(r"^\.(?P<final>.+)\.(?P<host>[^.]*)-(?P<pid>\d+)\.[^.]+\.staging$")
+#: Staging directories without a known live owner are removed once older than this [s].
+STALE_STAGING_S = 24 * 3600.0
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname())[:40] or "host"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_staging(final: Path) -> list[Path]:
+    """Remove the staging (and ``.old-``) directories of ``final`` left by killed runs.
+
+    One is stale when its owner process (named in it) is gone from this host; one of another
+    host, or of the old unnamed form, when it is older than :data:`STALE_STAGING_S`. A live
+    run's staging directory is never touched. Returns what was removed.
+    """
+    final = Path(final)
+    parent = final.parent
+    removed: list[Path] = []
+    if not parent.is_dir():
+        return removed
+    host = _host()
+    now = time.time()
+    for p in parent.glob(f".{glob_escape(final.name)}.*"):
+        name = p.name
+        if not p.is_dir() or not (name.endswith(".staging") or f".{final.name}.old-" in name):
+            continue
+        m = _STAGING_RE.match(name)
+        if m is not None and m["final"] == final.name and m["host"] == host:
+            stale = not _alive(int(m["pid"]))
+        elif ".old-" in name and name.rsplit("-", 1)[-1].isdigit():
+            stale = not _alive(int(name.rsplit("-", 1)[-1]))
+        else:
+            try:
+                stale = now - p.stat().st_mtime > STALE_STAGING_S
+            except OSError:
+                continue
+        if stale:
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
 def staging_dir(final: Path) -> Path:
-    """A fresh staging directory beside ``final`` (same filesystem, so the swap is a rename)."""
+    """A fresh staging directory beside ``final`` (same filesystem, so the swap is a rename).
+
+    Staging directories that killed runs left beside ``final`` are removed first.
+    """
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".staging",
-                                    dir=final.parent))
+    remove_stale_staging(final)
+    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_host()}-{os.getpid()}.",
+                                    suffix=".staging", dir=final.parent))
     staging.chmod(0o777 & ~_umask())
     return staging
 

@@ -32,6 +32,7 @@ from afep_sumo.reports import (
     discard_dir,
     publish_dir,
     staging_dir,
+    with_path,
     write_csv_atomic,
     write_json_atomic,
 )
@@ -117,6 +118,9 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
         })
         (staging / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
         publish_dir(staging, out_dir)
+    except OSError as exc:  # disk full, say: one line naming the run directory at least
+        discard_dir(staging)
+        raise with_path(exc, out_dir) from None
     except BaseException:
         discard_dir(staging)
         raise

@@ -99,14 +99,14 @@ BAD_EDITS = [
     ('duration_s = 1.0', 'duration_s = "long"', "simulation.duration_s", "must be a number"),
     ('duration_s = 1.0', 'duration_s = 1.0\nstep = 0.1', "simulation.step", "unknown key"),
     ('network = "ring"', 'network = "nowhere"', "scenario.network", "no network"),
-    ('role = "PV"', 'role = "truck"', "vehicles[1].role", "must be one of"),
-    ('lane = 2\nangle_deg = 10.0', 'lane = 3\nangle_deg = 10.0', "vehicles[1].lane",
+    ('role = "PV"', 'role = "truck"', "vehicles.PV.role", "must be one of"),
+    ('lane = 2\nangle_deg = 10.0', 'lane = 3\nangle_deg = 10.0', "vehicles.PV.lane",
      "does not exist"),
-    ('angle_deg = 10.0', 'angle_deg = 1.0', "vehicles[1].angle_deg", "overlaps"),
-    ('speed_mps = 2.0', 'speed_mps = -2.0', "vehicles[1].speed_mps", "must be in"),
+    ('angle_deg = 10.0', 'angle_deg = 1.0', "vehicles.PV.angle_deg", "overlaps"),
+    ('speed_mps = 2.0', 'speed_mps = -2.0', "vehicles.PV.speed_mps", "must be in"),
     ('id = "PV"', 'id = "SV"', "vehicles[1].id", "duplicate"),
     ('role = "PV"', 'role = "ego"', "vehicles", "exactly one"),
-    ('speed_mps = 2.0', 'speed_mps = 2.0\ncolour = "red"', "vehicles[1].colour", "unknown key"),
+    ('speed_mps = 2.0', 'speed_mps = 2.0\ncolour = "red"', "vehicles.PV.colour", "unknown key"),
     ('[simulation]', '[planner]\nalpha = true\n[simulation]', "planner.alpha",
      "must be a number"),
     ('[simulation]', '[planner]\nn_particles = 2.5\n[simulation]', "planner.n_particles",
@@ -121,7 +121,7 @@ BAD_EDITS = [
      "hdv.car_following.wobble", "unknown key"),
     ('[simulation]', '[hdv]\ncar_following_model = "Magic"\n[simulation]',
      "hdv.car_following_model", "must be one of"),
-    ('speed_mps = 2.0', 'speed_mps = 2.0\nvtype = "bus"', "vehicles[1].vtype",
+    ('speed_mps = 2.0', 'speed_mps = 2.0\nvtype = "bus"', "vehicles.PV.vtype",
      "no vehicle type"),
     ('[scenario]', '[scenari]\nx = 1\n[scenario]', "scenari", "unknown key"),
     ('name = "t"', 'name = "a b"', "scenario.name", "without spaces"),
@@ -181,3 +181,75 @@ def test_bad_options_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
 def test_config_error_names_file_key_problem() -> None:
     e = ConfigError("a.toml", "simulation.seed", "must be an integer")
     assert str(e) == "a.toml: simulation.seed: must be an integer"
+
+
+@pytest.mark.parametrize("edit,args,line_words", [
+    ('speed_mps = 2.0', ["--set", "planner.n_particle=20"],
+     ["--set: planner.n_particle=20", "unknown key; did you mean 'n_particles'?"]),
+    ('speed_mps = 2.0', ["--set", "simulation.duraton_s=3"],
+     ["--set: simulation.duraton_s=3", "did you mean 'duration_s'?"]),
+    ('speed_mps = 2.0', ["--set", "vehicles.PV.speed_mps=-1"],
+     ["--set: vehicles.PV.speed_mps=-1", "must be in"]),
+    ('speed_mps = 2.0', ["--set", "planer.alpha=1"],
+     ["--set: planer.alpha", "did you mean 'planner'?"]),
+])
+def test_set_mistakes_are_blamed_on_set(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                        edit: str, args: list[str], line_words: list[str]) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text(GOOD)
+    code, err = _run_cli(["run", str(f), "--out", str(tmp_path / "o"), *args], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    for words in line_words:
+        assert words in err, err
+    assert str(f) not in err
+
+
+@pytest.mark.parametrize("old,new,words", [
+    ('duration_s = 1.0', 'duraton_s = 1.0', "simulation.duraton_s: unknown key; did you mean "
+                                            "'duration_s'?"),
+    ('speed_mps = 2.0', 'sped_mps = 2.0', "vehicles.PV.speed_mps: missing"),
+    ('lane = 2\nangle_deg = 10.0', 'lane = 2\nangle_deg = 10.0\nvtpye = "van"',
+     "vehicles.PV.vtpye: unknown key; did you mean 'vtype'?"),
+])
+def test_file_mistakes_get_did_you_mean(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                        old: str, new: str, words: str) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text(GOOD.replace(old, new, 1))
+    code, err = _run_cli(["run", str(f), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and words in err and str(f) in err, err
+
+
+VAN = GOOD + """
+[vtypes.van]
+length_m = 7.0
+max_speed_mps = 12.0
+
+[[vehicles]]
+id = "V1"
+role = "HDV"
+lane = {lane}
+angle_deg = 90.0
+speed_mps = {speed}
+vtype = "van"
+"""
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("lane,speed,ok", [(2, 11.7, True), (2, 11.8, False), (2, 12.0, False),
+                                            (1, 12.0, True)])
+def test_start_speed_checked_in_sumo_units(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                           lane: int, speed: float, ok: bool) -> None:
+    """Issue 10 item 9: SUMO gets speeds in centreline units (x1.023 on the inner lane 2); a
+    ground speed under the vType's max that is over it there made SUMO refuse the departure
+    with a FatalTraCIError traceback."""
+    f = tmp_path / "t.toml"
+    f.write_text(VAN.format(lane=lane, speed=speed))
+    out = tmp_path / "o"
+    code, err = _run_cli(["run", str(f), "--out", str(out), "--quiet", "--controller", "sumo"],
+                         capsys)
+    if ok:
+        assert code == 0, err
+        return
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "vehicles.V1.speed_mps" in err and "centreline units" in err and "11.73" in err, err
+    assert not out.exists()

@@ -89,7 +89,7 @@ def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture
     code = main(["run", str(scenario), "--out", str(out), "--quiet", "--set",
                  "vehicles.PV.lane=5"])
     assert code == 2
-    assert "vehicles[1].lane" in capsys.readouterr().err
+    assert "vehicles.PV.lane" in capsys.readouterr().err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 

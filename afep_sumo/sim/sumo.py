@@ -115,7 +115,10 @@ class SumoSimulator(Simulator):
             self._traci = None
             raise SimulationError(f"SUMO did not start: {exc}") from exc
         t = self._traci
-        t.simulationStep()  # inserts the vehicles departing at 0
+        try:
+            t.simulationStep()  # inserts the vehicles departing at 0
+        except Exception as exc:  # SUMO refusing a departure raises FatalTraCIError
+            raise SimulationError(f"SUMO could not insert the vehicles: {exc}") from exc
         self._time = self._state_time()
         ids = tuple(t.vehicle.getIDList())
         missing = [v.id for v in self.scenario.vehicles if v.id not in ids]
