@@ -131,6 +131,7 @@ class Scenario:
     vehicles: tuple[VehicleSpec, ...]
     planner: PlannerParams
     random: dict[str, Any] = field(default_factory=dict)
+    output: OutputOptions = field(default_factory=lambda: OutputOptions())
 
     @property
     def ego(self) -> VehicleSpec:
@@ -146,8 +147,14 @@ class Scenario:
         return dump_toml(scenario_to_dict(self))
 
     def digest(self) -> str:
-        """sha256 of the effective scenario (its TOML dump): the scenario hash of reports."""
-        return hashlib.sha256(self.to_toml().encode()).hexdigest()
+        """sha256 of the effective scenario (its TOML dump without ``[output]``, which changes
+        which files are written, not what they say): the scenario hash of reports."""
+        data = scenario_to_dict(self)
+        data.pop("output", None)
+        return hashlib.sha256(dump_toml(data).encode()).hexdigest()
+
+    def with_output(self, output: OutputOptions) -> Scenario:
+        return replace(self, output=self.output.merged(output))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -297,18 +304,167 @@ def apply_override(raw: dict[str, Any], item: str) -> None:
     node[parts[-1]] = value
 
 
+@dataclass(frozen=True)
+class Key:
+    """One key of a scenario table: its type, default, range and meaning (the one place that
+    both checks a file and documents the format, ``docs/scenarios.md``).
+
+    ``unit`` None: read from the name's suffix (``_m``, ``_mps``, ...; :mod:`afep_sumo.schema`).
+    """
+
+    name: str
+    kind: str  # "number", "integer", "boolean", "string"
+    default: Any
+    description: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    choices: tuple[str, ...] | None = None
+    required: bool = False
+    unit: str | None = None
+
+
+def _keys(*keys: Key) -> dict[str, Key]:
+    return {k.name: k for k in keys}
+
+
+SCENARIO_KEYS = _keys(
+    Key("name", "string", "<file name>", "name of the scenario and of its run directory "
+        "(no spaces or slashes); default: the file's name without .toml"),
+    Key("description", "string", "", "free text"),
+    Key("network", "string", "ring", "a network shipped with the package (ring: the paper's "
+        "road; ring_wide: Case 3) or a .net.xml path relative to the scenario file"),
+)
+SIMULATION_KEYS = _keys(
+    Key("step_length_s", "number", 0.1, "SUMO's --step-length", 0.001, 1.0),
+    Key("duration_s", "number", 60.0, "simulated time", 0.0, 86400.0, lo_open=True),
+    Key("seed", "integer", 0, "seed of SUMO (--seed), of the planner's generator and of the "
+        "[random] draws; --seed overrides it", 0, 2**31 - 1),
+    Key("lateral_resolution_m", "number", 0.5, "SUMO's --lateral-resolution (sublane model; 0 "
+        "turns it off)", 0.0, 2.0),
+    Key("collision_mingap_factor", "number", 0.0, "SUMO's --collision.mingap-factor (0: "
+        "physical contact only)", 0.0, 2.0, unit="-"),
+)
+HDV_KEYS = _keys(
+    Key("car_following_model", "string", "Krauss", "SUMO's carFollowModel of every HDV",
+        choices=CAR_FOLLOWING_MODELS),
+    Key("lane_change", "boolean", False, "HDVs change lanes with SUMO's lane-change model "
+        "(false: laneChangeMode 0)"),
+    Key("keep_initial_speed", "boolean", True, "an HDV's desired speed is its start speed "
+        "(unless it has desired_speed_mps); false: its vtype's max_speed_mps"),
+)
+CAR_FOLLOWING_DEFAULTS: dict[str, float] = {"sigma": 0.0, "tau": 1.0}
+CAR_FOLLOWING_KEYS = _keys(*(
+    Key(name, "number", CAR_FOLLOWING_DEFAULTS.get(name, "SUMO's"),
+        f"SUMO vType attribute {name} of every HDV", lo, hi,
+        unit={"tau": "s", "accel": "m/s^2", "decel": "m/s^2", "emergencyDecel": "m/s^2"}
+        .get(name, "-"))
+    for name, (lo, hi) in CAR_FOLLOWING_PARAMS.items()))
+VTYPE_KEYS = _keys(
+    Key("length_m", "number", 5.0, "body length (SUMO's length)", 1.0, 30.0),
+    Key("width_m", "number", 1.8, "body width", 0.5, 4.0),
+    Key("max_speed_mps", "number", 13.89, "ground speed limit of the type (SUMO's maxSpeed; "
+        "start speeds are checked against it in SUMO's centreline units, x R_centre/R_lane)",
+        0.1, 70.0),
+    Key("min_gap_m", "number", 2.5, "SUMO's minGap (standstill gap to the leader)", 0.0, 20.0),
+)
+VEHICLE_KEYS = _keys(
+    Key("id", "string", None, "unique name (no spaces, dots or brackets); --set and messages "
+        "address the vehicle as vehicles.ID", required=True),
+    Key("role", "string", None, "ego (the automated SV, exactly one), PV, IV, RV (the paper's "
+        "neighbours, for plots) or HDV", choices=ROLES, required=True),
+    Key("lane", "integer", None, "the paper's lane number: SUMO lane index + 1 (1 = outer "
+        "lane)", 1, 16, required=True),
+    Key("angle_deg", "number", None, "polar angle of the vehicle's centre about the ring's "
+        "centre, from the ray to Exit 2, positive in the driving direction", -360.0, 360.0,
+        required=True),
+    Key("speed_mps", "number", None, "start speed (ground speed); at most the vtype's "
+        "max_speed_mps in SUMO's centreline units", 0.0, 70.0, required=True),
+    Key("vtype", "string", "passenger", "a vehicle type: passenger or one of [vtypes]"),
+    Key("desired_speed_mps", "number", 0.0, "HDVs: speed kept when unobstructed; 0: the "
+        "[hdv].keep_initial_speed rule", 0.0, 70.0),
+)
+OUTPUT_KEYS = _keys(
+    Key("trace", "boolean", "run: true; batch: true", "write trace.csv (one row per vehicle "
+        "per step)"),
+    Key("fcd", "boolean", "run: true; batch: false", "SUMO's fcd output sumo/fcd.xml (every "
+        "vehicle every step; it repeats the trace and costs SUMO about 19 us a step)"),
+    Key("ssm", "boolean", "run: true; batch: true", "SUMO's SSM device on the ego "
+        "(sumo/ssm.xml: TTC, DRAC, PET conflicts; min_ttc_ssm_s of summary.csv)"),
+    Key("compress", "boolean", "run: false; batch: true", "gzip the trace (trace.csv.gz) and "
+        "SUMO's outputs (.xml.gz); pandas and SUMO read both directly"),
+)
+
+
+def _take(r: _Reader, key: Key, default: Any = None, *, hi: float | None = None) -> Any:
+    """Read ``key`` from ``r`` with its type and range (``default``/``hi`` override)."""
+    default = key.default if default is None else default
+    if key.required and key.name not in r.table:
+        extra = f" (one of {', '.join(key.choices)})" if key.choices else ""
+        raise r.error(key.name, f"missing{extra}")
+    if key.kind in ("number", "integer"):
+        return r.number(key.name, default, key.lo, key.hi if hi is None else hi,
+                        integer=key.kind == "integer", lo_open=key.lo_open)
+    if key.kind == "boolean":
+        return r.boolean(key.name, default)
+    return r.string(key.name, default, key.choices)
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """Which files a run writes (``[output]``, ``--outputs``); None: the command's default."""
+
+    trace: bool | None = None
+    fcd: bool | None = None
+    ssm: bool | None = None
+    compress: bool | None = None
+
+    def resolved(self, *, batch: bool) -> OutputOptions:
+        defaults = BATCH_OUTPUTS if batch else RUN_OUTPUTS
+        return OutputOptions(**{f.name: getattr(defaults, f.name) if getattr(self, f.name) is None
+                                else getattr(self, f.name) for f in fields(OutputOptions)})
+
+    def merged(self, other: OutputOptions) -> OutputOptions:
+        """``other``'s values where set, else these."""
+        return OutputOptions(**{f.name: getattr(other, f.name) if getattr(other, f.name)
+                                is not None else getattr(self, f.name)
+                                for f in fields(OutputOptions)})
+
+
+#: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]).
+RUN_OUTPUTS = OutputOptions(trace=True, fcd=True, ssm=True, compress=False)
+BATCH_OUTPUTS = OutputOptions(trace=True, fcd=False, ssm=True, compress=True)
+OUTPUT_WORDS = ("trace", "fcd", "ssm", "gz")
+
+
+def parse_outputs(text: str) -> OutputOptions:
+    """``--outputs``: comma-separated words of :data:`OUTPUT_WORDS` (what to write; ``gz``
+    compresses), ``none`` (summary, events and run.json only) or ``all``."""
+    words = [w.strip() for w in text.split(",") if w.strip()]
+    if words == ["none"]:
+        return OutputOptions(trace=False, fcd=False, ssm=False, compress=False)
+    if "all" in words:
+        words = [w for w in words if w != "all"] + ["trace", "fcd", "ssm"]
+    bad = [w for w in words if w not in OUTPUT_WORDS]
+    if bad or not words:
+        raise ConfigError("--outputs", text, f"expected a comma-separated list of "
+                          f"{', '.join(OUTPUT_WORDS)} (or all, none), e.g. trace,ssm,gz")
+    return OutputOptions(trace="trace" in words, fcd="fcd" in words, ssm="ssm" in words,
+                         compress="gz" in words)
+
+
 def parse_scenario(
     raw: dict[str, Any], *, source: str, base_dir: Path, default_name: str = "scenario"
 ) -> Scenario:
     top = _Reader(source, "", raw)
 
     meta = top.sub("scenario")
-    name = meta.string("name", default_name)
+    name = _take(meta, SCENARIO_KEYS["name"], default_name)
     if not name or any(c in name for c in "/\\ "):
         raise meta.error("name",
                          f"must be a non-empty name without spaces or slashes, got {name!r}")
-    description = meta.string("description", "")
-    network_name = meta.string("network", "ring")
+    description = _take(meta, SCENARIO_KEYS["description"])
+    network_name = _take(meta, SCENARIO_KEYS["network"])
     network = _resolve_network(network_name, base_dir)
     if network is None:
         raise meta.error("network", f"no network {network_name!r} (looked in {NETS_DIR} and "
@@ -316,32 +472,26 @@ def parse_scenario(
     meta.done()
 
     simr = top.sub("simulation")
-    simulation = Simulation(
-        step_length_s=simr.number("step_length_s", 0.1, 0.001, 1.0),
-        duration_s=simr.number("duration_s", 60.0, 0.0, 86400.0, lo_open=True),
-        seed=simr.number("seed", 0, 0, 2**31 - 1, integer=True),
-        lateral_resolution_m=simr.number("lateral_resolution_m", 0.5, 0.0, 2.0),
-        collision_mingap_factor=simr.number("collision_mingap_factor", 0.0, 0.0, 2.0),
-    )
+    simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
     simr.done()
 
     hdvr = top.sub("hdv")
-    model = hdvr.string("car_following_model", "Krauss", CAR_FOLLOWING_MODELS)
+    model = _take(hdvr, HDV_KEYS["car_following_model"])
     cfr = hdvr.sub("car_following")
-    cf_defaults = dict(HdvBehaviour().car_following)
     car_following = []
-    for key in sorted(set(cfr.table) | set(cf_defaults)):
-        if key not in CAR_FOLLOWING_PARAMS:
-            raise cfr.error(key, "unknown key (car-following parameters: "
+    for key in sorted(set(cfr.table) | set(CAR_FOLLOWING_DEFAULTS)):
+        if key not in CAR_FOLLOWING_KEYS:
+            close = unknown_key(key, list(CAR_FOLLOWING_KEYS))
+            raise cfr.error(key, f"{close} (car-following parameters: "
                                  f"{', '.join(CAR_FOLLOWING_PARAMS)})")
-        lo, hi = CAR_FOLLOWING_PARAMS[key]
-        car_following.append((key, cfr.number(key, cf_defaults.get(key, 0.0), lo, hi)))
+        car_following.append((key, _take(cfr, CAR_FOLLOWING_KEYS[key],
+                                         CAR_FOLLOWING_DEFAULTS.get(key, 0.0))))
     cfr.done()
     hdv = HdvBehaviour(
         car_following_model=model,
         car_following=tuple(car_following),
-        lane_change=hdvr.boolean("lane_change", False),
-        keep_initial_speed=hdvr.boolean("keep_initial_speed", True),
+        lane_change=_take(hdvr, HDV_KEYS["lane_change"]),
+        keep_initial_speed=_take(hdvr, HDV_KEYS["keep_initial_speed"]),
     )
     hdvr.done()
 
@@ -350,17 +500,13 @@ def parse_scenario(
     for tname in list(vtr.table):
         r = vtr.sub(tname)
         base = vtypes.get(tname, VehicleType(tname))
-        vtypes[tname] = VehicleType(
-            name=tname,
-            length_m=r.number("length_m", base.length_m, 1.0, 30.0),
-            width_m=r.number("width_m", base.width_m, 0.5, 4.0),
-            max_speed_mps=r.number("max_speed_mps", base.max_speed_mps, 0.1, 70.0),
-            min_gap_m=r.number("min_gap_m", base.min_gap_m, 0.0, 20.0),
-        )
+        vtypes[tname] = VehicleType(name=tname, **{
+            k: _take(r, key, getattr(base, k)) for k, key in VTYPE_KEYS.items()})
         r.done()
     vtr.done()
 
     raw_vehicles = top.table.pop("vehicles", [])
+    top.known.append("vehicles")
     if not isinstance(raw_vehicles, list):
         raise ConfigError(source, "vehicles",
                           f"must be an array of tables, got {_kind(raw_vehicles)}")
@@ -368,9 +514,7 @@ def parse_scenario(
     seen_ids: set[str] = set()
     for i, item in enumerate(raw_vehicles):
         r = _Reader(source, f"vehicles[{i}]", item)
-        if "id" not in r.table:
-            raise r.error("id", "missing")
-        vid = r.string("id", "")
+        vid = _take(r, VEHICLE_KEYS["id"])
         if not vid or any(c.isspace() or c in ".[]" for c in vid):
             raise r.error("id", f"must be a non-empty name without spaces, dots or brackets, "
                                 f"got {vid!r}")
@@ -378,25 +522,23 @@ def parse_scenario(
             raise r.error("id", f"duplicate id {vid!r}")
         seen_ids.add(vid)
         r.path = f"vehicles.{vid}"
-        if "role" not in r.table:
-            raise r.error("role", f"missing (one of {', '.join(ROLES)})")
-        role = r.string("role", "HDV", ROLES)
+        role = _take(r, VEHICLE_KEYS["role"])
         for required in ("lane", "angle_deg", "speed_mps"):
             if required not in r.table:
                 raise r.error(required, "missing")
-        vtype = r.string("vtype", "passenger")
+        vtype = _take(r, VEHICLE_KEYS["vtype"])
         if vtype not in vtypes:
             raise r.error("vtype",
                           f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
+        vmax = vtypes[vtype].max_speed_mps
         vehicles.append(VehicleSpec(
             id=vid,
             role=role,
-            lane=r.number("lane", 1, 1, 16, integer=True),
-            angle_deg=r.number("angle_deg", 0.0, -360.0, 360.0),
-            speed_mps=r.number("speed_mps", 0.0, 0.0, vtypes[vtype].max_speed_mps),
+            lane=_take(r, VEHICLE_KEYS["lane"]),
+            angle_deg=_take(r, VEHICLE_KEYS["angle_deg"]),
+            speed_mps=_take(r, VEHICLE_KEYS["speed_mps"], hi=vmax),
             vtype=vtype,
-            desired_speed_mps=r.number("desired_speed_mps", 0.0, 0.0,
-                                       vtypes[vtype].max_speed_mps),
+            desired_speed_mps=_take(r, VEHICLE_KEYS["desired_speed_mps"], hi=vmax),
         ))
         r.done()
     n_ego = sum(v.role == "ego" for v in vehicles)
@@ -405,15 +547,19 @@ def parse_scenario(
                           f"needs exactly one vehicle with role 'ego', found {n_ego}")
 
     planner = _parse_planner(top.sub("planner"))
+    outr = top.sub("output")
+    output = OutputOptions(**{k: outr.boolean(k, None) for k in OUTPUT_KEYS})  # type: ignore[arg-type]
+    outr.done()
     from afep_sumo.randomize import parse_random  # here: randomize imports this module
 
     random = parse_random(top.table.pop("random", {}), source=source,
                           vehicles=tuple(vehicles), vtypes=vtypes)
+    top.known.append("random")
     top.done()
     return Scenario(
         name=name, source=source, network=network, network_name=network_name,
         description=description, simulation=simulation, hdv=hdv, vtypes=vtypes,
-        vehicles=tuple(vehicles), planner=planner, random=random,
+        vehicles=tuple(vehicles), planner=planner, random=random, output=output,
     )
 
 
@@ -453,6 +599,8 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "early_stop_patience": (0, 100000, False),
 }
 _STEER_REFERENCES = ("road", "absolute")
+#: Bounds of a planner parameter missing from :data:`_PLANNER_BOUNDS`.
+_PLANNER_DEFAULT_BOUNDS = (0.0, 1e9, False)
 
 
 def _parse_planner(r: _Reader) -> PlannerParams:
@@ -463,7 +611,7 @@ def _parse_planner(r: _Reader) -> PlannerParams:
         if isinstance(default, str):
             values[f.name] = r.string(f.name, default, _STEER_REFERENCES)
             continue
-        lo, hi, lo_open = _PLANNER_BOUNDS.get(f.name, (0.0, 1e9, False))
+        lo, hi, lo_open = _PLANNER_BOUNDS.get(f.name, _PLANNER_DEFAULT_BOUNDS)
         values[f.name] = r.number(f.name, default, lo, hi,
                                   integer=isinstance(default, int), lo_open=lo_open)
     r.done()
@@ -549,6 +697,10 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "planner": {f.name: getattr(s.planner, f.name) for f in fields(PlannerParams)},
         "vehicles": [{f.name: getattr(v, f.name) for f in fields(VehicleSpec)} for v in s.vehicles],
     }
+    output = {f.name: getattr(s.output, f.name) for f in fields(OutputOptions)
+              if getattr(s.output, f.name) is not None}
+    if output:
+        out["output"] = output
     if s.random:
         out["random"] = s.random
     return out

@@ -1,0 +1,336 @@
+"""The scenario format, generated from the code that reads it: JSON Schema and Markdown.
+
+Every table's keys come from :mod:`afep_sumo.config` (its :class:`~afep_sumo.config.Key`
+tables, which also check a file), the ``[planner]`` keys from
+:class:`~afep_sumo.core.params.PlannerParams` itself: each field's name, type and default, its
+trailing comment as the description (the ``# --- group ---`` lines as groups) and its bounds
+from ``config._PLANNER_BOUNDS``. So the reference cannot drift from the code: regenerate it with
+``afep-sumo schema --format markdown --out docs/scenarios.md`` (a test compares the committed
+file with this module's output).
+
+No paper equation is implemented here.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import json
+import math
+import re
+from dataclasses import dataclass, fields
+from typing import Any
+
+from afep_sumo import config
+from afep_sumo.config import Key
+from afep_sumo.core import params as params_module
+from afep_sumo.core.params import PlannerParams
+
+#: Units read from a key's name, longest suffix first.
+_SUFFIX_UNITS: tuple[tuple[str, str], ...] = (
+    ("_mps_per_rad", "m/s/rad"), ("_mps3", "m/s^3"), ("_mps2", "m/s^2"), ("_mps", "m/s"),
+    ("_radps", "rad/s"), ("_1pm", "1/m"), ("_deg", "deg"), ("_rad", "rad"), ("_ms", "ms"),
+    ("_m", "m"), ("_s", "s"), ("_g", "g"),
+)
+
+
+def unit_of(key: Key) -> str:
+    """The key's unit: given, else from its name's suffix, else ``-`` (none)."""
+    if key.unit is not None:
+        return key.unit
+    for suffix, unit in _SUFFIX_UNITS:
+        if key.name.endswith(suffix):
+            return unit
+    if key.kind in ("number", "integer"):
+        return "-"
+    return ""
+
+
+# ---------------------------------------------------------------------------------------------
+# [planner] from PlannerParams
+
+
+@dataclass(frozen=True)
+class _Commented:
+    description: str
+    group: str
+
+
+def _planner_comments() -> dict[str, _Commented]:
+    """Each PlannerParams field's trailing comment (continued on comment-only lines that follow
+    it) and the ``# --- group ---`` heading above it, read from the source."""
+    source = inspect.getsource(params_module)
+    lines = source.splitlines()
+    tree = ast.parse(source)
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PlannerParams")
+    out: dict[str, _Commented] = {}
+    group = ""
+    fields_by_line = {n.lineno: n.target.id for n in cls.body
+                      if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    current: str | None = None
+    parts: dict[str, list[str]] = {}
+    for lineno in range(cls.lineno + 1, (cls.end_lineno or len(lines)) + 1):
+        text = lines[lineno - 1].strip()
+        heading = re.match(r"#\s*-+\s*(.*?)\s*-*\s*$", text)
+        if heading and text.startswith("# ---"):
+            group, current = heading.group(1), None
+            continue
+        if lineno in fields_by_line:
+            current = fields_by_line[lineno]
+            comment = text.split("#", 1)[1].strip() if "#" in text else ""
+            parts[current] = [comment] if comment else []
+            out[current] = _Commented("", group)
+            continue
+        if text.startswith("#") and current is not None:
+            parts[current].append(text.lstrip("#").strip())
+        elif text:
+            current = None
+    return {name: _Commented(" ".join(parts[name]).strip(), c.group) for name, c in out.items()}
+
+
+def _unit_from_comment(description: str) -> tuple[str, str | None]:
+    """A trailing ``[unit]`` of a comment, removed from it."""
+    m = re.search(r"\s*\[([A-Za-z0-9/^*\-]+)\]\s*[,.]?\s*$", description)
+    if not m:
+        return description, None
+    return description[: m.start()].rstrip(" ,"), m.group(1).replace("2", "^2") \
+        if m.group(1).endswith(("s2", "m2")) else m.group(1)
+
+
+def planner_keys() -> list[tuple[str, Key]]:
+    """(group, Key) of every PlannerParams field, in its order."""
+    comments = _planner_comments()
+    defaults = PlannerParams()
+    out = []
+    for f in fields(PlannerParams):
+        default = getattr(defaults, f.name)
+        c = comments.get(f.name, _Commented("", ""))
+        description, unit = _unit_from_comment(c.description)
+        if isinstance(default, str):
+            key = Key(f.name, "string", default, description,
+                      choices=config._STEER_REFERENCES, unit="")
+        else:
+            lo, hi, lo_open = config._PLANNER_BOUNDS.get(f.name, config._PLANNER_DEFAULT_BOUNDS)
+            kind = "integer" if isinstance(default, int) else "number"
+            key = Key(f.name, kind, default, description, lo, hi, lo_open, unit=unit)
+        out.append((c.group, key))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the tables
+
+
+@dataclass(frozen=True)
+class Table:
+    path: str  # "simulation", "vtypes.<name>", "vehicles" (an array of tables)
+    title: str
+    about: str
+    keys: tuple[tuple[str, Key], ...]  # (group, key)
+    array: bool = False
+
+
+def tables() -> list[Table]:
+    def plain(keys: dict[str, Key]) -> tuple[tuple[str, Key], ...]:
+        return tuple(("", k) for k in keys.values())
+
+    return [
+        Table("scenario", "[scenario]", "What the scenario is and on which road.",
+              plain(config.SCENARIO_KEYS)),
+        Table("simulation", "[simulation]", "SUMO's clock, seed and models.",
+              plain(config.SIMULATION_KEYS)),
+        Table("hdv", "[hdv]", "How SUMO drives the human-driven vehicles (HDVs).",
+              plain(config.HDV_KEYS)),
+        Table("hdv.car_following", "[hdv.car_following]",
+              "SUMO vType attributes of every HDV (SUMO's own names, so SUMO's units); "
+              "unset: SUMO's default for the model.", plain(config.CAR_FOLLOWING_KEYS)),
+        Table("vtypes.<name>", "[vtypes.NAME]", "Vehicle types. `passenger` exists with these "
+              "defaults; a table of that name changes it, any other name adds a type.",
+              plain(config.VTYPE_KEYS)),
+        Table("vehicles", "[[vehicles]]", "The vehicles at the start, one table each: the "
+              "paper's tuple (lane, angle, speed) with an id, a role and a type.",
+              plain(config.VEHICLE_KEYS), array=True),
+        Table("output", "[output]", "Which files a run writes. Unset keys take the command's "
+              "default (`afep-sumo run` and `afep-sumo batch` differ); `--outputs` overrides "
+              "the table.", plain(config.OUTPUT_KEYS)),
+        Table("planner", "[planner]", "Coefficients and limits of the AFEP planner "
+              "(`afep_sumo/core/params.py`, where each has its equation; see "
+              "docs/paper_mapping.md).", tuple(planner_keys())),
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON Schema
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _key_schema(key: Key) -> dict[str, Any]:
+    kind = {"number": "number", "integer": "integer", "boolean": "boolean",
+            "string": "string"}[key.kind]
+    out: dict[str, Any] = {"type": kind}
+    unit = unit_of(key)
+    out["description"] = key.description + (f" [{unit}]" if unit and unit != "-" else "")
+    if key.choices:
+        out["enum"] = list(key.choices)
+    if key.kind in ("number", "integer"):
+        if math.isfinite(key.lo):
+            out["exclusiveMinimum" if key.lo_open else "minimum"] = key.lo
+        if math.isfinite(key.hi):
+            out["maximum"] = key.hi
+    if key.default is not None and isinstance(key.default, bool | int | float) and not (
+            key.kind == "boolean" and isinstance(key.default, str)):
+        out["default"] = _json_value(key.default)
+    elif isinstance(key.default, str) and key.kind == "string" and not key.default.startswith("<"):
+        out["default"] = key.default
+    return out
+
+
+def json_schema() -> dict[str, Any]:
+    """The scenario format as a JSON Schema (draft 2020-12) document."""
+    props: dict[str, Any] = {}
+    for t in tables():
+        obj = {"type": "object", "description": t.about, "additionalProperties": False,
+               "properties": {k.name: _key_schema(k) for _, k in t.keys}}
+        required = [k.name for _, k in t.keys if k.required]
+        if required:
+            obj["required"] = required
+        if t.path == "hdv.car_following":
+            props["hdv"]["properties"]["car_following"] = obj
+        elif t.path == "vtypes.<name>":
+            props["vtypes"] = {"type": "object", "description": t.about,
+                               "additionalProperties": obj}
+        elif t.array:
+            props[t.path] = {"type": "array", "items": obj}
+        else:
+            props[t.path] = obj
+    props["random"] = {"type": "object", "description": "distributions a Monte Carlo study "
+                       "draws from each run's seed; see docs/batch.md"}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": "https://afep-sumo/scenario.schema.json",
+        "title": "afep-sumo scenario (TOML)",
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["vehicles"],
+        "properties": props,
+    }
+
+
+def json_schema_text() -> str:
+    return json.dumps(json_schema(), indent=2) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "required"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return _num(value)
+    if isinstance(value, str) and value.startswith("<"):
+        return value.strip("<>")
+    if isinstance(value, str) and not value.startswith(("run:", "SUMO")):
+        return f'"{value}"'
+    return str(value)
+
+
+def _num(x: float) -> str:
+    if float(x).is_integer() and abs(x) < 1e6:
+        return str(int(x))
+    if float(x).is_integer() and abs(x) >= 1e6 and x == 2**31 - 1:
+        return "2^31-1"
+    text = f"{x:g}"
+    return text.replace("e+0", "e").replace("e+", "e")
+
+
+def _range(key: Key) -> str:
+    if key.choices:
+        return ", ".join(f"`{c}`" for c in key.choices)
+    if key.kind not in ("number", "integer"):
+        return ""
+    if not (math.isfinite(key.lo) or math.isfinite(key.hi)):
+        return ""
+    left = "(" if key.lo_open else "["
+    lo = _num(key.lo) if math.isfinite(key.lo) else "-inf"
+    hi = _num(key.hi) if math.isfinite(key.hi) else "inf"
+    return f"{left}{lo}, {hi}]" + (" integer" if key.kind == "integer" else "")
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def markdown_reference() -> str:
+    """``docs/scenarios.md``: every key with its type, unit, range, default and meaning."""
+    out = [
+        "# Scenario files: the format reference",
+        "",
+        "<!-- Generated by `afep-sumo schema --format markdown --out docs/scenarios.md` from "
+        "afep_sumo/config.py and afep_sumo/core/params.py; do not edit by hand "
+        "(tests/test_schema.py checks it). -->",
+        "",
+        "A scenario is a TOML file. Every table is optional except `[[vehicles]]` (exactly one "
+        "vehicle with role `ego`). Unknown keys are refused with their path and the nearest "
+        "known key; every value is checked against the range below when the file is loaded. "
+        "`--set TABLE.KEY=VALUE` overrides any key (`--set vehicles.PV.speed_mps=3` for a "
+        "vehicle, by id); `afep-sumo run FILE --dump-config` prints the effective scenario; "
+        "`afep-sumo schema` prints this format as JSON Schema.",
+        "",
+        "Units: `m`, `s`, `m/s` (ground speed: SUMO's lane units are 2.2 % off on this ring, see "
+        "docs/metrics.md), `deg`, `-` for a pure number. Ranges: `[a, b]` closed, `(a, b]` "
+        "open at a.",
+        "",
+    ]
+    for t in tables():
+        out += [f"## {t.title}", "", t.about, ""]
+        group = None
+        header = ["| key | type | unit | range | default | meaning |",
+                  "|---|---|---|---|---|---|"]
+        opened = False
+        for g, key in t.keys:
+            if g != group:
+                if g:
+                    if opened:
+                        out.append("")
+                    out += [f"### {g}", ""]
+                    opened = False
+                group = g
+            if not opened:
+                out += header
+                opened = True
+            out.append(f"| `{key.name}` | {key.kind} | {unit_of(key) or ''} | {_range(key)} | "
+                       f"{_cell(_fmt(key.default))} | {_cell(key.description)} |")
+        out.append("")
+    out += [
+        "## [random]",
+        "",
+        "Distributions instead of numbers for what a Monte Carlo study varies (extra HDVs, the "
+        "start of listed vehicles, car-following parameters), drawn from each run's seed: "
+        "`[random.hdv]` (keys " + ", ".join(f"`{k}`" for k in _random_hdv_keys()) + "), "
+        "`[random.car_following]` (the keys of `[hdv.car_following]`) and "
+        "`[random.vehicles.ID]` (keys " + ", ".join(f"`{k}`" for k in _random_vehicle_keys())
+        + "). Syntax and sampling: [batch.md](batch.md).",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def _random_hdv_keys() -> tuple[str, ...]:
+    from afep_sumo import randomize
+
+    return randomize._HDV_KEYS
+
+
+def _random_vehicle_keys() -> tuple[str, ...]:
+    from afep_sumo import randomize
+
+    return randomize._VEHICLE_KEYS
