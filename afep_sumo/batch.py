@@ -115,6 +115,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a value in every scenario "
                                                   "(repeatable), e.g. simulation.duration_s=5")
+    parser.add_argument("--outputs", default=None, metavar="LIST",
+                        help="files each run writes: comma-separated trace, fcd, ssm, gz "
+                             "(compressed), or none / all (default: the scenario's [output], "
+                             "else ssm,gz; see docs/scenarios.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -208,6 +212,9 @@ def plan(args: argparse.Namespace) -> list[Task]:
     args.out = Path(os.path.abspath(args.out))
     check_writable_dir("--out", args.out)
     hook = parse_hook(os.environ.get(HOOK_ENV))
+    from afep_sumo.config import parse_outputs
+
+    outputs = parse_outputs(args.outputs) if args.outputs is not None else None
 
     from afep_sumo.config import check_against_road
     from afep_sumo.sim.road import load_road
@@ -220,6 +227,8 @@ def plan(args: argparse.Namespace) -> list[Task]:
         if resolved in seen.values():
             continue
         scenario = load_scenario(path, args.overrides)
+        if outputs is not None:
+            scenario = scenario.with_output(outputs)
         if scenario.name in seen:
             raise ConfigError(str(path), "scenario.name", f"{scenario.name!r} is also the name of "
                                                           f"{seen[scenario.name]}: run "
@@ -230,6 +239,8 @@ def plan(args: argparse.Namespace) -> list[Task]:
         scenarios.append(scenario)
 
     sets = [x for item in args.overrides for x in ("--set", item)]
+    if args.outputs is not None:
+        sets += ["--outputs", args.outputs]
     tasks = []
     for scenario in scenarios:
         base_hash = scenario.digest()
@@ -592,7 +603,7 @@ def execute(task: Task) -> dict[str, Any]:
         check_against_road(scenario, radii)
         t_run0 = time.time()
         result = run(scenario, Path(task.run_dir), controller=task.controller, road=road,
-                     command=list(task.command))
+                     command=list(task.command), batch=True)
         t_run1 = time.time()
         summary = {k: _plain(v) for k, v in result.summary.items()}
         out = {"status": "ok", "error": "", "summary": summary,

@@ -65,6 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--gui", action="store_true", help="watch in sumo-gui (through traci)")
     r.add_argument("--dump-config", action="store_true",
                    help="print the effective scenario as TOML and exit")
+    r.add_argument("--outputs", default=None, metavar="LIST",
+                   help="files to write: comma-separated trace, fcd, ssm, gz (compressed), "
+                        "or none / all (default: the scenario's [output], else trace,fcd,ssm)")
     r.add_argument("--quiet", action="store_true", help="no progress and no summary table")
 
     sc = sub.add_parser("schema", help="print the scenario format as JSON Schema (or Markdown)")
@@ -188,7 +191,12 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
 
     if args.seed is not None and not 0 <= args.seed < 2**31:
         raise ConfigError("--seed", "", f"must be in [0, 2^31), got {args.seed}")
+    from afep_sumo.config import parse_outputs
+
+    outputs = parse_outputs(args.outputs) if args.outputs is not None else None
     scenario = load_scenario(args.scenario, args.overrides)
+    if outputs is not None:
+        scenario = scenario.with_output(outputs)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
     if scenario.random and not args.dump_config:

@@ -385,8 +385,9 @@ VEHICLE_KEYS = _keys(
         "[hdv].keep_initial_speed rule", 0.0, 70.0),
 )
 OUTPUT_KEYS = _keys(
-    Key("trace", "boolean", "run: true; batch: true", "write trace.csv (one row per vehicle "
-        "per step)"),
+    Key("trace", "boolean", "run: true; batch: false", "write trace.csv (one row per vehicle "
+        "per step; about 0.9 MB a random_traffic run even gzipped). A batch run without it "
+        "is re-created byte for byte by afep-sumo run --seed N, and replayed by SUMO from sumo/"),
     Key("fcd", "boolean", "run: true; batch: false", "SUMO's fcd output sumo/fcd.xml (every "
         "vehicle every step; it repeats the trace and costs SUMO about 19 us a step)"),
     Key("ssm", "boolean", "run: true; batch: true", "SUMO's SSM device on the ego "
@@ -433,7 +434,7 @@ class OutputOptions:
 
 #: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]).
 RUN_OUTPUTS = OutputOptions(trace=True, fcd=True, ssm=True, compress=False)
-BATCH_OUTPUTS = OutputOptions(trace=True, fcd=False, ssm=True, compress=True)
+BATCH_OUTPUTS = OutputOptions(trace=False, fcd=False, ssm=True, compress=True)
 OUTPUT_WORDS = ("trace", "fcd", "ssm", "gz")
 
 

@@ -21,6 +21,8 @@ Definitions (also in ``docs/metrics.md``):
 
 from __future__ import annotations
 
+import contextlib
+import gzip
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -71,6 +73,7 @@ class RunRecord:
     sumo_dir: Path
     sumo_command: list[str]
     ego_controlled: bool
+    replay_command: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -154,22 +157,22 @@ def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
 
 
 def ssm_min_ttc(sumo_dir: Path) -> float:
-    """Smallest TTC in SUMO's SSM output (inf when none or no file)."""
+    """Smallest TTC in SUMO's SSM output, ssm.xml or ssm.xml.gz (inf when none or no file)."""
     path = Path(sumo_dir) / "ssm.xml"
     best = math.inf
     if not path.exists():
-        return best
+        path = path.with_name("ssm.xml.gz")
+        if not path.exists():
+            return best
     try:
-        for _, elem in ET.iterparse(path):
-            if elem.tag == "minTTC":
-                value = elem.get("value", "NA")
-                try:
-                    best = min(best, float(value))
-                except ValueError:
-                    pass
-            elif elem.tag == "conflict":
-                elem.clear()
-    except ET.ParseError:
+        with (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")) as fh:
+            for _, elem in ET.iterparse(fh):
+                if elem.tag == "minTTC":
+                    with contextlib.suppress(ValueError):
+                        best = min(best, float(elem.get("value", "NA")))
+                elif elem.tag == "conflict":
+                    elem.clear()
+    except (ET.ParseError, OSError, EOFError):
         return best
     return best
 

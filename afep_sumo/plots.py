@@ -44,6 +44,7 @@ from afep_sumo.core.frenet import unwrap_s
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
 from afep_sumo.errors import ConfigError
+from afep_sumo.reports import trace_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -127,7 +128,7 @@ def detect_kind(directory: Path) -> str | None:
     directory = Path(directory)
     if not directory.is_dir():
         return None
-    if (directory / "trace.csv").is_file() and (directory / "summary.csv").is_file():
+    if trace_path(directory).is_file() and (directory / "summary.csv").is_file():
         return "run"
     if (directory / "runs.csv").is_file():
         return "batch"
@@ -178,7 +179,7 @@ _TRACE_REQUIRED = ("time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "sp
 def load_run(run_dir: Path) -> RunData:
     """Read trace.csv, events.csv, summary.csv and scenario.toml of a run directory."""
     run_dir = Path(run_dir)
-    trace = read_table(run_dir / "trace.csv", _TRACE_REQUIRED)
+    trace = read_table(trace_path(run_dir), _TRACE_REQUIRED)
     events_path = run_dir / "events.csv"
     events = (read_table(events_path, ("time_s", "event")) if events_path.is_file()
               else pd.DataFrame(columns=["time_s", "vehicle", "event"]))

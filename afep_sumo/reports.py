@@ -7,6 +7,7 @@ an interrupted run never leaves a half-written CSV. Floats use one fixed format.
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import re
@@ -50,13 +51,18 @@ def _umask() -> int:
 
 
 def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically; gzipped when the name ends in ``.gz``
+    (with no time stamp, so that the same text gives the same bytes)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = text.encode("utf-8")
+    if path.suffix == ".gz":
+        data = gzip.compress(data, compresslevel=6, mtime=0)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a report is an ordinary file
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
@@ -83,6 +89,14 @@ def write_csv_atomic(path: Path, frame: pd.DataFrame) -> None:
 
 def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
     write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def trace_path(run_dir: Path) -> Path:
+    """A run's trace: ``trace.csv`` or ``trace.csv.gz`` (``[output] compress``); the plain
+    name when neither exists."""
+    run_dir = Path(run_dir)
+    gz = run_dir / "trace.csv.gz"
+    return gz if gz.is_file() and not (run_dir / "trace.csv").is_file() else run_dir / "trace.csv"
 
 
 def rows_frame(rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> pd.DataFrame:

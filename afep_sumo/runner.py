@@ -13,14 +13,14 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from afep_sumo import __version__
-from afep_sumo.config import Scenario, check_against_road
+from afep_sumo.config import OutputOptions, Scenario, check_against_road
 from afep_sumo.controllers import Controller, make_controller
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import RoadInfo
@@ -84,8 +84,12 @@ def load_road_for(scenario: Scenario) -> Road:
 def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: int | None = None,
         gui: bool = False, command: list[str] | None = None, road: Road | None = None,
         progress: bool = False,
-        configure: Callable[[Controller], None] | None = None) -> RunResult:
+        configure: Callable[[Controller], None] | None = None,
+        batch: bool = False) -> RunResult:
     """Run one scenario and write its run directory (atomically: all files or none).
+
+    ``batch`` picks the batch defaults of the outputs the scenario's ``[output]`` leaves unset
+    (:data:`afep_sumo.config.BATCH_OUTPUTS`: no fcd, compressed).
 
     Raises ConfigError (before anything is written) for a scenario that does not fit its
     road, and SimulationError when SUMO or the controller fails. ``configure`` is called with
@@ -97,11 +101,14 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
         scenario = scenario.with_seed(seed)
     road = road or load_road_for(scenario)
     out_dir = Path(out_dir)
+    output = scenario.output.resolved(batch=batch)
     staging = staging_dir(out_dir)
     try:
-        record = _simulate(scenario, road, staging, controller, gui, progress, configure)
+        record = _simulate(scenario, road, staging, controller, gui, progress, configure, output)
         reports = build_reports(record)
-        write_csv_atomic(staging / "trace.csv", reports.trace)
+        if output.trace:
+            write_csv_atomic(staging / ("trace.csv.gz" if output.compress else "trace.csv"),
+                             reports.trace)
         write_csv_atomic(staging / "events.csv", reports.events)
         write_csv_atomic(staging / "summary.csv", reports.summary_frame())
         write_json_atomic(staging / "run.json", {
@@ -115,6 +122,8 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
             "versions": _versions(),
             "command": command if command is not None else list(sys.argv),
             "sumo_command": record.sumo_command,
+            "replay_command": record.replay_command,
+            "outputs": {f.name: getattr(output, f.name) for f in fields(output)},
         })
         (staging / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
         publish_dir(staging, out_dir)
@@ -128,14 +137,15 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
 
 
 def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: str, gui: bool,
-              progress: bool, configure: Callable[[Controller], None] | None) -> RunRecord:
+              progress: bool, configure: Callable[[Controller], None] | None,
+              output: OutputOptions) -> RunRecord:
     sim_cfg = scenario.simulation
     dt = sim_cfg.step_length_s
     n_steps = round(sim_cfg.duration_s / dt)
     ego_controlled = controller_name == "afep"
     ego_id = scenario.ego.id
     sim = SumoSimulator(scenario, road.geometry, staging / "sumo", sim_cfg.seed,
-                        ego_controlled=ego_controlled, gui=gui)
+                        ego_controlled=ego_controlled, gui=gui, output=output)
     rng = np.random.default_rng(sim_cfg.seed)
     controller: Controller = make_controller(controller_name, scenario.planner, path=road.path,
                                              rng=rng, dt=dt)
@@ -176,7 +186,8 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
         wall = time.perf_counter() - wall0
         if progress and sys.stderr.isatty():
             print(file=sys.stderr)
-        command = sim.command_line()
+        command = sim.command_line(relative=True)
+    sim.finish_outputs()
     roles = {v.id: v.role for v in scenario.vehicles}
     return RunRecord(
         scenario=scenario, controller=controller_name, road=road.info, path=road.path,
@@ -184,6 +195,7 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
         roles=tuple(roles[i] for i in ids), times=times, snapshots=snapshots,
         sumo_collisions=collisions, log=controller.log, wall_time_s=wall,
         sumo_dir=staging / "sumo", sumo_command=command, ego_controlled=ego_controlled,
+        replay_command=sim.replay_command(),
     )
 
 

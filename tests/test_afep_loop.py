@@ -77,7 +77,8 @@ def test_ego_is_where_the_plan_put_it(runs: dict[str, Path]) -> None:
 def test_events_record_trigger_plan_and_lane_change(runs: dict[str, Path]) -> None:
     events = pd.read_csv(runs["case1"] / "events.csv")
     kinds = events.event.tolist()
-    for kind in ("trigger", "plan", "lane_change_begin", "lane_change_done"):
+    for kind in ("trigger", "plan", "manoeuvre_start", "manoeuvre_end", "lane_change_start",
+                 "lane_change_end"):
         assert kind in kinds
     plans = events[events.event == "plan"]
     assert (plans.evaluations > 0).all() and plans.status.isin(

@@ -18,7 +18,7 @@ from afep_sumo.batch import aggregate, aggregate_columns, run_columns, wilson_in
 from afep_sumo.cli import main
 from afep_sumo.config import load_scenario
 from afep_sumo.randomize import sample_scenario
-from afep_sumo.reports import SUMMARY_COLUMNS
+from afep_sumo.reports import SUMMARY_COLUMNS, trace_path
 from afep_sumo.sim.road import load_road
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,7 +43,9 @@ def _scenario(tmp_path: Path, source: Path, duration_s: float) -> Path:
 
 
 def _batch(*args: str) -> int:
-    return main(["batch", *args, "--quiet"])
+    """A batch whose runs also write their traces (the batch default writes none)."""
+    outputs = [] if "--outputs" in args else ["--outputs", "trace,ssm"]
+    return main(["batch", *args, *outputs, "--quiet"])
 
 
 def _stable(runs: pd.DataFrame) -> pd.DataFrame:
@@ -77,12 +79,12 @@ def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, 
             assert str(summary[col]) == str(getattr(row, col)), col
         # the run is the scenario sampled from its seed: same vehicles, same hash
         sampled = sample_scenario(base, row.seed, radii)
-        trace = pd.read_csv(run_dir / "trace.csv")
+        trace = pd.read_csv(trace_path(run_dir))
         assert trace.vehicle.nunique() == len(sampled.vehicles)
         assert row.scenario_hash == sampled.digest()
         assert row.base_hash == base.digest()
     # the seeds drew different traffic
-    assert len({len(pd.read_csv(out / d / "trace.csv")) for d in runs.run_dir}) > 1
+    assert len({len(pd.read_csv(trace_path(out / d))) for d in runs.run_dir}) > 1
     agg = pd.read_csv(out / "aggregate.csv")
     assert list(agg.columns) == list(aggregate_columns()) and len(agg) == 1
     assert agg.runs[0] == 4 and agg.ok[0] == 4
@@ -98,7 +100,7 @@ def test_one_worker_gives_the_same_results(two_workers: tuple[Path, Path],
     b = pd.read_csv(two / "runs.csv", keep_default_na=False)
     pd.testing.assert_frame_equal(_stable(a), _stable(b))
     for d in a.run_dir:
-        assert (one / d / "trace.csv").read_bytes() == (two / d / "trace.csv").read_bytes()
+        assert trace_path(one / d).read_bytes() == trace_path(two / d).read_bytes()
     assert (one / "aggregate.csv").read_bytes() == (two / "aggregate.csv").read_bytes()
 
 
@@ -185,13 +187,13 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
         assert d.startswith("seed_") and (runs_dir / d / "batch.json").is_file()
         assert (runs_dir / d / "summary.csv").is_file()
     assert not [p for p in out.rglob("*.tmp")]
-    before = {d: (runs_dir / d / "trace.csv").stat() for d in finished}
+    before = {d: (runs_dir / d / "summary.csv").stat() for d in finished}
 
     assert main([*args, "--resume", "--quiet"]) == 0
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
     assert list(runs.seed) == list(range(6)) and set(runs.status) == {"ok"}
     for d, st in before.items():
-        now = (runs_dir / d / "trace.csv").stat()
+        now = (runs_dir / d / "summary.csv").stat()
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns), d
 
 

@@ -358,7 +358,7 @@ def test_not_a_plot_directory(tmp_path: Path, make: str,
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.splitlines() == [
-        f"{target}: not a run, batch or bench-optimizers directory"]
+        f"afep-sumo: {target}: not a run, batch or bench-optimizers directory"]
 
 
 def test_without_matplotlib_plot_fails_in_one_line(

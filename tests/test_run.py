@@ -51,7 +51,8 @@ def test_run_writes_every_report(case1_sumo: Path) -> None:
     meta = json.loads((case1_sumo / "run.json").read_text())
     assert meta["seed"] == 0 and len(meta["scenario_hash"]) == 64
     assert meta["versions"]["sumo"].startswith("SUMO 1.28")
-    assert "--seed" in meta["sumo_command"]
+    assert meta["sumo_command"] == ["sumo", "-c", "sumo/live.sumocfg"]
+    assert '<seed value="0"/>' in (case1_sumo / "sumo" / "live.sumocfg").read_text()
 
 
 def test_vehicles_start_where_the_scenario_puts_them(case1_sumo: Path) -> None:

@@ -7,6 +7,7 @@ the controlled vehicle's pose and the shutdown (also on error). It hands back pl
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 from pathlib import Path
@@ -15,9 +16,10 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from afep_sumo.config import Scenario, VehicleSpec
+from afep_sumo.config import RUN_OUTPUTS, OutputOptions, Scenario, VehicleSpec, VehicleType
 from afep_sumo.errors import SimulationError
 from afep_sumo.network import find_sumo_binary
+from afep_sumo.sim import replay
 from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
 from afep_sumo.sim.road import RoadGeometry, angle_to_edge_pos, ring_route
 
@@ -53,16 +55,20 @@ class SumoSimulator(Simulator):
         True when the product drives the ego (moveToXY); False leaves it to SUMO's models.
     gui : bool
         Use sumo-gui through traci instead of libsumo.
+    output : OutputOptions, optional
+        Which of SUMO's outputs to write, compressed or not (default: ``RUN_OUTPUTS``).
     """
 
     def __init__(self, scenario: Scenario, road: RoadGeometry, outputs: Path, seed: int, *,
-                 ego_controlled: bool, gui: bool = False) -> None:
+                 ego_controlled: bool, gui: bool = False,
+                 output: OutputOptions | None = None) -> None:
         self.scenario = scenario
         self.road = road
         self.outputs = Path(outputs)
         self.seed = seed
         self.ego_controlled = ego_controlled
         self.gui = gui
+        self.output = (output or RUN_OUTPUTS).resolved(batch=False)
         self._traci: ModuleType | None = None
         self._dims: dict[str, tuple[float, float]] = {}
         self._ids: tuple[str, ...] = ()
@@ -71,46 +77,125 @@ class SumoSimulator(Simulator):
         self._lengths = np.zeros(0)
 
     # -- lifecycle ------------------------------------------------------------------------
-    def command_line(self) -> list[str]:
+    def files(self) -> dict[str, str]:
+        """Names (relative to :attr:`outputs`) of SUMO's inputs and outputs of this run."""
+        o = self.output
+        gz = bool(o.compress)
+        return {
+            "net": Path(self.scenario.network).name + (".gz" if gz else ""),
+            "collisions": replay.output_name("collisions.xml", gz),
+            "fcd": replay.output_name("fcd.xml", gz) if o.fcd else "",
+            "ego_fcd": "ego.fcd.xml" if self.ego_controlled and not o.fcd else "",
+            "ego_replay": replay.output_name("ego.replay.xml", gz) if self.ego_controlled else "",
+            "ssm": replay.output_name("ssm.xml", gz) if o.ssm else "",
+        }
+
+    def _options(self, *, live: bool) -> list[tuple[str, str]]:
+        """SUMO's options of the live run or of the replay, paths relative to :attr:`outputs`."""
         sim = self.scenario.simulation
-        out = self.outputs
+        f = self.files()
         ego = self.scenario.ego.id
-        cmd = [
-            find_sumo_binary("sumo-gui") if self.gui else "sumo",
-            "--net-file", str(self.scenario.network),
-            "--route-files", str(out / "routes.rou.xml"),
-            "--step-length", repr(sim.step_length_s),
-            "--seed", str(self.seed),
-            "--lateral-resolution", repr(sim.lateral_resolution_m),
-            "--collision.action", "warn",
-            "--collision.mingap-factor", repr(sim.collision_mingap_factor),
-            "--collision.check-junctions", "true",
-            "--collision-output", str(out / "collisions.xml"),
-            "--fcd-output", str(out / "fcd.xml"),
-            "--device.ssm.explicit", ego,
-            "--device.ssm.file", str(out / "ssm.xml"),
-            "--device.ssm.measures", "TTC DRAC PET",
-            "--device.ssm.thresholds", "3.0 3.0 2.0",
-            "--device.ssm.range", "50",
-            "--time-to-teleport", "-1",
-            "--no-step-log", "true",
-            "--log", str(out / "sumo.log"),
-            "--duration-log.disable", "true",
+        prefix = "" if live else "replay."
+        routes = replay.ROUTES + (f",{replay.EGO_ROUTES}" if live and self.ego_controlled else "")
+        opts = [
+            ("net-file", f["net"]),
+            ("additional-files", replay.VTYPES),
+            ("route-files", routes),
+            ("step-length", repr(sim.step_length_s)),
+            ("seed", str(self.seed)),
+            ("lateral-resolution", repr(sim.lateral_resolution_m)),
+            ("collision.action", "warn"),
+            ("collision.mingap-factor", repr(sim.collision_mingap_factor)),
+            ("collision.check-junctions", "true"),
+            ("collision-output", prefix + f["collisions"]),
         ]
+        if live:
+            if f["fcd"]:
+                opts.append(("fcd-output", f["fcd"]))
+            elif f["ego_fcd"]:  # the ego's trajectory alone, for the replay
+                opts += [("fcd-output", f["ego_fcd"]), ("device.fcd.explicit", ego)]
+        else:
+            opts.append(("fcd-output", "replay." + replay.output_name("fcd.xml",
+                                                                      bool(self.output.compress))))
+            if self.ego_controlled:
+                opts.append(("device.fcd-replay.file", f["ego_replay"]))
+            opts.append(("end", repr(round(sim.duration_s + 2 * sim.step_length_s, 9))))
+        if f["ssm"]:
+            opts += [
+                ("device.ssm.explicit", ego),
+                ("device.ssm.file", prefix + f["ssm"]),
+                ("device.ssm.measures", "TTC DRAC PET"),
+                ("device.ssm.thresholds", "3.0 3.0 2.0"),
+                ("device.ssm.range", "50"),
+            ]
+        opts += [
+            ("time-to-teleport", "-1"),
+            ("no-step-log", "true"),
+            ("log", prefix + "sumo.log"),
+            ("duration-log.disable", "true"),
+        ]
+        return opts
+
+    def command_line(self, *, relative: bool = False) -> list[str]:
+        """The live run's command line: SUMO with ``live.sumocfg``, started in :attr:`outputs`
+        (so that SUMO writes the relative paths into its outputs' headers); ``relative``: as
+        from the run directory, which is how run.json records it."""
+        cfg = str(Path("sumo") / replay.LIVE_CFG) if relative else replay.LIVE_CFG
+        binary = "sumo-gui" if self.gui else "sumo"
+        if self.gui and not relative:
+            binary = find_sumo_binary("sumo-gui")
+        cmd = [binary, "-c", cfg]
         if self.gui:
             cmd += ["--start", "--quit-on-end"]
         return cmd
 
+    def replay_command(self) -> list[str]:
+        """Replays the run without Python, from the run directory."""
+        return ["sumo", "-c", str(Path("sumo") / replay.REPLAY_CFG)]
+
+    def _write_inputs(self) -> None:
+        out = self.outputs
+        out.mkdir(parents=True, exist_ok=True)
+        replay.copy_net(self.scenario.network, out, bool(self.output.compress))
+        vtypes, routes, ego = self._routes_xml()
+        (out / replay.VTYPES).write_text(vtypes, encoding="utf-8")
+        (out / replay.ROUTES).write_text(routes, encoding="utf-8")
+        if self.ego_controlled:
+            (out / replay.EGO_ROUTES).write_text(ego, encoding="utf-8")
+        note = "paths are relative to this file's directory"
+        (out / replay.LIVE_CFG).write_text(replay.sumocfg(
+            self._options(live=True), f"the live run (driven through TraCI); {note}"),
+            encoding="utf-8")
+        (out / replay.REPLAY_CFG).write_text(replay.sumocfg(
+            self._options(live=False), "replay of the run without Python: sumo -c "
+            f"{replay.REPLAY_CFG} (or sumo-gui); {note}"), encoding="utf-8")
+
+    def finish_outputs(self) -> None:
+        """After the run (SUMO closed): the ego's recorded trajectory for the replay."""
+        if not self.ego_controlled:
+            return
+        f = self.files()
+        source = self.outputs / (f["fcd"] or f["ego_fcd"])
+        if not source.is_file():
+            return
+        ego = self.scenario.ego
+        replay.extract_vehicle_fcd(source, ego.id, self.outputs / f["ego_replay"],
+                                   vtype=self._type_id(ego))
+        if f["ego_fcd"]:
+            source.unlink()
+
     def start(self) -> None:
-        """Write SUMO's route file, start SUMO and insert every vehicle (one step)."""
-        self.outputs.mkdir(parents=True, exist_ok=True)
-        (self.outputs / "routes.rou.xml").write_text(self._routes_xml(), encoding="utf-8")
+        """Write SUMO's inputs (and the replay's), start SUMO, insert every vehicle (one step)."""
+        self._write_inputs()
         self._traci = importlib.import_module("traci" if self.gui else "libsumo")
         try:
-            if self.gui:  # traci retries a dead sumo-gui forever unless told otherwise
-                self._traci.start(self.command_line(), numRetries=10)
-            else:
-                self._traci.start(self.command_line())
+            # SUMO resolves the configuration's relative paths against the working directory
+            # and opens every output at the start: run it from the run's sumo/ directory
+            with contextlib.chdir(self.outputs):
+                if self.gui:  # traci retries a dead sumo-gui forever unless told otherwise
+                    self._traci.start(self.command_line(), numRetries=10)
+                else:
+                    self._traci.start(self.command_line())
         except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
             self._traci = None
             raise SimulationError(f"SUMO did not start: {exc}") from exc
@@ -131,15 +216,12 @@ class SumoSimulator(Simulator):
         for v in self.scenario.vehicles:
             vt = self.scenario.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
-            if v.role == "ego":
-                # SUMO's own model drives the baseline ego at the planner's desired speed; a
-                # controlled ego may go as fast as its plans allow
-                planner = self.scenario.planner
-                desired = planner.max_speed_mps if self.ego_controlled else \
-                    planner.desired_speed_mps
-            else:
-                desired = self._desired_speed(v)
-            t.vehicle.setMaxSpeed(v.id, max(desired * self.centreline_units(v.lane_index), 0.01))
+            # the vehicle's own vType carries its maximum speed (so that the replay needs no
+            # TraCI); it differs only when the start speed exceeds it, and SUMO needs that
+            # at the departure
+            wanted, typed = self._max_speeds(v)
+            if abs(wanted - typed) > 1e-9:
+                t.vehicle.setMaxSpeed(v.id, wanted)
             if v.role != "ego" and not self.scenario.hdv.lane_change:
                 t.vehicle.setLaneChangeMode(v.id, 0)
 
@@ -240,36 +322,71 @@ class SumoSimulator(Simulator):
             return v.speed_mps
         return self.scenario.vtype_of(v).max_speed_mps
 
-    def _routes_xml(self) -> str:
+    def _type_id(self, v: VehicleSpec) -> str:
+        return f"{'ego' if v.role == 'ego' else 'hdv'}_{v.vtype}@{v.id}"
+
+    def _max_speeds(self, v: VehicleSpec) -> tuple[float, float]:
+        """(the vehicle's maximum speed, the maxSpeed of its own vType) in SUMO's units."""
+        units = self.centreline_units(v.lane_index)
+        if v.role == "ego":
+            # SUMO's own model drives the baseline ego at the planner's desired speed; a
+            # controlled ego may go as fast as its plans allow
+            planner = self.scenario.planner
+            desired = planner.max_speed_mps if self.ego_controlled else planner.desired_speed_mps
+        else:
+            desired = self._desired_speed(v)
+        wanted = max(desired * units, 0.01)
+        return wanted, max(wanted, v.speed_mps * units)
+
+    def _routes_xml(self) -> tuple[str, str, str]:
+        """SUMO's inputs: (the vType additional file, the routes with the SUMO-driven
+        vehicles, the controlled ego's route file)."""
         s = self.scenario
         top_speed = max(t.max_speed_mps for t in s.vtypes.values())
         laps = math.ceil(s.simulation.duration_s * top_speed / self.road.reference_length_m) + 2
         cf = " ".join(f"{k}={quoteattr(repr(val))}" for k, val in s.hdv.car_following)
-        lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
+        keep_lane = " ".join(f'{k}="{v}"' for k, v in replay.KEEP_LANE_ATTRS.items())
+
+        def vtype(type_id: str, kind: str, vt: VehicleType, max_speed: float,
+                  extra: str = "") -> str:
+            common = (f'length="{vt.length_m!r}" width="{vt.width_m!r}" '
+                      f'minGap="{vt.min_gap_m!r}" maxSpeed="{max_speed!r}"')
+            if kind == "hdv":
+                body = f'carFollowModel="{s.hdv.car_following_model}" {common} {cf}'
+            else:
+                body = f'carFollowModel="Krauss" {common} sigma="0" speedDev="0" maxSpeedLat="1.0"'
+            return (f'  <vType id={quoteattr(type_id)} vClass="passenger" {body}'
+                    f'{" " + extra if extra else ""}/>')
+
+        types = ['<?xml version="1.0" encoding="UTF-8"?>', "<additional>"]
         for name, vt in sorted(s.vtypes.items()):
-            common = (f'length="{vt.length_m!r}" width="{vt.width_m!r}" minGap="{vt.min_gap_m!r}" '
-                      f'maxSpeed="{vt.max_speed_mps!r}"')
-            lines.append(f'  <vType id="hdv_{name}" vClass="passenger" '
-                         f'carFollowModel="{s.hdv.car_following_model}" {common} {cf}/>')
-            lines.append(f'  <vType id="ego_{name}" vClass="passenger" carFollowModel="Krauss" '
-                         f'{common} sigma="0" speedDev="0" maxSpeedLat="1.0"/>')
+            types.append(vtype(f"hdv_{name}", "hdv", vt, vt.max_speed_mps))
+            types.append(vtype(f"ego_{name}", "ego", vt, vt.max_speed_mps))
+        routes = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
         for edge in self.road.ring_edges:
             edges = " ".join(ring_route(self.road, laps, start_edge=edge))
-            lines.append(f'  <route id="ring_from_{edge}" edges="{edges}"/>')
+            routes.append(f'  <route id="ring_from_{edge}" edges="{edges}"/>')
+        ego_routes = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
         for v in s.vehicles:
             vt = s.vtype_of(v)
+            kind = "ego" if v.role == "ego" else "hdv"
+            extra = keep_lane if kind == "hdv" and not s.hdv.lane_change else ""
+            types.append(vtype(self._type_id(v), kind, vt, self._max_speeds(v)[1], extra))
             radius = self.road.lane_radii_m[v.lane_index]
             front_deg = v.angle_deg + math.degrees(0.5 * vt.length_m / radius)
             edge, pos = angle_to_edge_pos(self.road, v.lane_index, front_deg)
-            kind = "ego" if v.role == "ego" else "hdv"
-            lines.append(
-                f'  <vehicle id={quoteattr(v.id)} type="{kind}_{v.vtype}" route="ring_from_{edge}" '
+            line = (
+                f'  <vehicle id={quoteattr(v.id)} type={quoteattr(self._type_id(v))} '
+                f'route="ring_from_{edge}" '
                 f'depart="0" departLane="{v.lane_index}" departPos="{pos:.6f}" '
                 f'departSpeed="{v.speed_mps * self.centreline_units(v.lane_index):.6f}" '
                 f'insertionChecks="none" '
                 f'color="{ego_colour(v.role)}"/>')
-        lines.append("</routes>")
-        return "\n".join(lines) + "\n"
+            (ego_routes if v.role == "ego" and self.ego_controlled else routes).append(line)
+        types.append("</additional>")
+        routes.append("</routes>")
+        ego_routes.append("</routes>")
+        return ("\n".join(types) + "\n", "\n".join(routes) + "\n", "\n".join(ego_routes) + "\n")
 
 
 def _nearest(pairs: object) -> str | None:
