@@ -115,12 +115,15 @@ def kinematics(rec: RunRecord) -> Kinematics:
     s_wrapped = s_flat.reshape(T, N)
     d = d_flat.reshape(T, N)
     s = np.unwrap(s_wrapped * (2.0 * math.pi / length), axis=0) * (length / (2.0 * math.pi))
+    # one lap per vehicle, continuous: at t = 0 every s lies in [-L/2, L/2) (a vehicle just
+    # behind the start of the reference has a small negative s, not one close to L)
+    s = s - length * np.floor((s[:1] + 0.5 * length) / length)
     kappa_r = rec.path.curvature(s_wrapped.ravel()).reshape(T, N)
     psi_r = rec.path.heading(s_wrapped.ravel()).reshape(T, N)
     ratio = (1.0 - kappa_r * d) / (1.0 - kappa_r * rec.centreline_offset)
-    sumo_driven = np.ones(N, dtype=bool)
-    if rec.ego_controlled:
-        sumo_driven[rec.roles.index("ego")] = False
+    sumo_driven = np.ones((T, N), dtype=bool)
+    if rec.ego_controlled:  # from the first move on; the inserted state is SUMO's
+        sumo_driven[1:, rec.roles.index("ego")] = False
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
@@ -137,6 +140,12 @@ def kinematics(rec: RunRecord) -> Kinematics:
     return Kinematics(x=x, y=y, heading=heading, speed=speed, accel=accel, s=s, d=d,
                       kappa_r=kappa_r, psi_r=psi_r, yaw_rate=yaw_rate, curvature=curvature,
                       angle_deg=angle, lane=lane, sumo_lane=snap[..., 5].astype(int))
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles [rad] into (-pi, pi] (NaN stays NaN)."""
+    out = np.mod(a + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(out == -math.pi, math.pi, out)
 
 
 def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
@@ -332,6 +341,12 @@ def build_reports(rec: RunRecord) -> Reports:
         column = np.full(T * N, np.nan)
         column[ego_rows] = values
         cols[name] = column
+    for name in ("heading_rad", "planned_heading_rad"):  # one range everywhere: (-pi, pi]
+        values = pd.to_numeric(pd.Series(cols[name]), errors="coerce").to_numpy(dtype=float)
+        wrapped = wrap_angle(values)
+        cols[name] = wrapped if name == "heading_rad" else np.array(
+            [float(w) if np.isfinite(v) else None for v, w in zip(values, wrapped, strict=True)],
+            dtype=object)
     trace = pd.DataFrame(cols, columns=list(TRACE_COLUMNS))
 
     events.sort(key=lambda ev: ev["time_s"])

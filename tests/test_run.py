@@ -107,3 +107,28 @@ def test_run_draws_a_random_scenario_from_its_seed(tmp_path: Path) -> None:
         drawn = load_scenario(out / "scenario.toml")
         assert len(drawn.vehicles) > listed and not drawn.random
     assert traces[0] == traces[1] and traces[0] != traces[2]
+
+
+def test_trace_conventions(case1_sumo: Path, tmp_path: Path) -> None:
+    """Issue 13 item 4: one heading range, s continuous and starting near 0, ground speeds."""
+    out = tmp_path / "afep"
+    assert main(["run", str(CASE1), "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=3"]) == 0
+    scenario = load_scenario(CASE1)
+    length = 2 * math.pi * 67.0
+    for run in (case1_sumo, out):
+        trace = pd.read_csv(run / "trace.csv")
+        for col in ("heading_rad", "planned_heading_rad"):
+            values = trace[col].dropna()
+            assert ((values > -math.pi) & (values <= math.pi)).all(), col
+        first = trace[trace.time_s == 0].set_index("vehicle")
+        assert (first.s_m.abs() < 0.5 * length).all()
+        gap = first.s_m["PV"] - first.s_m["SV"]  # 10 deg apart, along the reference path
+        assert math.radians(10.0) * 65.5 - 0.1 < gap < math.radians(10.0) * 68.5 + 0.1
+        for v in scenario.vehicles:  # ground speed, not SUMO's lane units (2.2 % off)
+            assert first.speed_mps[v.id] == pytest.approx(v.speed_mps, rel=2e-3), v.id
+        for _, g in trace.groupby("vehicle"):
+            assert (np.diff(g.s_m.to_numpy()) > -0.01).all()  # continuous, forward
+    ego = pd.read_csv(out / "trace.csv").query("role == 'ego'")
+    jump = (ego.planned_heading_rad.to_numpy()[:-1] - ego.heading_rad.to_numpy()[1:])
+    assert np.abs(jump).max() < 0.1  # a naive difference never jumps by 2 pi
