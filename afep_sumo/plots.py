@@ -55,7 +55,7 @@ DPI = 100
 #: Figure sizes in inches; at :data:`DPI` the PNG is exactly (100 w) x (100 h) pixels.
 FIGURE_SIZES: dict[str, tuple[float, float]] = {
     "trajectories": (8.0, 8.0),
-    "fields": (15.0, 5.0),
+    "fields": (14.0, 8.0),
     "dynamics": (12.0, 8.0),
     "snapshots": (16.0, 4.0),
     "batch_distributions": (14.0, 5.0),
@@ -73,7 +73,7 @@ SNAPSHOT_TIMES_S: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0, 50.0)
 #: Seconds shown before the lane-change start and after its end in ``dynamics.png``.
 DYNAMICS_MARGIN_S = 3.0
 #: Window of the field maps around the ego, along s [m].
-FIELD_WINDOW_S_M = (-30.0, 60.0)
+FIELD_WINDOW_S_M = (-20.0, 40.0)
 #: Below this speed the yaw-rate limit mu g / v is drawn at this floor [m/s] (as the metrics).
 YAW_LIMIT_SPEED_FLOOR_MPS = 0.1
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
@@ -402,12 +402,21 @@ def plot_trajectories(run: RunData, road: Road, moment: Moment) -> Figure:
     fig = _figure("trajectories")
     ax = fig.add_subplot()
     rows_now = _rows_at(run.trace, moment.time_s)
-    for vid, role in _vehicles(run.trace):
+    vehicles = _vehicles(run.trace)
+    n_hdv = sum(role == "HDV" for _, role in vehicles)
+    hdv_labelled = False
+    for vid, role in vehicles:
         v = run.trace[run.trace["vehicle"] == vid].sort_values("time_s")
         colour = ROLE_COLOURS.get(role, "grey")
+        if role == "HDV":  # one legend entry for the background traffic
+            label = "_nolegend_" if hdv_labelled else f"other HDVs ({n_hdv})"
+            hdv_labelled = True
+        else:
+            label = _vehicle_label(vid, role)
         ax.plot(v["x_m"].to_numpy(), v["y_m"].to_numpy(), color=colour,
-                lw=2.0 if role == "ego" else 1.4, zorder=2.5 if role == "ego" else 2,
-                label=_vehicle_label(vid, role))
+                lw=2.0 if role == "ego" else (0.8 if role == "HDV" else 1.4),
+                alpha=0.6 if role == "HDV" else 1.0,
+                zorder=2.5 if role == "ego" else 2, label=label)
     s = np.linspace(0.0, road.path.length, 721)
     for d in _lane_edges(road):
         xy = road.path.to_global(s, np.full_like(s, d))
@@ -424,8 +433,8 @@ def plot_trajectories(run: RunData, road: Road, moment: Moment) -> Figure:
     ax.scatter([], [], marker="*", s=150, color="w", edgecolor="k", label=moment.reason)
     _zoom_square(ax, run.trace["x_m"].to_numpy(dtype=float),
                  run.trace["y_m"].to_numpy(dtype=float), margin=10.0)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel("x position [m]")
+    ax.set_ylabel("y position [m]")
     ax.set_title(f"{run.scenario.name} ({run.summary.get('controller', '')}): trajectories; "
                  f"markers at {moment.label}", fontsize=10)
     ax.legend(loc="best", fontsize=9)
@@ -470,12 +479,19 @@ def field_maps_at(run: RunData, road: Road, moment: Moment, *, n_s: int = 181,
 
 
 def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
-    """U_a, U_b and U_c over (s - s_ego, d) at the moment of the lane change (panels b-d)."""
+    """U_a and U_b as maps over the road around the ego, U_c along it (panels b-d).
+
+    The maps are drawn to scale (1 m along the road = 1 m across it), so the vehicles keep
+    their shape; U_c does not depend on the lateral position (eq. 14), so it is a curve over
+    the longitudinal position. ``fig.axes[0]`` and ``[1]`` hold the U_a and U_b meshes
+    (``collections[0]``), ``fig.axes[2]`` the U_c curve (``lines[0]``: U_c along s at the
+    ego's lateral offset); the colour bars follow.
+    """
     from matplotlib.patches import Rectangle
 
     scene, maps, target = field_maps_at(run, road, moment)
     fig = _figure("fields")
-    axes = fig.subplots(1, 3, sharey=True)
+    axes = fig.subplots(3, 1, sharex=True, height_ratios=[1.0, 1.0, 1.3])
     s_rel = maps["s"] - scene.ego.frenet.s
     agents = [scene.ego, *[a for a in (scene.front, scene.rear,
                                        *scene.adjacent_leaders.values(),
@@ -485,16 +501,18 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
     ego_row = _rows_at(run.ego, moment.time_s).iloc[0]
     logged = {"U_a": ego_row.get("u_a_current"), "U_b": ego_row.get("u_b"),
               "U_c": ego_row.get("u_c")}
-    titles = {"U_a": "(b) $U_a$ (eq. 9)", "U_b": "(c) $U_b$ (eq. 10)",
-              "U_c": "(d) $U_c$ (eq. 14)" + (f" into lane {target + 1}"
-                                               if target is not None else "")}
-    for ax, key in zip(axes, ("U_a", "U_b", "U_c"), strict=True):
-        mesh = ax.pcolormesh(s_rel, maps["d"], maps[key], shading="auto", cmap="viridis",
-                             norm=_colour_norm(maps[key]))
-        fig.colorbar(mesh, ax=ax, label=f"{key} [-]", shrink=0.9)
+    titles = {"U_a": "(b) lane-keeping attraction $U_a$ (eq. 9)",
+              "U_b": "(c) front-vehicle repulsion $U_b$ (eq. 10)",
+              "U_c": "(d) lane-change risk $U_c$ (eq. 14)" + (
+                  f" of a change into lane {target + 1}" if target is not None else "")}
+    for key in titles:
         value = pd.to_numeric(pd.Series([logged[key]]), errors="coerce").iloc[0]
         if pd.notna(value):
             titles[key] += f"; at the SV {value:.3g}"
+    for ax, key in zip(axes[:2], ("U_a", "U_b"), strict=True):
+        mesh = ax.pcolormesh(s_rel, maps["d"], maps[key], shading="auto", cmap="viridis",
+                             norm=_colour_norm(maps[key]))
+        fig.colorbar(mesh, ax=ax, label=f"{key} [-]", shrink=0.9, pad=0.01)
         for d in road.info.lane_offsets:
             ax.axhline(d, color="w", lw=0.8, ls="--")
         for d in _lane_edges(road):
@@ -509,10 +527,25 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
                                    edgecolor=ROLE_COLOURS.get(role, "grey"), lw=2.0))
             ax.annotate(ROLE_LABELS.get(role, a.vid), (ds, a.frenet.d), color="w",
                         ha="center", va="center", fontsize=8)
-        ax.set_xlim(s_rel.min(), s_rel.max())
+        ax.set_aspect("equal")
         ax.set_title(titles[key], fontsize=10)
-        ax.set_xlabel("s - s_SV [m]")
-    axes[0].set_ylabel("d [m] (left of travel +)")
+        ax.set_ylabel("lateral offset d [m]")
+    ax = axes[2]
+    j = int(np.argmin(np.abs(maps["d"][:, 0] - scene.ego.frenet.d)))
+    uc = maps["U_c"][j, :]
+    ax.plot(s_rel[j, :], uc, color="tab:purple", lw=1.8, label="$U_c$ with the SV at s")
+    ax.axvline(0.0, color=ROLE_COLOURS["ego"], ls=":", lw=1.2, label="SV now")
+    ax.axhline(run.scenario.planner.u_c_threshold, color="k", ls="--", lw=1.0,
+               label=f"trigger threshold {run.scenario.planner.u_c_threshold:g}")
+    positive = uc[np.isfinite(uc) & (uc > 0)]
+    if positive.size and positive.max() / positive.min() > 100.0:
+        ax.set_yscale("log")
+    ax.set_title(titles["U_c"], fontsize=10)
+    ax.set_ylabel("$U_c$ [-]")
+    ax.set_xlabel("longitudinal position relative to the SV, s - s_SV [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_xlim(float(s_rel.min()), float(s_rel.max()))
     fig.suptitle(f"{run.scenario.name}: fields around the SV at {moment.label}", fontsize=11)
     return fig
 
@@ -531,14 +564,15 @@ def _colour_norm(values: np.ndarray) -> Any:
 
 
 def dynamics_window(ego: pd.DataFrame, moment: Moment) -> tuple[float, float]:
-    """[t0, t1] of ``dynamics.png``: the lane change with a margin, else the moment +-5 s."""
+    """[t0, t1] of ``dynamics.png``: from the start of the run (so that nothing before the
+    lane change is hidden, such as braking at the start) to the end of the lane change plus a
+    margin, else to the moment + 5 s."""
     t = ego["time_s"].to_numpy(dtype=float)
     if moment.lane_change is not None:
-        lo = moment.lane_change[0] - DYNAMICS_MARGIN_S
         hi = moment.lane_change[1] + DYNAMICS_MARGIN_S
     else:
-        lo, hi = moment.time_s - 5.0, moment.time_s + 5.0
-    return max(lo, float(t.min())), min(hi, float(t.max()))
+        hi = moment.time_s + 5.0
+    return float(t.min()), min(hi, float(t.max()))
 
 
 def _limits_for(params: PlannerParams) -> tuple[float, float, str]:
@@ -596,7 +630,7 @@ def plot_dynamics(run: RunData, moment: Moment) -> Figure:
     axes = fig.subplots(2, 2, sharex=True).ravel()
     for ax, (title, col, ylabel, lims) in zip(axes, panels, strict=True):
         y = pd.to_numeric(w[col], errors="coerce").to_numpy(dtype=float)
-        ax.plot(t, y, color=ROLE_COLOURS["ego"], lw=1.8, label=f"SV {col}")
+        ax.plot(t, y, color=ROLE_COLOURS["ego"], lw=1.8, label=f"SV {ylabel.split(' [')[0]}")
         limit_lines = [ax.plot(t, values, color="k", ls="--", lw=1.0, label=label)[0]
                        for values, label in lims]
         _fit_ylim(ax, y, [float(np.min(lv)) for lv, _ in lims] + [float(np.max(lv))
@@ -607,9 +641,9 @@ def plot_dynamics(run: RunData, moment: Moment) -> Figure:
             if not line.get_label().startswith("_") and not np.any((values >= lo) & (values <= hi)):
                 line.set_label(f"{line.get_label()} (off scale)")
         if moment.lane_change is not None:
-            for tx, name in zip(moment.lane_change, ("lane-change start", "end"), strict=True):
-                if t0 <= tx <= t1:
-                    ax.axvline(tx, color="0.4", ls=":", lw=1.2, label=name)
+            a, b = moment.lane_change
+            ax.axvspan(max(a, t0), min(b, t1), color="0.85", zorder=0,
+                       label=f"lane change {a:.1f}-{b:.1f} s")
         else:
             ax.axvline(moment.time_s, color="0.4", ls=":", lw=1.2, label=moment.reason)
         ax.set_title(title, fontsize=10)
@@ -618,7 +652,8 @@ def plot_dynamics(run: RunData, moment: Moment) -> Figure:
         ax.legend(fontsize=8, loc="best")
     for ax in axes[2:]:
         ax.set_xlabel("time t [s]")
-    fig.suptitle(f"{run.scenario.name}: SV dynamics around {moment.label}", fontsize=11)
+    fig.suptitle(f"{run.scenario.name}: SV dynamics, limits of eq. 18 dashed ({moment.label})",
+                 fontsize=11)
     return fig
 
 
@@ -774,39 +809,63 @@ def _controller_colours(controllers: Sequence[str]) -> dict[str, str]:
     return {c: palette[i % len(palette)] for i, c in enumerate(controllers)}
 
 
-def plot_batch_distributions(runs: pd.DataFrame) -> Figure:
-    """Box plots of min gap, min TTC and max |a_y| per controller (ok runs, finite values).
+#: A panel of ``batch_distributions.png`` gets a log axis when its largest value is this many
+#: times its 95th percentile (one outlier would otherwise flatten every box).
+OUTLIER_SPREAD = 5.0
 
-    In each panel, ``ax.collections[i]`` holds controller i's values (the points, x jitter
-    fixed), in the order of first appearance in runs.csv.
+
+def plot_batch_distributions(runs: pd.DataFrame) -> Figure:
+    """Box plots of min gap, min TTC and max |a_y| per scenario and controller (ok runs).
+
+    The boxes are grouped by scenario (one panel column per metric, the scenarios side by side
+    along x, a colour per controller); a metric whose largest value is more than
+    :data:`OUTLIER_SPREAD` times its 95th percentile is drawn on a log axis. In each panel,
+    ``ax.collections[i]`` holds the points of the i-th (scenario, controller) group, scenarios
+    then controllers in order of first appearance in runs.csv.
     """
     ok = runs[runs["status"] == "ok"]
+    scenarios = list(dict.fromkeys(runs["scenario"].astype(str)))
     controllers = list(dict.fromkeys(runs["controller"].astype(str)))
     colours = _controller_colours(controllers)
     fig = _figure("batch_distributions")
     axes = fig.subplots(1, len(DISTRIBUTIONS))
+    width = 0.8 / max(len(controllers), 1)
     for ax, (col, label) in zip(axes, DISTRIBUTIONS, strict=True):
-        data = []
-        for c in controllers:
-            values = pd.to_numeric(ok[ok["controller"].astype(str) == c][col], errors="coerce")
-            values = values.to_numpy(dtype=float)
-            data.append(values[np.isfinite(values)])
-        positions = np.arange(1, len(controllers) + 1)
-        for pos, c, values in zip(positions, controllers, data, strict=True):
-            jitter = np.linspace(-0.12, 0.12, values.size) if values.size > 1 else np.zeros(
-                values.size)
-            ax.scatter(pos + jitter, values, s=18, color=colours[c], alpha=0.7, zorder=3)
-        filled = [(p, v) for p, v in zip(positions, data, strict=True) if v.size]
+        groups = []
+        for i, sc in enumerate(scenarios):
+            for k, c in enumerate(controllers):
+                sel = ok[(ok["scenario"].astype(str) == sc) & (ok["controller"].astype(str) == c)]
+                values = pd.to_numeric(sel[col], errors="coerce").to_numpy(dtype=float)
+                groups.append((i - 0.4 + width * (k + 0.5), c, values[np.isfinite(values)]))
+        for pos, c, values in groups:
+            jitter = (np.linspace(-0.3, 0.3, values.size) * width if values.size > 1
+                      else np.zeros(values.size))
+            ax.scatter(pos + jitter, values, s=10, color=colours[c], alpha=0.5, zorder=3)
+        filled = [(p, v) for p, _, v in groups if v.size]
         if filled:
-            ax.boxplot([v for _, v in filled], positions=[p for p, _ in filled], widths=0.5,
-                       showfliers=False, medianprops={"color": "k"})
-        ax.set_xticks(positions, [f"{c}\n(n = {v.size})" for c, v in
-                                  zip(controllers, data, strict=True)])
-        ax.set_xlim(0.4, len(controllers) + 0.6)
-        ax.set_ylabel(label)
-        ax.set_xlabel("controller")
+            ax.boxplot([v for _, v in filled], positions=[p for p, _ in filled],
+                       widths=width * 0.8, showfliers=False, medianprops={"color": "k"},
+                       manage_ticks=False)
+        every = np.concatenate([v for _, _, v in groups]) if groups else np.zeros(0)
+        scale = ""
+        if every.size and (every > 0).all() and every.max() > OUTLIER_SPREAD * max(
+                float(np.percentile(every, 95)), 1e-12):
+            ax.set_yscale("log")
+            scale = " (log scale)"
+        per = len(controllers)
+        counts = [sum(v.size for _, _, v in groups[i * per:(i + 1) * per])
+                  for i in range(len(scenarios))]
+        ax.set_xticks(np.arange(len(scenarios)),
+                      [f"{sc}\n(n = {n})" for sc, n in zip(scenarios, counts, strict=True)])
+        ax.set_xlim(-0.6, len(scenarios) - 0.4)
+        ax.set_ylabel(label + scale)
+        ax.set_xlabel("scenario")
         ax.set_title(label.split(" [")[0], fontsize=10)
         ax.grid(alpha=0.3, axis="y")
+    from matplotlib.patches import Patch
+
+    axes[0].legend(handles=[Patch(color=colours[c], label=c) for c in controllers],
+                   title="controller", fontsize=8)
     n_bad = int((runs["status"] != "ok").sum())
     fig.suptitle(f"batch: {len(ok)} ok runs" + (f", {n_bad} failed or timed out (not shown)"
                                                  if n_bad else ""), fontsize=11)
@@ -874,11 +933,15 @@ LOG_SPREAD = 20.0
 def optimizer_summary(frame: pd.DataFrame) -> pd.DataFrame:
     """Per method: the median over problems of the per-problem median (and p75) time to target.
 
+    Used when only ``optimizers.csv`` exists; ``afep-sumo bench-optimizers`` also writes
+    ``optimizers_summary.csv`` (the pooled medians of the README), which
+    :func:`pooled_summary` reads and :func:`plot_bench` prefers.
+
     Returns
     -------
     DataFrame
         method (in order of first appearance), n_problems, time_median_ms, time_p75_ms,
-        success_rate (mean over problems).
+        success_rate (mean over problems), and ``statistic`` naming what the medians are.
     """
     rows = []
     for method in dict.fromkeys(frame["method"].astype(str)):
@@ -889,26 +952,49 @@ def optimizer_summary(frame: pd.DataFrame) -> pd.DataFrame:
                      "time_median_ms": float(med.median()) if med.notna().any() else math.nan,
                      "time_p75_ms": float(p75.median()) if p75.notna().any() else math.nan,
                      "success_rate": float(pd.to_numeric(sub["success_rate"],
-                                                         errors="coerce").mean())})
+                                                         errors="coerce").mean()),
+                     "statistic": "median over problems of the per-problem medians"})
     return pd.DataFrame(rows)
+
+
+def pooled_summary(frame: pd.DataFrame) -> pd.DataFrame:
+    """:func:`optimizer_summary`'s columns from ``optimizers_summary.csv`` (pooled runs)."""
+    return pd.DataFrame({
+        "method": frame["method"].astype(str),
+        "n_problems": pd.to_numeric(frame["problems"], errors="coerce"),
+        "time_median_ms": pd.to_numeric(frame["time_to_target_median_ms"], errors="coerce"),
+        "time_p75_ms": pd.to_numeric(frame["time_to_target_p75_ms"], errors="coerce"),
+        "success_rate": pd.to_numeric(frame["success_rate"], errors="coerce"),
+        "statistic": "median over all runs pooled (as in the README)",
+    })
+
+
+#: Optimiser names for the figure.
+METHOD_LABELS = {"ipso": "IPSO", "pso": "PSO", "ga": "GA (DEAP)", "active_set": "SLSQP",
+                 "differential_evolution": "DE", "ipso_tuned": "IPSO tuned",
+                 "pso_tuned": "PSO tuned"}
 
 
 def plot_optimizers(summary: pd.DataFrame) -> Figure:
     """Fig. 6: bars of the median time to target per method, the p75 as an error bar.
 
     The ``BarContainer`` in ``ax.containers`` holds the bars (heights =
-    ``summary.time_median_ms``, NaN drawn as 0).
+    ``summary.time_median_ms``, NaN drawn as 0). The axis leaves room above the tallest
+    label, so no label reaches the title.
     """
     fig = _figure("optimizers")
     ax = fig.add_subplot()
     x = np.arange(len(summary))
     med = summary["time_median_ms"].to_numpy(dtype=float)
     p75 = summary["time_p75_ms"].to_numpy(dtype=float)
-    err = np.vstack([np.zeros_like(med), np.nan_to_num(np.maximum(p75 - med, 0.0))])
-    colours = ["tab:red" if m.upper() == "IPSO" else "tab:blue" for m in summary["method"]]
+    err = np.vstack([np.zeros_like(med), np.nan_to_num(np.maximum(p75 - med, 0.0),
+                                                       posinf=0.0)])
+    colours = ["tab:red" if m.upper().startswith("IPSO") else "tab:blue"
+               for m in summary["method"]]
     ax.bar(x, np.nan_to_num(med), yerr=err, capsize=5, color=colours)
     finite = med[np.isfinite(med) & (med > 0)]
-    if finite.size and finite.max() / finite.min() > LOG_SPREAD:
+    log = bool(finite.size and finite.max() / finite.min() > LOG_SPREAD)
+    if log:
         ax.set_yscale("log")
     tops = np.where(np.isfinite(p75), np.fmax(p75, med), med)
     for xi, m, top, s in zip(x, med, tops, summary["success_rate"], strict=True):
@@ -916,10 +1002,17 @@ def plot_optimizers(summary: pd.DataFrame) -> Figure:
         ax.annotate(f"{text}\nsuccess {s:.0%}" if np.isfinite(s) else text,
                     (xi, top if np.isfinite(top) and top > 0 else 0.0), xytext=(0, 4),
                     textcoords="offset points", ha="center", va="bottom", fontsize=8)
-    ax.set_xticks(x, summary["method"], rotation=25, ha="right")
+    shown = tops[np.isfinite(tops) & (tops > 0)]
+    if shown.size:  # headroom for the two-line labels above the tallest bar
+        ax.set_ylim(top=float(shown.max()) * (4.0 if log else 1.3))
+    names = [METHOD_LABELS.get(m, m) for m in summary["method"]]
+    ax.set_xticks(x, names, rotation=25, ha="right")
     ax.set_xlabel("optimiser")
-    ax.set_ylabel("time to target [ms] (median over problems; bar to p75)")
-    ax.set_title("Fig. 6: computation time to convergence", fontsize=11)
+    statistic = str(summary["statistic"].iloc[0]) if "statistic" in summary and len(
+        summary) else "median"
+    ax.set_ylabel("time to target [ms]" + (" (log scale)" if log else ""))
+    ax.set_title(f"Fig. 6: computation time to convergence\nbars: {statistic}; "
+                 "error bar to the 75th percentile", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     return fig
 
@@ -928,4 +1021,9 @@ def plot_bench(bench_dir: Path) -> list[Path]:
     """Write ``optimizers.png`` (Fig. 6) into ``bench_dir``."""
     bench_dir = Path(bench_dir)
     frame = read_table(bench_dir / "optimizers.csv", OPTIMIZERS_REQUIRED)
-    return [save_figure(plot_optimizers(optimizer_summary(frame)), bench_dir / "optimizers.png")]
+    pooled = bench_dir / "optimizers_summary.csv"
+    summary = (pooled_summary(read_table(pooled, ("method", "problems", "success_rate",
+                                                  "time_to_target_median_ms",
+                                                  "time_to_target_p75_ms")))
+               if pooled.is_file() else optimizer_summary(frame))
+    return [save_figure(plot_optimizers(summary), bench_dir / "optimizers.png")]

@@ -114,8 +114,10 @@ def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     levels = {float(np.unique(ln.get_ydata())[0]) for ln in fig.axes[1].lines[1:3]}
     p = run.scenario.planner
     assert levels == {p.accel_max_mps2, p.accel_min_mps2}
+    assert t0 == pytest.approx(run.ego.time_s.min())  # nothing before the change is hidden
     if moment.lane_change is not None:
-        assert t0 == pytest.approx(max(0.0, moment.lane_change[0] - plots.DYNAMICS_MARGIN_S))
+        assert t1 == pytest.approx(min(moment.lane_change[1] + plots.DYNAMICS_MARGIN_S,
+                                       run.ego.time_s.max()))
     assert moment.reason in fig.get_suptitle()
 
 
@@ -137,9 +139,14 @@ def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -
     moment = plots.decision_moment(run.trace, run.events)
     scene, maps, target = plots.field_maps_at(run, road, moment)
     fig = plots.plot_fields(run, road, moment)
-    for ax, key in zip(fig.axes[:3], ("U_a", "U_b", "U_c"), strict=True):  # then colour bars
+    for ax, key in zip(fig.axes[:2], ("U_a", "U_b"), strict=True):  # then U_c, colour bars
         np.testing.assert_array_equal(np.asarray(ax.collections[0].get_array()).ravel(),
                                       maps[key].ravel())
+        assert ax.get_aspect() == 1.0  # to scale: the vehicles keep their shape
+    # U_c does not vary across the road: drawn as a curve along s at the ego's offset
+    np.testing.assert_array_equal(maps["U_c"], np.broadcast_to(maps["U_c"][:1], maps["U_c"].shape))
+    j = int(np.argmin(np.abs(maps["d"][:, 0] - scene.ego.frenet.d)))
+    np.testing.assert_array_equal(fig.axes[2].lines[0].get_ydata(), maps["U_c"][j, :])
     # the map's U_b peaks just behind the front vehicle, in its lane
     assert scene.front is not None
     ub = maps["U_b"]
@@ -251,12 +258,31 @@ def test_plot_batch_writes_the_figures(batch_dir: Path,
 def test_batch_distributions_are_the_runs_columns(batch_dir: Path) -> None:
     runs = pd.read_csv(batch_dir / "runs.csv")
     fig = plots.plot_batch_distributions(runs)
-    ok = runs[(runs["status"] == "ok") & (runs["controller"] == "sumo")]
+    ok = runs[runs["status"] == "ok"]
+    scenarios = list(dict.fromkeys(runs["scenario"]))
+    controllers = list(dict.fromkeys(runs["controller"]))
     for ax, (column, _) in zip(fig.axes, plots.DISTRIBUTIONS, strict=True):
-        sumo_points = ax.collections[0].get_offsets()[:, 1]
-        expected = ok[column].to_numpy(float)
-        np.testing.assert_allclose(np.asarray(sumo_points), expected[np.isfinite(expected)])
-        assert len(ax.collections[1].get_offsets()) == 0  # afep: only a failed run
+        k = 0
+        for sc in scenarios:  # one group per scenario and controller, per-scenario panels
+            for c in controllers:
+                points = np.asarray(ax.collections[k].get_offsets())
+                sel = ok[(ok.scenario == sc) & (ok.controller == c)][column].to_numpy(float)
+                np.testing.assert_allclose(points[:, 1] if len(points) else np.zeros(0),
+                                           sel[np.isfinite(sel)])
+                k += 1
+        labels = [t.get_text() for t in ax.get_xticklabels()]
+        assert [lb.split("\n")[0] for lb in labels] == scenarios
+
+
+def test_batch_distributions_outlier_gets_a_log_axis() -> None:
+    rows = [{"scenario": "s", "seed": i, "controller": "afep", "status": "ok",
+             "min_gap_m": 4.0 + 0.1 * i, "min_ttc_s": 3.0,
+             "max_abs_lat_accel_mps2": 0.8 + 0.01 * i} for i in range(40)]
+    rows[5]["max_abs_lat_accel_mps2"] = 52.0  # one SUMO artefact
+    fig = plots.plot_batch_distributions(pd.DataFrame(rows))
+    scales = [ax.get_yscale() for ax in fig.axes[:3]]
+    assert scales == ["linear", "linear", "log"]
+    assert "log scale" in fig.axes[2].get_ylabel()
 
 
 def test_batch_rates_and_their_bars(batch_dir: Path) -> None:
@@ -368,3 +394,32 @@ def test_without_matplotlib_plot_fails_in_one_line(
     assert main(["plot", str(run_dir)]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "matplotlib" in err[0] and "plot" in err[0]
+
+
+def test_optimizers_figure_uses_the_pooled_medians_and_leaves_room(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bench = _optimizers(tmp_path, {"ipso": 4.0, "pso": 5.0, "ga": 38.0})
+    pd.DataFrame([{"method": m, "problems": 3, "success_rate": 0.9,
+                   "time_to_target_median_ms": t, "time_to_target_p75_ms": 2 * t}
+                  for m, t in (("ipso", 1.5), ("pso", 1.2), ("ga", 9.1))]).to_csv(
+        bench / "optimizers_summary.csv", index=False)
+    _plot(bench, capsys)
+    summary = plots.pooled_summary(pd.read_csv(bench / "optimizers_summary.csv"))
+    fig = plots.plot_optimizers(summary)
+    ax = fig.axes[0]
+    assert [b.get_height() for b in _bars(ax)[0]] == pytest.approx([1.5, 1.2, 9.1])
+    assert "pooled" in ax.get_title()
+    assert ax.get_ylim()[1] >= 1.3 * 18.2  # the labels above the tallest bar fit
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["IPSO", "PSO", "GA (DEAP)"]
+
+
+def test_background_traffic_has_one_legend_entry(run: plots.RunData, road) -> None:
+    trace = run.trace.copy()
+    extra = trace[trace.vehicle == "IV"].assign(vehicle="H1", role="HDV")
+    extra2 = trace[trace.vehicle == "RV"].assign(vehicle="H2", role="HDV")
+    busy = plots.RunData(run_dir=run.run_dir, trace=pd.concat([trace, extra, extra2]),
+                         events=run.events, summary=run.summary, scenario=run.scenario)
+    moment = plots.decision_moment(busy.trace, busy.events)
+    ax = plots.plot_trajectories(busy, road, moment).axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels.count("other HDVs (2)") == 1 and not any("H1" in t for t in labels)
