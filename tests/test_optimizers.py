@@ -184,4 +184,5 @@ def test_command_refuses_bad_input(tmp_path, capsys):
     assert bo.command(_args(methods="ipso,simplex", problems=PROBLEMS)) == 2
     assert bo.command(_args(problems=tmp_path / "missing")) == 2
     assert bo.command(_args(problems=tmp_path)) == 2  # no problems in it
-    assert "bench-optimizers" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert all(line.startswith("afep-sumo: ") for line in err.splitlines()), err
