@@ -72,3 +72,28 @@ def test_batch_default_writes_no_trace_and_no_fcd(tmp_path: Path) -> None:
     sumo = {p.name for p in (run_dir / "sumo").iterdir()}
     assert "ssm.xml.gz" in sumo and not {"fcd.xml", "fcd.xml.gz"} & sumo
     assert "run.sumocfg" in sumo and "ring.net.xml.gz" in sumo
+
+
+STRING_COLUMNS = {"scenario", "controller", "vehicle", "role", "mode", "status", "error",
+                  "run_dir", "base_hash", "scenario_hash"}
+
+
+@pytest.mark.sumo
+def test_pandas_reads_the_documented_dtypes(tmp_path: Path) -> None:
+    """docs/metrics.md: every column numeric except the listed string columns."""
+    out = tmp_path / "b"
+    assert main(["batch", str(CASE1), "--seeds", "0:1", "--jobs", "1", "--out", str(out),
+                 "--quiet", "--outputs", "trace", "--set", "simulation.duration_s=3"]) == 0
+    run_dir = out / "runs" / "case1" / "afep" / "seed_0"
+    for path in (run_dir / "summary.csv", run_dir / "trace.csv", out / "runs.csv",
+                 out / "aggregate.csv"):
+        frame = pd.read_csv(path)
+        for col in frame.columns:
+            if col in STRING_COLUMNS:
+                assert not pd.api.types.is_numeric_dtype(frame[col]) or frame[col].isna().all(), \
+                    (path.name, col)
+            else:
+                assert pd.api.types.is_numeric_dtype(frame[col]), (path.name, col)
+    events = pd.read_csv(run_dir / "events.csv", dtype={"other": "string", "reason": "string",
+                                                        "status": "string"})
+    assert events.empty or pd.api.types.is_numeric_dtype(events["time_s"])
