@@ -204,7 +204,10 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         from afep_sumo.randomize import PlacementError, sample_scenario
         from afep_sumo.sim.road import load_road
 
+        from afep_sumo.config import check_against_road
+
         radii = tuple(load_road(scenario.network).lane_radii_m)
+        check_against_road(scenario, radii)  # the [random] table's ranges too
         try:
             scenario = sample_scenario(scenario, scenario.simulation.seed, radii)
         except PlacementError as exc:

@@ -658,6 +658,8 @@ def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> Non
                     f"{ground:g} m/s in lane {v.lane} is {ground * units:.3f} m/s in SUMO's "
                     f"centreline units, above vtype {vt.name!r}'s max_speed_mps "
                     f"{vt.max_speed_mps:g}; at most {vt.max_speed_mps / units:.3f} m/s there")
+    if scenario.random:
+        _check_random_speeds(scenario, lane_radii)
     for i, a in enumerate(scenario.vehicles):
         for j in range(i):
             b = scenario.vehicles[j]
@@ -671,6 +673,36 @@ def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> Non
                     source, f"vehicles.{a.id}.angle_deg",
                     f"{a.id} overlaps {b.id} at the start (centres {centre_distance:.2f} m apart "
                     f"in lane {a.lane}, need at least {need:.2f} m)")
+
+
+def _check_random_speeds(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:
+    """A ``[random]`` speed that SUMO would refuse on some lane is bad input at load time
+    (else a batch would record the seeds that draw it as failed): speeds are checked in SUMO's
+    centreline units on the lane where they are largest."""
+    from afep_sumo.randomize import build_spec
+
+    spec = build_spec(scenario.random, source=scenario.source, vehicles=scenario.vehicles,
+                      vtypes=scenario.vtypes)
+    units = max(centreline_units(lane_radii, k) for k in range(len(lane_radii)))
+    checks = []
+    if spec.hdv is not None:
+        vmax = min(scenario.vtypes[str(n)].max_speed_mps for n in spec.hdv.vtype.args)
+        checks.append(("random.hdv.speed_mps", spec.hdv.speed, vmax))
+        if spec.hdv.desired is not None:
+            checks.append(("random.hdv.desired_speed_mps", spec.hdv.desired, vmax))
+    listed = {v.id: v for v in scenario.vehicles}
+    for vid, dists in spec.vehicles:
+        vmax = scenario.vtypes[listed[vid].vtype].max_speed_mps
+        checks += [(f"random.vehicles.{vid}.{name}", dist, vmax) for name, dist in dists
+                   if name in ("speed_mps", "desired_speed_mps")]
+    for key, dist, vmax in checks:
+        hi = dist.support()[1]
+        if hi * units > vmax * (1 + 1e-9):
+            raise ConfigError(
+                scenario.source, key,
+                f"can draw {hi:g} m/s, which is {hi * units:.3f} m/s in SUMO's centreline "
+                f"units on the inner lane, above the vtype's max_speed_mps {vmax:g}; draw at "
+                f"most {vmax / units:.3f} m/s")
 
 
 def centreline_units(lane_radii: tuple[float, ...], lane_index: int) -> float:

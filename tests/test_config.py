@@ -253,3 +253,17 @@ def test_start_speed_checked_in_sumo_units(tmp_path: Path, capsys: pytest.Captur
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "vehicles.V1.speed_mps" in err and "centreline units" in err and "11.73" in err, err
     assert not out.exists()
+
+
+def test_random_speeds_checked_in_sumo_units(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """A [random] speed SUMO would refuse on the inner lane is bad input, before any run."""
+    text = (REPO / "scenarios" / "random_traffic.toml").read_text().replace(
+        "speed_mps = { uniform = [3.0, 8.0] }", "speed_mps = { uniform = [3.0, 12.0] }")
+    f = tmp_path / "r.toml"
+    f.write_text(text)
+    for argv in (["run", str(f)], ["batch", str(f), "--seeds", "0:2"]):
+        code, err = _run_cli([*argv, "--out", str(tmp_path / "o"), "--quiet"], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert "random.hdv.speed_mps" in err and "11.73" in err, err
+    assert not (tmp_path / "o").exists()
