@@ -201,10 +201,9 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         scenario = scenario.with_seed(args.seed)
     if scenario.random and not args.dump_config:
         # a Monte Carlo scenario: this run is the draw of its seed (as in a batch)
+        from afep_sumo.config import check_against_road
         from afep_sumo.randomize import PlacementError, sample_scenario
         from afep_sumo.sim.road import load_road
-
-        from afep_sumo.config import check_against_road
 
         radii = tuple(load_road(scenario.network).lane_radii_m)
         check_against_road(scenario, radii)  # the [random] table's ranges too
