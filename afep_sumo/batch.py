@@ -470,15 +470,27 @@ def aggregate(runs: Any) -> Any:
 
 
 class Progress:
-    """``done/total, failed, ETA`` on stderr: redrawn in place on a TTY, else a line per 10 %."""
+    """``done/total, failed, ETA`` on stderr: redrawn in place on a TTY, else a line per 10 %.
 
-    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None) -> None:
+    The ETA is the runs left times a smoothed wall time per finished run (an exponential moving
+    average over completions, :attr:`ALPHA` per run), so it settles instead of following each
+    burst of completions, and the workers' start-up does not inflate it.
+    """
+
+    #: Weight of each finished run in the smoothed time per run (exponential moving average).
+    ALPHA = 0.1
+
+    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.total = total
         self.quiet = quiet
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.monotonic()
+        self.clock = clock
+        self.t0 = clock()
         self.done0: int | None = None
+        self._prev: tuple[float, int] | None = None  # (time, done) of the last completion
+        self.interval_s: float | None = None  # smoothed wall time per finished run
         self._decile = -1
         self._last = -math.inf
         self._drawn = False
@@ -489,7 +501,8 @@ class Progress:
         done = counts["done"]
         if self.done0 is None:
             self.done0 = done  # runs taken over by --resume do not count for the ETA
-        now = time.monotonic()
+        now = self.clock()
+        self._observe(now, done)
         decile = (10 * done) // max(self.total, 1)
         if self.tty:
             if not force and now - self._last < 0.1 and done < self.total:
@@ -498,10 +511,10 @@ class Progress:
             return
         self._decile, self._last = decile, now
         bad = counts["failed"] + counts["timeout"]
-        rate_done = done - self.done0
         eta = "--:--:--"
-        if rate_done > 0:
-            eta = _hms((now - self.t0) / rate_done * (self.total - done))
+        seconds = self.eta_s(now, done)
+        if seconds is not None:
+            eta = _hms(seconds)
         width = 24
         fill = round(width * done / max(self.total, 1))
         line = (f"batch [{'#' * fill}{'.' * (width - fill)}] {done}/{self.total} done, "
@@ -512,6 +525,32 @@ class Progress:
         else:
             self.stream.write(line + "\n")
         self.stream.flush()
+
+    def _observe(self, now: float, done: int) -> None:
+        """Fold the runs finished since the last completion into the smoothed time per run
+        (the start-up before the first completion does not count)."""
+        if self._prev is None:
+            if done > (self.done0 or 0):
+                self._prev = (now, done)
+            return
+        t_prev, d_prev = self._prev
+        if done <= d_prev:
+            return
+        k = done - d_prev
+        per_run = (now - t_prev) / k
+        weight = 1.0 - (1.0 - self.ALPHA) ** k
+        self.interval_s = per_run if self.interval_s is None else (
+            self.interval_s + weight * (per_run - self.interval_s))
+        self._prev = (now, done)
+
+    def eta_s(self, now: float, done: int) -> float | None:
+        """Seconds left: the smoothed time per run x the runs left (until two completions:
+        the elapsed time per finished run); None before the first completion."""
+        left = self.total - done
+        if self.interval_s is not None:
+            return self.interval_s * left
+        finished = done - (self.done0 or 0)
+        return (now - self.t0) / finished * left if finished > 0 else None
 
     def close(self) -> None:
         if self._drawn:

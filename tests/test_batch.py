@@ -293,3 +293,26 @@ def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
     assert list(runs.status) == ["ok", "failed", "failed"]
     assert "injected failure" in runs.error[1] and "worker died" in runs.error[2]
+
+
+def test_progress_eta_settles_on_a_smoothed_rate() -> None:
+    """Two workers finish in bursts (0.2 s, then 1.8 s apart: 1 s a run on average) after a
+    30 s start-up (a loaded cluster); the ETA is close to 1 s a run left from the start and
+    does not swing with each burst (the elapsed time per run said 2 s at run 31)."""
+    from io import StringIO
+
+    from afep_sumo.batch import Progress
+
+    now = [0.0]
+    progress = Progress(200, stream=StringIO(), clock=lambda: now[0])
+    counts = {"done": 0, "failed": 0, "timeout": 0}
+    progress.update(counts, force=True)
+    now[0] = 30.0
+    etas = []
+    for i in range(1, 101):
+        now[0] += 0.2 if i % 2 else 1.8
+        counts["done"] = i
+        progress.update(counts, force=True)
+        if i > 30:
+            etas.append(progress.eta_s(now[0], i) / (200 - i))
+    assert min(etas) > 0.8 and max(etas) < 1.25, (min(etas), max(etas))
