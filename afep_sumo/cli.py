@@ -173,9 +173,7 @@ def check_writable_dir(option: str, out: Path) -> None:
     probe = out if out.is_dir() else next((p for p in out.parents if p.exists()), Path("."))
     if not probe.is_dir():
         raise ConfigError(option, str(out), f"{probe} is not a directory")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError(option, str(out), f"cannot write in {probe}: permission denied")
-    try:
+    try:  # a real write: os.access says "denied" for a read-only mount, "allowed" for root
         import tempfile
 
         fd, name = tempfile.mkstemp(prefix=".afep-sumo-probe.", dir=probe)

@@ -109,6 +109,9 @@ def command(args: argparse.Namespace) -> int:
     except ImportError:
         print(NO_MATPLOTLIB, file=sys.stderr)
         return 2
+    from afep_sumo.cli import check_writable_dir
+
+    check_writable_dir("plot", directory)  # the PNGs go into it
     if kind == "run":
         paths = plot_run(directory, snapshots=True if args.snapshots else None)
     elif kind == "batch":
@@ -369,6 +372,9 @@ def save_figure(fig: Figure, path: Path) -> Path:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=DPI, metadata={"Software": None})
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

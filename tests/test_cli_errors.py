@@ -138,7 +138,8 @@ def test_unwritable_out_is_one_line_exit_2(kind: str, command: str, tmp_path: Pa
         assert main(argv) == 2
         line = _one_line(capsys.readouterr().err)
         assert line.startswith("afep-sumo: --out: ") and str(out) in line, line
-        assert "cannot write" in line
+        assert "cannot write" in line and ("Read-only" in line or "ermission" in line or
+                                           "not permitted" in line), line
         assert not any(locked.iterdir())
 
 
@@ -279,3 +280,20 @@ def test_event_names_one_set() -> None:
     assert EVENT_ALIASES == {"lane_change_begin": MANOEUVRE_START,
                              "lane_change_done": MANOEUVRE_END}
     assert {MANOEUVRE_START, MANOEUVRE_END}.isdisjoint({"lane_change_start", "lane_change_end"})
+
+
+def test_plot_into_a_read_only_run_directory(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    with _mounted(tmp_path / "ro", "size=1m") as disk:
+        run = disk / "run"
+        run.mkdir()
+        (run / "trace.csv").write_text("time_s\n0\n")
+        (run / "summary.csv").write_text("scenario\ncase1\n")
+        if subprocess.run(["mount", "-o", "remount,ro", str(disk)],
+                          capture_output=True).returncode != 0:
+            pytest.skip("cannot remount read-only")
+        assert main(["plot", str(run)]) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert line == f"afep-sumo: plot: {run}: cannot write in {run}: Read-only file system"
+        assert sorted(p.name for p in run.iterdir()) == ["summary.csv", "trace.csv"]
