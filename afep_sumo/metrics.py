@@ -21,6 +21,8 @@ Definitions (also in ``docs/metrics.md``):
 
 from __future__ import annotations
 
+import contextlib
+import gzip
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -40,6 +42,11 @@ from afep_sumo.reports import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, ro
 from afep_sumo.sim.adapter import Collision
 
 LANE_TOLERANCE_M = 0.1
+#: Event names of events.csv for a controller's lane-change manoeuvre (its plan started and
+#: finished executing); ``lane_change_start`` / ``lane_change_end`` are the observed switch of
+#: lanes (from the trace). Older controller names are written under the new ones.
+MANOEUVRE_START, MANOEUVRE_END = "manoeuvre_start", "manoeuvre_end"
+EVENT_ALIASES = {"lane_change_begin": MANOEUVRE_START, "lane_change_done": MANOEUVRE_END}
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps", "accel_mps2",
@@ -66,6 +73,7 @@ class RunRecord:
     sumo_dir: Path
     sumo_command: list[str]
     ego_controlled: bool
+    replay_command: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -107,12 +115,15 @@ def kinematics(rec: RunRecord) -> Kinematics:
     s_wrapped = s_flat.reshape(T, N)
     d = d_flat.reshape(T, N)
     s = np.unwrap(s_wrapped * (2.0 * math.pi / length), axis=0) * (length / (2.0 * math.pi))
+    # one lap per vehicle, continuous: at t = 0 every s lies in [-L/2, L/2) (a vehicle just
+    # behind the start of the reference has a small negative s, not one close to L)
+    s = s - length * np.floor((s[:1] + 0.5 * length) / length)
     kappa_r = rec.path.curvature(s_wrapped.ravel()).reshape(T, N)
     psi_r = rec.path.heading(s_wrapped.ravel()).reshape(T, N)
     ratio = (1.0 - kappa_r * d) / (1.0 - kappa_r * rec.centreline_offset)
-    sumo_driven = np.ones(N, dtype=bool)
-    if rec.ego_controlled:
-        sumo_driven[rec.roles.index("ego")] = False
+    sumo_driven = np.ones((T, N), dtype=bool)
+    if rec.ego_controlled:  # from the first move on; the inserted state is SUMO's
+        sumo_driven[1:, rec.roles.index("ego")] = False
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
@@ -129,6 +140,12 @@ def kinematics(rec: RunRecord) -> Kinematics:
     return Kinematics(x=x, y=y, heading=heading, speed=speed, accel=accel, s=s, d=d,
                       kappa_r=kappa_r, psi_r=psi_r, yaw_rate=yaw_rate, curvature=curvature,
                       angle_deg=angle, lane=lane, sumo_lane=snap[..., 5].astype(int))
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles [rad] into (-pi, pi] (NaN stays NaN)."""
+    out = np.mod(a + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(out == -math.pi, math.pi, out)
 
 
 def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
@@ -149,22 +166,22 @@ def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
 
 
 def ssm_min_ttc(sumo_dir: Path) -> float:
-    """Smallest TTC in SUMO's SSM output (inf when none or no file)."""
+    """Smallest TTC in SUMO's SSM output, ssm.xml or ssm.xml.gz (inf when none or no file)."""
     path = Path(sumo_dir) / "ssm.xml"
     best = math.inf
     if not path.exists():
-        return best
+        path = path.with_name("ssm.xml.gz")
+        if not path.exists():
+            return best
     try:
-        for _, elem in ET.iterparse(path):
-            if elem.tag == "minTTC":
-                value = elem.get("value", "NA")
-                try:
-                    best = min(best, float(value))
-                except ValueError:
-                    pass
-            elif elem.tag == "conflict":
-                elem.clear()
-    except ET.ParseError:
+        with (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")) as fh:
+            for _, elem in ET.iterparse(fh):
+                if elem.tag == "minTTC":
+                    with contextlib.suppress(ValueError):
+                        best = min(best, float(elem.get("value", "NA")))
+                elif elem.tag == "conflict":
+                    elem.clear()
+    except (ET.ParseError, OSError, EOFError):
         return best
     return best
 
@@ -198,7 +215,8 @@ def build_reports(rec: RunRecord) -> Reports:
     specs = {v.id: v for v in scenario.vehicles}
     lengths = np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids])
     widths = np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids])
-    events: list[dict[str, Any]] = list(rec.log.events)
+    events: list[dict[str, Any]] = [
+        {**ev, "event": EVENT_ALIASES.get(ev["event"], ev["event"])} for ev in rec.log.events]
 
     # --- own contact check and gaps ---------------------------------------------------------
     n_contacts = 0
@@ -269,7 +287,7 @@ def build_reports(rec: RunRecord) -> Reports:
     changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
     # A controller that decides lane changes marks their start itself (the decision instant,
     # before the first visible lateral motion): use its mark when one precedes the switch.
-    begins = [ev["time_s"] for ev in rec.log.events if ev["event"] == "lane_change_begin"]
+    begins = [ev["time_s"] for ev in events if ev["event"] == MANOEUVRE_START]
     for i, (start, end, a, b) in enumerate(changes):
         marks = [t for t in begins if t <= start + 1e-9 and (i == 0 or t > changes[i - 1][1])]
         if marks:
@@ -359,6 +377,12 @@ def build_reports(rec: RunRecord) -> Reports:
         column = np.full(T * N, np.nan)
         column[ego_rows] = values
         cols[name] = column
+    for name in ("heading_rad", "planned_heading_rad"):  # one range everywhere: (-pi, pi]
+        values = pd.to_numeric(pd.Series(cols[name]), errors="coerce").to_numpy(dtype=float)
+        wrapped = wrap_angle(values)
+        cols[name] = wrapped if name == "heading_rad" else np.array(
+            [float(w) if np.isfinite(v) else None for v, w in zip(values, wrapped, strict=True)],
+            dtype=object)
     trace = pd.DataFrame(cols, columns=list(TRACE_COLUMNS))
 
     events.sort(key=lambda ev: ev["time_s"])
