@@ -113,7 +113,7 @@ class AfepController(Controller):
 
         if self.mode == "lane_change" and self.plan is not None:
             if t >= self.plan.t0 + self.plan.duration - 1e-9:
-                self._event(t, "lane_change_done", target_lane=self.plan.target_lane + 1)
+                self._event(t, "manoeuvre_end", target_lane=self.plan.target_lane + 1)
                 self.lane = self.plan.target_lane
                 self.mode, self.plan = "keep_lane", None
             elif self._situation_changed(scene):
@@ -197,7 +197,7 @@ class AfepController(Controller):
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed
         self.mode, self.plan, self.lateral = "lane_change", plan, None
-        self._event(scene.time, "lane_change_begin", target_lane=target + 1,
+        self._event(scene.time, "manoeuvre_start", target_lane=target + 1,
                     reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)

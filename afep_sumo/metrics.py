@@ -46,7 +46,6 @@ LANE_TOLERANCE_M = 0.1
 #: finished executing); ``lane_change_start`` / ``lane_change_end`` are the observed switch of
 #: lanes (from the trace). Older controller names are written under the new ones.
 MANOEUVRE_START, MANOEUVRE_END = "manoeuvre_start", "manoeuvre_end"
-EVENT_ALIASES = {"lane_change_begin": MANOEUVRE_START, "lane_change_done": MANOEUVRE_END}
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps", "accel_mps2",
@@ -200,7 +199,7 @@ def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float]
     for ev in events:
         if ev["event"] == "plan" and ev.get("duration_s", "") != "":
             last_plan = ev
-        elif ev["event"] == "lane_change_begin" and last_plan is not None:
+        elif ev["event"] == MANOEUVRE_START and last_plan is not None:
             return float(last_plan["duration_s"]), float(last_plan["shortest_duration_s"])
     return None
 
@@ -215,8 +214,7 @@ def build_reports(rec: RunRecord) -> Reports:
     specs = {v.id: v for v in scenario.vehicles}
     lengths = np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids])
     widths = np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids])
-    events: list[dict[str, Any]] = [
-        {**ev, "event": EVENT_ALIASES.get(ev["event"], ev["event"])} for ev in rec.log.events]
+    events: list[dict[str, Any]] = list(rec.log.events)
 
     # --- own contact check and gaps ---------------------------------------------------------
     n_contacts = 0

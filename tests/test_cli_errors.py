@@ -275,11 +275,17 @@ def test_relative_out_is_made_absolute_before_work_ships(tmp_path: Path,
 
 
 def test_event_names_one_set() -> None:
-    from afep_sumo.metrics import EVENT_ALIASES, MANOEUVRE_END, MANOEUVRE_START
+    """The controller's manoeuvre events and the observed lane switch have distinct names,
+    and the controller uses no other synonym."""
+    from afep_sumo.metrics import MANOEUVRE_END, MANOEUVRE_START
+    from tests.test_controller import _loop
 
-    assert EVENT_ALIASES == {"lane_change_begin": MANOEUVRE_START,
-                             "lane_change_done": MANOEUVRE_END}
     assert {MANOEUVRE_START, MANOEUVRE_END}.isdisjoint({"lane_change_start", "lane_change_end"})
+    _, ctl, _ = _loop({"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, 30.0)
+    kinds = {e["event"] for e in ctl.log.events}
+    assert {MANOEUVRE_START, MANOEUVRE_END} <= kinds
+    assert kinds <= {"trigger", "plan", "fallback", MANOEUVRE_START, MANOEUVRE_END, "abort",
+                     "emergency"}
 
 
 def test_plot_into_a_read_only_run_directory(tmp_path: Path,

@@ -60,11 +60,11 @@ def test_takes_control_and_follows_a_slow_leader_safely() -> None:
 def test_changes_lanes_when_the_trigger_fires() -> None:
     sim, ctl, scenes = _loop({"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}, 30.0)
     kinds = [e["event"] for e in ctl.log.events]
-    assert "trigger" in kinds and "lane_change_begin" in kinds and "lane_change_done" in kinds
+    assert "trigger" in kinds and "manoeuvre_start" in kinds and "manoeuvre_end" in kinds
     assert ctl.mode == "keep_lane" and ctl.lane == 0
     assert scenes[-1].ego.frenet.d == pytest.approx(0.0, abs=1e-6)
     # the first triggers, while the ego still closes in fast, may fall back; then it goes
-    begin = next(e["time_s"] for e in ctl.log.events if e["event"] == "lane_change_begin")
+    begin = next(e["time_s"] for e in ctl.log.events if e["event"] == "manoeuvre_start")
     assert all(e["time_s"] <= begin for e in ctl.log.events if e["event"] == "fallback")
 
 
@@ -83,7 +83,7 @@ def test_does_not_change_into_a_closed_gap() -> None:
     # a platoon alongside in the target lane at the PV's speed: no lane change, no contact
     platoon = {f"P{k}": (0, -20.0 + 6.0 * k, 2.0) for k in range(8)}
     sim, ctl, scenes = _loop({"SV": (1, 0.0, 3.0), "PV": (1, 10.0, 2.0), **platoon}, 20.0)
-    assert "lane_change_begin" not in [e["event"] for e in ctl.log.events]
+    assert "manoeuvre_start" not in [e["event"] for e in ctl.log.events]
     assert all(abs(s.ego.frenet.d - 3.0) < 0.06 for s in scenes)
 
 

@@ -144,7 +144,7 @@ def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path) -
 
         def refusing(scene, target, params=None, warm_start=None, reoptimise=True):
             got, elapsed = plan(scene, target, params, warm_start, reoptimise)
-            begins = [e["time_s"] for e in ctl.log.events if e["event"] == "lane_change_begin"]
+            begins = [e["time_s"] for e in ctl.log.events if e["event"] == "manoeuvre_start"]
             if begins and scene.time > begins[0] + 3.0:
                 from afep_sumo.core.planner import keep_lane_plan
 

@@ -45,24 +45,24 @@ class PlannerParams:
     virtual_gap_m: float = 100.0  # a missing target-lane vehicle stands this far away [m]
 
     # --- lane-change trigger (eq. 24) ---------------------------------------------------
-    u_b_threshold: float = 2.0
-    u_c_threshold: float = 0.5
+    u_b_threshold: float = 2.0  # eq. 24: the front vehicle presses when U_b exceeds this [-]
+    u_c_threshold: float = 0.5  # eq. 24: the target lane is safe below this U_c (and Phi = 1)
 
     # --- vehicle and dynamics limits (eq. 18) ------------------------------------------
-    wheelbase_m: float = 2.7
+    wheelbase_m: float = 2.7  # kinematic bicycle wheelbase L [m]
     lr_m: float = 1.5  # centre of gravity to rear axle [m]
-    g_mps2: float = 9.81
+    g_mps2: float = 9.81  # gravitational acceleration g [m/s^2]
     a_y_max_g: float = 0.4  # |a_y| <= 0.4 g
     mu: float = 0.8  # road friction coefficient: |yaw rate| <= mu g / v_x
     beta_max_deg: float = 10.0  # |side slip| <= 10 deg
     delta_max_deg: float = 2.0  # |steering| <= 2 deg, on the reference below
     steer_reference: str = "road"  # "road": limit the manoeuvre steering; "absolute"
     accel_min_mps2: float = -4.0  # longitudinal limits of a plan [m/s^2]
-    accel_max_mps2: float = 2.0
+    accel_max_mps2: float = 2.0  # hardest acceleration of a plan [m/s^2]
     max_speed_mps: float = 15.0  # speed bound of any plan [m/s]
 
     # --- lane-change trajectory (eqs. 15-17) and its decision variables -----------------
-    lc_duration_min_s: float = 2.0
+    lc_duration_min_s: float = 2.0  # shortest lane-change duration T [s]
     lc_duration_max_s: float = 30.0  # long: |manoeuvre steer| <= 2 deg needs ~37 m of travel
     # for 3 m (18 s at 2 m/s, 25 s at 1.5 m/s); the duration term of J keeps T short
     lc_end_speed_delta_mps: float = 3.0  # v_end in [v0 - delta, max(v0, v_des)]
@@ -75,14 +75,14 @@ class PlannerParams:
     # their lane); 0 = followers keep their speed [m/s^2]
 
     # --- IPSO (eqs. 19-23) ----------------------------------------------------------------
-    n_particles: int = 30
-    n_iterations: int = 50
-    w_max: float = 0.9
-    w_min: float = 0.4
-    c1_start: float = 2.5
-    c1_end: float = 0.5
-    c2_start: float = 0.5
-    c2_end: float = 2.5
+    n_particles: int = 30  # IPSO swarm size
+    n_iterations: int = 50  # IPSO iteration budget T of eq. 19
+    w_max: float = 0.9  # eq. 19: inertia weight at the first iteration
+    w_min: float = 0.4  # eq. 19: inertia weight at the last iteration
+    c1_start: float = 2.5  # eq. 19: cognitive factor at the first iteration
+    c1_end: float = 0.5  # eq. 19: cognitive factor at the last iteration
+    c2_start: float = 0.5  # eq. 19: social factor at the first iteration
+    c2_end: float = 2.5  # eq. 19: social factor at the last iteration
     v_clamp_frac: float = 0.2  # |particle velocity| <= this fraction of the bound range
     cost_w1: float = 1.0  # weight of J1 (terminal position)
     cost_w2: float = 1.0  # weight of J2 (lateral acceleration)
@@ -102,10 +102,10 @@ class PlannerParams:
     abort_heading_max_deg: float = 8.0  # or longer, so the body turns at most this much
     # against the lane (a sharp turn at low speed swings the rear into the other lane)
     idm_time_gap_s: float = 1.5  # car following between lane changes (IDM) [s]
-    idm_min_gap_m: float = 2.0
-    idm_accel_mps2: float = 1.5
-    idm_decel_mps2: float = 2.0
-    idm_delta: float = 4.0
+    idm_min_gap_m: float = 2.0  # IDM standstill gap s0 [m]
+    idm_accel_mps2: float = 1.5  # IDM maximum acceleration a [m/s^2]
+    idm_decel_mps2: float = 2.0  # IDM comfortable deceleration b [m/s^2]
+    idm_delta: float = 4.0  # IDM acceleration exponent delta [-]
     jerk_max_mps3: float = 1.5  # lane keeping raises its acceleration at most this fast
     emergency_decel_mps2: float = 7.5  # hardest braking lane keeping may use [m/s^2]
     retry_after_fallback_s: float = 0.5  # after a fallback, the trigger may plan again [s]
