@@ -196,6 +196,8 @@ class AfepController(Controller):
         if plan.fallback or plan.kind != "lane_change":
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed
+        if self.lateral is not None:  # a new change takes over from an emergency return
+            self._event(scene.time, "emergency_end", target_lane=self.lane + 1)
         self.mode, self.plan, self.lateral = "lane_change", plan, None
         self._event(scene.time, "manoeuvre_start", target_lane=target + 1,
                     reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
@@ -372,6 +374,8 @@ class AfepController(Controller):
             d_new, d_dot, d_ddot = lat.lateral_at(lat.t0 + self._lat_clock)
             d_dot, d_ddot = rate * d_dot, rate * rate * d_ddot
         else:
+            if lat is not None:  # the emergency return has reached the lane centre
+                self._event(scene.time, "emergency_end", target_lane=self.lane + 1)
             self.lateral = None
             d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new)
         d_step = d_new - m.d

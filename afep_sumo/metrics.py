@@ -189,8 +189,12 @@ def _finite(value: float) -> float | str:
     return float(value) if np.isfinite(value) else ""
 
 
-#: Below this speed [m/s] a vehicle's steering is not computed from its path (see below).
-STEER_MIN_SPEED_MPS = 0.5
+#: Below this speed [m/s] a vehicle's steering is not computed from its path (see below):
+#: the curvature of finite-differenced positions grows as 1 / v^3 with their rounding noise.
+STEER_MIN_SPEED_MPS = 1.0
+#: An emergency's window in the limit count reaches this many steps beyond its ends: the
+#: executed curvature comes from central differences of the positions.
+EMERGENCY_MARGIN_STEPS = 2
 
 
 def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float] | None:
@@ -300,10 +304,16 @@ def build_reports(rec: RunRecord) -> Reports:
     # steps they cover; the first lane change's plan: its duration and the shortest allowed
     emergencies = [ev for ev in rec.log.events if ev["event"] == "emergency"]
     in_emergency = np.zeros(rec.times.shape, dtype=bool)
+    ends = [float(ev["time_s"]) for ev in rec.log.events if ev["event"] == "emergency_end"]
+    dt = float(rec.scenario.simulation.step_length_s)
     for ev in emergencies:
         t0 = float(ev["time_s"])
-        in_emergency |= (rec.times >= t0 - 1e-9) & (
-            rec.times <= t0 + float(ev.get("duration_s") or 0.0) + 1e-9)
+        # until the return reached the lane centre (its clock slows at low speed), else its
+        # nominal duration; widened by EMERGENCY_MARGIN_STEPS for the finite differences
+        # the executed dynamics come from
+        t1 = min((t for t in ends if t >= t0), default=t0 + float(ev.get("duration_s") or 0.0))
+        pad = EMERGENCY_MARGIN_STEPS * dt + 1e-9
+        in_emergency |= (rec.times >= t0 - pad) & (rec.times <= t1 + pad)
     planned = _first_lane_change_plan(rec.log.events)
 
     plan_ms = np.asarray(rec.log.plan_times_s) * 1e3

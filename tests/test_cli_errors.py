@@ -285,7 +285,7 @@ def test_event_names_one_set() -> None:
     kinds = {e["event"] for e in ctl.log.events}
     assert {MANOEUVRE_START, MANOEUVRE_END} <= kinds
     assert kinds <= {"trigger", "plan", "fallback", MANOEUVRE_START, MANOEUVRE_END, "abort",
-                     "emergency"}
+                     "emergency", "emergency_end"}
 
 
 def test_plot_into_a_read_only_run_directory(tmp_path: Path,
