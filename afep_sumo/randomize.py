@@ -34,6 +34,9 @@ Sections::
 
     [random.vehicles.<id>]       the start of a listed vehicle: lane, angle_deg, speed_mps,
     speed_mps = { uniform = [4, 6] }     desired_speed_mps
+    lane = { same_as = "SV" }            lane only: the (drawn) lane of another listed vehicle
+    lane = { adjacent_to = "SV" }        lane only: the lane beside it (lane + 1 if the
+                                         network has it, else lane - 1: the other lane of two)
 
 Placement: with ``spread = j`` the generated HDVs of each lane are spaced evenly around the ring
 from a random phase, each moved by a uniform jitter in [-j, j] degrees. A generated HDV whose
@@ -42,6 +45,11 @@ centre is closer to an already placed vehicle in its lane than half their length
 200 tries, in a fixed order (listed vehicles first, then HDVs by index), so placement is a
 function of the seed alone. A vehicle that still overlaps makes sampling fail
 (:class:`PlacementError`): the batch records that run as failed, with the reason.
+
+Relative lanes (``same_as``, ``adjacent_to``) draw nothing: they are resolved after every listed
+vehicle's own draws, from the vehicle they name, which must be another listed vehicle whose lane
+is fixed or drawn (not itself relative). A study can so put the ego in a random lane with the PV
+ahead of it in the same lane and a vehicle alongside in the other.
 
 Streams: each quantity draws from its own generator, ``default_rng(SeedSequence([seed, 1,
 crc32(name)]))`` (``name`` like ``"hdv.speed_mps"``), so changing one distribution does not move
@@ -72,6 +80,8 @@ _KINDS = ("uniform", "normal", "choice", "integer", "spread")
 _HDV_KEYS = ("count", "lane", "angle_deg", "speed_mps", "desired_speed_mps", "vtype",
              "replace_listed", "min_clearance_m", "id_prefix")
 _VEHICLE_KEYS = ("lane", "angle_deg", "speed_mps", "desired_speed_mps")
+#: Lanes given relative to another listed vehicle (``random.vehicles.<id>.lane`` only).
+_RELATIVE_LANES = ("same_as", "adjacent_to")
 
 
 class PlacementError(ValueError):
@@ -82,7 +92,8 @@ class PlacementError(ValueError):
 class Dist:
     """One checked distribution. ``args`` are the numbers (or choices) after the kind."""
 
-    kind: str  # "const", "uniform", "normal", "choice", "integer", "spread"
+    kind: str  # "const", "uniform", "normal", "choice", "integer", "spread",
+    #            "same_as", "adjacent_to" (args: the other vehicle's id; resolved, never drawn)
     args: tuple[Any, ...]
     clip: tuple[float, float] | None = None
     weights: tuple[float, ...] | None = None
@@ -312,11 +323,45 @@ def build_spec(raw: dict[str, Any], *, source: str, vehicles: tuple[VehicleSpec,
         vmax = vtypes[listed[vid].vtype].max_speed_mps
         bounds = {"lane": (1, 16), "angle_deg": (-360.0, 360.0), "speed_mps": (0.0, vmax),
                   "desired_speed_mps": (0.0, vmax)}
-        per_vehicle.append((vid, tuple(
-            (name, parse_dist(source, f"{key}.{name}", body[name], integer=name == "lane",
-                              lo=bounds[name][0], hi=bounds[name][1]))
-            for name in _VEHICLE_KEYS if name in body)))
+        dists = []
+        for name in _VEHICLE_KEYS:
+            if name not in body:
+                continue
+            if name == "lane" and _is_relative(body[name]):
+                dists.append((name, _relative_lane(source, f"{key}.lane", body[name], vid,
+                                                   listed)))
+                continue
+            dists.append((name, parse_dist(source, f"{key}.{name}", body[name],
+                                           integer=name == "lane", lo=bounds[name][0],
+                                           hi=bounds[name][1])))
+        per_vehicle.append((vid, tuple(dists)))
+    relative = {vid: dist.args[0] for vid, dists in per_vehicle for name, dist in dists
+                if name == "lane" and dist.kind in _RELATIVE_LANES}
+    for vid, other in relative.items():
+        if other in relative:
+            raise ConfigError(source, f"random.vehicles.{vid}.lane",
+                              f"refers to {other!r}, whose lane is itself relative; refer to a "
+                              f"vehicle whose lane is fixed or drawn")
     return RandomSpec(hdv=hdv, car_following=tuple(cf), vehicles=tuple(per_vehicle))
+
+
+def _is_relative(value: Any) -> bool:
+    return isinstance(value, dict) and any(k in value for k in _RELATIVE_LANES)
+
+
+def _relative_lane(source: str, key: str, value: dict[str, Any], vid: str,
+                   listed: dict[str, VehicleSpec]) -> Dist:
+    """``{ same_as = "SV" }`` or ``{ adjacent_to = "SV" }``: a lane from another vehicle's."""
+    if len(value) != 1:
+        raise ConfigError(source, key, f"a relative lane is exactly one of "
+                                       f"{', '.join(_RELATIVE_LANES)}; got {value!r}")
+    kind, other = next(iter(value.items()))
+    if not (isinstance(other, str) and other in listed):
+        raise ConfigError(source, key, f"{kind} must name a listed vehicle (known: "
+                                       f"{', '.join(listed)}), got {other!r}")
+    if other == vid:
+        raise ConfigError(source, key, f"{kind} names the vehicle itself")
+    return Dist(kind, (other,))
 
 
 def _hdv_spec(source: str, body: dict[str, Any], vehicles: tuple[VehicleSpec, ...],
@@ -423,14 +468,22 @@ def sample_scenario(scenario: Scenario, seed: int, lane_radii: tuple[float, ...]
                       vtypes=scenario.vtypes)
     vehicles = list(scenario.vehicles)
     overrides = dict(spec.vehicles)
+    relative: dict[int, Dist] = {}
     for i, v in enumerate(vehicles):
         if v.id not in overrides:
             continue
         changes: dict[str, Any] = {}
         for name, dist in overrides[v.id]:
+            if dist.kind in _RELATIVE_LANES:
+                relative[i] = dist
+                continue
             value = dist.draw(stream(seed, f"vehicles.{v.id}.{name}"), 1)[0]
             changes[name] = int(value) if name == "lane" else _r(value)
         vehicles[i] = replace(v, **changes)
+    lane_of = {v.id: v.lane for v in vehicles}  # after the draws; references are not chained
+    for i, dist in relative.items():
+        vehicles[i] = replace(vehicles[i], lane=_resolve_lane(dist, lane_of, len(lane_radii),
+                                                              vehicles[i].id))
     hdv = scenario.hdv
     if spec.car_following:
         cf = dict(hdv.car_following)
@@ -442,6 +495,20 @@ def sample_scenario(scenario: Scenario, seed: int, lane_radii: tuple[float, ...]
             vehicles = [v for v in vehicles if v.role != "HDV"]
         vehicles += _generate_hdvs(spec.hdv, seed, vehicles, scenario.vtypes, lane_radii)
     return replace(base, vehicles=tuple(vehicles), hdv=hdv, random={})
+
+
+def _resolve_lane(dist: Dist, lane_of: dict[str, int], n_lanes: int, vid: str) -> int:
+    """The paper lane of a relative-lane vehicle ``vid`` on a network of ``n_lanes``."""
+    other = dist.args[0]
+    lane = lane_of[other]
+    if dist.kind == "same_as":
+        return lane
+    if lane + 1 <= n_lanes:
+        return lane + 1
+    if lane - 1 >= 1:
+        return lane - 1
+    raise PlacementError(f"random.vehicles.{vid}.lane: no lane adjacent to {other}'s lane "
+                         f"{lane} (the network has lanes 1-{n_lanes})")
 
 
 def _generate_hdvs(spec: HdvSpec, seed: int, placed: list[VehicleSpec],

@@ -107,6 +107,20 @@ BAD = [
     ("[random.vehicles.PV]\nlane = { choice = [1.5] }\n", "random.vehicles.PV.lane",
      "integers"),
     ("[random]\nhdvs = 3\n", "random.hdvs", "unknown key"),
+    ("[random.vehicles.PV]\nlane = { same_as = 'XX' }\n", "random.vehicles.PV.lane",
+     "must name a listed vehicle"),
+    ("[random.vehicles.PV]\nlane = { adjacent_to = 2 }\n", "random.vehicles.PV.lane",
+     "must name a listed vehicle"),
+    ("[random.vehicles.PV]\nlane = { same_as = 'PV' }\n", "random.vehicles.PV.lane",
+     "names the vehicle itself"),
+    ("[random.vehicles.PV]\nlane = { same_as = 'SV', adjacent_to = 'SV' }\n",
+     "random.vehicles.PV.lane", "exactly one of same_as, adjacent_to"),
+    ("[random.vehicles.PV]\nlane = { same_as = 'SV', weights = [1] }\n",
+     "random.vehicles.PV.lane", "exactly one of same_as, adjacent_to"),
+    ("[random.vehicles.SV]\nlane = { adjacent_to = 'H1' }\n[random.vehicles.PV]\n"
+     "lane = { same_as = 'SV' }\n", "random.vehicles.PV.lane", "itself relative"),
+    ("[random.hdv]\ncount = 3\nspeed_mps = 3.0\nlane = { same_as = 'SV' }\n",
+     "random.hdv.lane", "exactly one of"),
     ("random = 3\n", "random", "must be a table"),
 ]
 
@@ -247,3 +261,86 @@ def test_lane_the_network_lacks_fails_the_sample(tmp_path: Path,
     with pytest.raises(PlacementError, match="lane 3"):
         sample_scenario(s, 0, radii)
     assert replace(s, random={}) == sample_scenario(replace(s, random={}), 0, radii)
+
+
+RELATIVE = """
+[random.vehicles.SV]
+lane = { choice = [1, 2] }
+
+[random.vehicles.PV]
+lane = { same_as = "SV" }
+
+[random.vehicles.H1]
+lane = { adjacent_to = "SV" }
+angle_deg = { uniform = [-3.0, 3.0] }
+"""
+
+
+def test_relative_lanes_follow_the_vehicle_they_name(tmp_path: Path,
+                                                     radii: tuple[float, ...]) -> None:
+    s = _load(tmp_path, RELATIVE)
+    seen = set()
+    for seed in range(40):
+        x = sample_scenario(s, seed, radii)
+        sv, pv, h1 = x.vehicles[:3]
+        assert pv.lane == sv.lane and h1.lane == 3 - sv.lane
+        check_against_road(x, radii)
+        seen.add(sv.lane)
+        # the relative lanes draw nothing: the other draws are those of the file without them
+        plain = sample_scenario(_load(tmp_path, RELATIVE.replace('lane = { same_as = "SV" }',
+                                                                 "")), seed, radii)
+        assert plain.vehicles[0] == sv and plain.vehicles[2] == h1
+    assert seen == {1, 2}
+
+
+def test_adjacent_lane_on_more_lanes_and_on_one(tmp_path: Path) -> None:
+    s = _load(tmp_path, RELATIVE)
+    three = (68.5, 65.5, 62.5)
+    for seed in range(10):
+        x = sample_scenario(s, seed, three)
+        assert x.vehicles[2].lane == x.vehicles[0].lane + 1  # lane + 1 exists
+    one_lane = _load(tmp_path, "[random.vehicles.PV]\nlane = { adjacent_to = 'SV' }\n"
+                     .replace("'", '"'))
+    with pytest.raises(PlacementError, match="no lane adjacent to SV"):
+        sample_scenario(replace(one_lane, vehicles=tuple(replace(v, lane=1)
+                                                         for v in one_lane.vehicles)),
+                        0, (68.5,))
+
+
+def test_random_traffic_draws_are_unchanged(radii: tuple[float, ...]) -> None:
+    """New [random] knobs must not move the draws of existing scenarios (pinned digests)."""
+    import hashlib
+
+    s = load_scenario(RANDOM_TRAFFIC)
+    pinned = {0: "ea5808ad5cb0e3a8", 1: "35bea05953dbace4", 2: "236d67f718cc844c"}
+    for seed, digest in pinned.items():
+        x = sample_scenario(s, seed, radii)
+        text = repr([(v.id, v.lane, v.angle_deg, v.speed_mps, v.vtype, v.desired_speed_mps)
+                     for v in x.vehicles] + list(x.hdv.car_following))
+        assert hashlib.sha256(text.encode()).hexdigest()[:16] == digest, seed
+
+
+SAFETY_FAMILIES = sorted((REPO / "scenarios").glob("safety_*.toml"))
+
+
+def test_there_are_at_least_six_safety_families() -> None:
+    assert len(SAFETY_FAMILIES) >= 6
+
+
+@pytest.mark.parametrize("path", SAFETY_FAMILIES, ids=[p.stem for p in SAFETY_FAMILIES])
+def test_safety_family_samples_fit_the_road_and_sumo(path: Path,
+                                                     radii: tuple[float, ...]) -> None:
+    """Every seed places all vehicles, and start and desired speeds stay below the vTypes'
+    max speeds in SUMO's centreline units (above them SUMO refuses the insertion)."""
+    s = load_scenario(path)
+    assert s.name == path.stem and s.hdv.lane_change
+    centreline = [0.5 * (radii[0] + radii[-1]) / r for r in radii]
+    for seed in range(60):
+        x = sample_scenario(s, seed, radii)
+        check_against_road(x, radii)
+        ego, pv = x.vehicles[0], x.vehicles[1]
+        assert ego.role == "ego" and pv.role == "PV" and pv.lane == ego.lane
+        for v in x.vehicles:
+            vmax = s.vtypes[v.vtype].max_speed_mps
+            for speed in (v.speed_mps, v.desired_speed_mps):
+                assert speed * centreline[v.lane - 1] < 0.99 * vmax, (seed, v)
