@@ -36,10 +36,11 @@ Clerc and Kennedy's constriction values ``w = 0.729, c1 = c2 = 1.49445`` (:data:
 any :class:`PSOConstants`.
 
 Speed: the cost is called once per iteration with the whole swarm; the loop works in place on
-preallocated arrays, evaluates eq. 19 per iteration with Python floats (the same operations as
-:func:`ipso_schedule`, so the same values), and, when the whole swarm and every personal best
-are feasible, reduces Deb's rules to one comparison of ``J``. For a given generator the
-results are bit-identical to the plain implementation.
+preallocated arrays, tabulates eq. 19 once per run with :func:`ipso_schedule` and takes eq. 23's
+weights from :func:`adaptive_weights` (the only implementations of the two equations), and,
+when the whole swarm and every personal best are feasible, reduces Deb's rules to one
+comparison of ``J``. For a given generator the results are bit-identical to the plain
+implementation.
 """
 
 from __future__ import annotations
@@ -159,7 +160,7 @@ def adaptive_weights(G: ArrayLike) -> FloatArray:
         Non-negative weights summing to 1 (or all 0).
     """
     viol = np.maximum(np.asarray(G, dtype=float), 0.0)
-    col = viol.sum(axis=0)
+    col = np.ones(viol.shape[0]) @ viol
     tot = float(col.sum())
     return col / tot if tot > 0.0 else np.zeros_like(col)
 
@@ -258,12 +259,10 @@ def optimise(
     patience = params.early_stop_patience if early_stop else 0
     tol = params.early_stop_tol
 
-    # Eq. 19 evaluated per iteration with Python floats: the same operations, in the same
-    # order, as ipso_schedule (so the same values), without tabulating the whole budget.
-    T_sched = float(max(n_iter - 1, 1))
-    w_hi, dw = params.w_max, params.w_max - params.w_min
-    c1_0, dc1 = params.c1_start, params.c1_end - params.c1_start
-    c2_0, dc2 = params.c2_start, params.c2_end - params.c2_start
+    # Eq. 19 tabulated once: iteration k (1-based) uses t = k - 1 of T = max(n_iter - 1, 1).
+    if adaptive:
+        w_tab, c1_tab, c2_tab = (a.tolist() for a in ipso_schedule(
+            np.arange(n_iter, dtype=float), float(max(n_iter - 1, 1)), params))
 
     # Initial swarm, velocities, evaluation.
     X = lo + span * rng.random((n, n_dims))
@@ -275,9 +274,7 @@ def optimise(
     # Feasibility from the row sums of the violations (faster than .any on small arrays).
     viol = np.maximum(G, 0.0)
     feas = (viol @ ones_m) == 0.0
-    col = ones_n @ viol
-    tot = float(col.sum())
-    L = col / tot if tot > 0.0 else np.zeros(m)
+    L = adaptive_weights(G)
     key = np.where(feas, J, viol @ L)  # Deb: J if feasible, penalty (unscaled) if not
 
     # PB[0] = personal bests, PB[1] = global best (broadcast): one subtraction for both pulls.
@@ -317,10 +314,7 @@ def optimise(
     lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
     for it in range(1, n_iter + 1):
         if adaptive:
-            f = (it - 1) / T_sched
-            w = w_hi - dw * (2.0 * f - f * f)
-            c1 = c1_0 + dc1 * f
-            c2 = c2_0 + dc2 * f
+            w, c1, c2 = w_tab[it - 1], c1_tab[it - 1], c2_tab[it - 1]
         else:
             w, c1, c2 = constants.w, constants.c1, constants.c2
         # Eq. 20 with eq. 21's clamp; then the absorbing walls.
@@ -344,8 +338,7 @@ def optimise(
         row = viol @ ones_m
         if float(ones_n @ row) > 0.0:
             feas = row == 0.0
-            col = ones_n @ viol
-            L = col / float(col.sum())
+            L = adaptive_weights(G)
             key = np.where(feas, J, viol @ L)
             if n_pfeas < n:
                 pkey = np.where(pfeas, pJ, np.maximum(pG, 0.0) @ L)

@@ -192,3 +192,114 @@ def test_bad_arguments():
         ipso.optimise(sphere, LO, HI, 42, P)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="cost must return"):
         ipso.optimise(lambda X: (X, X), LO, HI, rng, P)
+
+
+# ------------------------------------------------------------------ a literal reference of IPSO
+# Eqs. 19-23 written out again here, plainly and with the numbers of REF_P typed in, so that the
+# optimiser (which takes its schedule from ipso_schedule and its weights from adaptive_weights)
+# is checked against something that does not share its code.
+REF_P = PlannerParams(w_max=0.9, w_min=0.4, c1_start=2.5, c1_end=0.5, c2_start=0.5, c2_end=2.5,
+                      v_clamp_frac=0.2, penalty_scale=100.0, n_particles=12, n_iterations=9,
+                      early_stop_patience=0)
+
+
+def test_schedule_literal_table():
+    # T = 4: t/T = 0, .25, .5, .75, 1 and 2f - f^2 = 0, .4375, .75, .9375, 1
+    w, c1, c2 = ipso.ipso_schedule(np.arange(5.0), 4.0, REF_P)
+    np.testing.assert_allclose(w, [0.9, 0.68125, 0.525, 0.43125, 0.4], rtol=1e-15)
+    np.testing.assert_allclose(c1, [2.5, 2.0, 1.5, 1.0, 0.5], rtol=1e-15)
+    np.testing.assert_allclose(c2, [0.5, 1.0, 1.5, 2.0, 2.5], rtol=1e-15)
+
+
+def reference_ipso(cost, lo, hi, rng, n, n_iter):
+    """IPSO as the paper writes it, for REF_P; returns every swarm and the history."""
+    d = lo.size
+    span = hi - lo
+    vmax = 0.2 * span  # eq. 21
+    X = lo + span * rng.random((n, d))
+    V = -vmax + 2.0 * vmax * rng.random((n, d))
+
+    def weights(G):  # eq. 23: L_j = sum_i max(0, g_ij) / sum_k sum_i max(0, g_ik)
+        viol = np.maximum(G, 0.0)
+        total = viol.sum()
+        return viol.sum(axis=0) / total if total > 0 else np.zeros(G.shape[1])
+
+    def deb_key(J, G, L):  # feasible: J; infeasible: sum_j L_j max(0, g_j)
+        feasible = np.all(G <= 0.0, axis=1)
+        return feasible, np.where(feasible, J, np.maximum(G, 0.0) @ L)
+
+    def best(pf, pJ, pk):
+        if pf.any():
+            return int(np.argmin(np.where(pf, pJ, np.inf)))
+        return int(np.argmin(pk))
+
+    J, G = cost(X)
+    L = weights(G)
+    pf, pk = deb_key(J, G, L)
+    P_best, pJ, pG = X.copy(), J.copy(), G.copy()
+    g = best(pf, pJ, pk)
+    swarms = [X.copy()]
+    history = [pJ[g] if pf[g] else pJ[g] + 100.0 * pk[g]]
+    T = n_iter - 1
+    for k in range(n_iter):
+        f = k / T
+        w = 0.9 - 0.5 * (2.0 * f - f * f)  # eq. 19, parabolic inertia
+        c1 = 2.5 - 2.0 * f  # cognitive factor falls linearly
+        c2 = 0.5 + 2.0 * f  # social factor rises linearly
+        r = rng.random((2, n, d))
+        V = w * V + c1 * r[0] * (P_best - X) + c2 * r[1] * (P_best[g] - X)  # eq. 20
+        V = np.clip(V, -vmax, vmax)  # eq. 21
+        Xn = X + V
+        X = np.clip(Xn, lo, hi)
+        V = np.where(X == Xn, V, 0.0)  # absorbing walls
+        J, G = cost(X)
+        L = weights(G)
+        f_now, k_now = deb_key(J, G, L)
+        _, pk = deb_key(pJ, pG, L)  # the stored bests re-scored with this iteration's L
+        better = (f_now & ~pf) | ((f_now == pf) & (k_now < pk))
+        P_best[better], pJ[better], pG[better] = X[better], J[better], G[better]
+        pf[better], pk[better] = f_now[better], k_now[better]
+        g = best(pf, pJ, pk)
+        swarms.append(X.copy())
+        history.append(pJ[g] if pf[g] else pJ[g] + 100.0 * pk[g])
+    return np.stack(swarms), np.asarray(history), P_best[g]
+
+
+def lopsided(X):
+    """Three constraints on scales 1000 : 1 : 0.01, feasible only in a corner of the box."""
+    J = ((X - np.array([-1.0, 2.0, 0.5])) ** 2).sum(axis=1)
+    G = np.stack([1000.0 * (3.0 - X[:, 0]), X[:, 1] + 3.0 - X[:, 2],
+                  0.01 * (X[:, 2] + X[:, 0] - 6.0) ** 2 - 0.01], axis=1)
+    return J, G
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("fun", [lopsided, rosenbrock])
+def test_optimise_follows_the_literal_reference(fun, seed):
+    lo, hi = np.array([-5.0, -5.0, -5.0]), np.array([5.0, 5.0, 5.0])
+    if fun is rosenbrock:
+        lo, hi = lo[:2], hi[:2]
+    seen = []
+
+    def record(X):
+        seen.append(X.copy())
+        return fun(X)
+
+    res = ipso.optimise(record, lo, hi, np.random.default_rng(seed), REF_P, early_stop=False)
+    swarms, history, x_best = reference_ipso(fun, lo, hi, np.random.default_rng(seed),
+                                             REF_P.n_particles, REF_P.n_iterations)
+    np.testing.assert_allclose(np.stack(seen), swarms, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.history, history, rtol=1e-12)
+    np.testing.assert_allclose(res.x, x_best, rtol=1e-12)
+
+
+def test_the_lopsided_problem_exercises_the_adaptive_weights():
+    # The reference above is only a check of eq. 23 if uniform weights choose other bests here.
+    X = np.random.default_rng(0).uniform(-5.0, 5.0, (200, 3))
+    J, G = lopsided(X)
+    viol = np.maximum(G, 0.0)
+    L = ipso.adaptive_weights(G)
+    assert np.all(viol.any(axis=0)) and L.max() > 0.9 and L.min() < 1e-3
+    adaptive_rank = np.argsort(viol @ L)
+    uniform_rank = np.argsort(viol @ np.full(3, 1.0 / 3.0))
+    assert not np.array_equal(adaptive_rank, uniform_rank)
