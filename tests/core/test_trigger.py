@@ -169,3 +169,33 @@ def test_trigger_is_finite_and_consistent(angles, speeds, present, ego_lane):
         assert math.isfinite(v)
     assert d.fire == (d.cond_a and d.cond_b and d.cond_c)
     assert d.target_lane in (None, other)
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_three_lanes_both_fire_lowest_u_a_wins_not_lowest_total(mirror):
+    # Both adjacent lanes fire. One has no leader (U_a lowest) but a fast follower 35 m back
+    # (U_c higher, below the threshold); the other a leader slightly slower than v_des (U_a a
+    # little higher) and no follower. Eq. 24 ranks the lanes that fire by U_a alone, so the free
+    # lane wins although its U_a + U_c is the larger; mirrored, so that neither "the left lane",
+    # "the right lane", "the lowest U_a + U_c" nor "the highest U_a" can pass both cases.
+    free, slowed = (2, 0) if mirror else (0, 2)
+    ego = agent(10.0, 1, 5.0, road=STRAIGHT3)
+    front = agent(11.0, 1, 1.0, road=STRAIGHT3)
+    sc = scene(ego, front=front, road=STRAIGHT3,
+               leaders={slowed: agent(30.0, slowed, 4.8, road=STRAIGHT3)},
+               followers={free: agent(-10.0, free, 12.0, road=STRAIGHT3)})
+    p = replace(P, u_b_threshold=0.0)
+    d = evaluate_trigger(sc, p)
+    lanes = {a.lane: a for a in d.per_lane}
+    # the situation is the one described (checked with the public field functions)
+    for k in (0, 2):
+        assert lanes[k].fires
+        assert lanes[k].u_a == pytest.approx(F.attraction_for_lane(sc, k, p))
+        assert lanes[k].u_c == pytest.approx(F.lane_change_risk(sc, k, p).u_c)
+    assert lanes[free].u_a < lanes[slowed].u_a
+    assert lanes[free].u_c > lanes[slowed].u_c
+    assert lanes[free].u_a + lanes[free].u_c > lanes[slowed].u_a + lanes[slowed].u_c
+    # the decision
+    assert d.fire and d.target_lane == d.candidate_lane == free
+    assert d.u_a_adjacent == lanes[free].u_a and d.u_c == lanes[free].u_c
+    assert d.u_total == pytest.approx(d.u_a_current + d.u_b + lanes[free].u_c)
