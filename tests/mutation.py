@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: module -> the tests that guard it (the fast ones; SUMO tests where the path needs SUMO)
 GUARDS: dict[str, tuple[str, ...]] = {
-    "afep_sumo/core/safety.py": ("tests/core/test_safety.py",),
+    "afep_sumo/core/safety.py": ("tests/core/test_safety.py", "tests/test_collision.py"),
     "afep_sumo/core/ipso.py": ("tests/core/test_ipso.py",),
     "afep_sumo/core/trigger.py": ("tests/core/test_trigger.py",),
     "afep_sumo/core/quintic.py": ("tests/core/test_quintic.py", "tests/core/test_planner.py"),
@@ -43,7 +43,7 @@ GUARDS: dict[str, tuple[str, ...]] = {
     "afep_sumo/core/frenet.py": ("tests/core/test_frenet.py",),
     "afep_sumo/core/fields.py": ("tests/core/test_fields.py", "tests/core/test_trigger.py"),
     "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py"),
-    "afep_sumo/metrics.py": ("tests/test_collision.py", "tests/test_run.py"),
+    "afep_sumo/metrics.py": ("tests/test_collision.py",),
 }
 
 
