@@ -2,9 +2,11 @@
 
 Each run is a pure function of (scenario file, seed, controller): the worker samples the
 scenario's ``[random]`` table from the seed (:mod:`afep_sumo.randomize`), runs it with
-:func:`afep_sumo.runner.run` into ``OUT/runs/<scenario>/<controller>/seed_<N>/`` (written
-atomically) and drops a ``batch.json`` beside the reports (the base scenario's hash, the seed, the
-controller and the summary), which is what ``--resume`` matches. The parent only schedules and
+:func:`afep_sumo.runner.run` into a private directory beside
+``OUT/runs/<scenario>/<controller>/seed_<N>/``, adds a ``batch.json`` to the reports (the base
+scenario's hash, the seed, the controller and the summary), which is what ``--resume`` matches,
+and renames the whole directory into place: a run directory is visible complete, ``batch.json``
+included, or not at all. The parent only schedules and
 writes ``runs.csv`` and ``aggregate.csv`` (atomically, sorted by scenario, controller, seed), so
 the results do not depend on the number of workers or on the order in which runs finish.
 
@@ -255,6 +257,7 @@ def _execute(out: Path, tasks: list[Task], book: Book, executor: Any, todo: list
              quiet: bool) -> int:
     with _lock(out):
         _clean_leftovers(tasks)
+        _clean_report_temps(out)
         progress = Progress(len(tasks), quiet=quiet)
         progress.update(book.counts(), force=True)
 
@@ -292,6 +295,33 @@ def _sigint_ignored() -> Any:
 
 
 @contextlib.contextmanager
+def _deferred(*signums: int) -> Any:
+    """Hold these signals until the block has finished, then act on them (main thread only).
+
+    For the few steps that must not be cut in two (writing the pair of report files, renaming
+    a finished run into place): a Ctrl-C or SIGTERM arriving meanwhile takes effect right after.
+    A Python-level handler, not a signal mask, so that it works whichever thread the signal
+    is delivered to.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = {n: signal.signal(n, lambda num, _frame: caught.append(num)) for n in signums}
+    try:
+        yield
+    finally:
+        for n, handler in old.items():
+            signal.signal(n, handler)
+        for n in dict.fromkeys(caught):
+            handler = old[n]
+            if callable(handler):
+                handler(n, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(n)
+
+
+@contextlib.contextmanager
 def _lock(out: Path) -> Any:
     import fcntl
 
@@ -304,15 +334,27 @@ def _lock(out: Path) -> Any:
 
 
 def _clean_leftovers(tasks: Sequence[Task]) -> None:
-    """Remove staging directories and markers of runs that were killed (never a finished run)."""
+    """Remove staging directories and markers of runs that were killed (never a finished run).
+
+    ``.seed_N.<pid>.staging`` is a run's private directory (:func:`execute`),
+    ``..seed_N.<pid>.staging.<random>.staging`` the runner's staging inside it and
+    ``.seed_N.old-<pid>`` a replaced run being removed.
+    """
     for parent in sorted({Path(t.run_dir).parent for t in tasks}):
         if not parent.is_dir():
             continue
-        for p in parent.glob(".seed_*"):
+        for p in (*parent.glob(".seed_*"), *parent.glob("..seed_*")):
             if p.name.endswith(".staging") or ".old-" in p.name:
                 shutil.rmtree(p, ignore_errors=True)
             elif p.name.endswith(".timeout"):
                 p.unlink(missing_ok=True)
+
+
+def _clean_report_temps(out: Path) -> None:
+    """Remove temp files of runs.csv / aggregate.csv left by a killed batch (under the lock)."""
+    for name in ("runs.csv", "aggregate.csv"):
+        for p in out.glob(f".{name}.*.tmp"):
+            p.unlink(missing_ok=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -375,8 +417,10 @@ class Book:
         from afep_sumo.reports import write_csv_atomic
 
         runs = self.frame()
-        write_csv_atomic(self.out / "runs.csv", runs)
-        write_csv_atomic(self.out / "aggregate.csv", aggregate(runs))
+        agg = aggregate(runs)
+        with _deferred(signal.SIGINT):  # both files, each complete (no temp file left)
+            write_csv_atomic(self.out / "runs.csv", runs)
+            write_csv_atomic(self.out / "aggregate.csv", agg)
         self._last_write = time.monotonic()
         self._write_cost = self._last_write - now
 
@@ -568,11 +612,13 @@ def execute(task: Task) -> dict[str, Any]:
     """
     from afep_sumo.config import check_against_road
     from afep_sumo.randomize import sample_scenario
-    from afep_sumo.reports import write_json_atomic
+    from afep_sumo.reports import discard_dir, publish_dir, write_json_atomic
     from afep_sumo.runner import run
 
     t0 = time.perf_counter()
     t_start = time.time()
+    run_dir = Path(task.run_dir)
+    private = run_dir.parent / f".{run_dir.name}.{os.getpid()}.staging"
     try:
         _apply_hook(task.hook, task.seed)
         road = _road(task.scenario)
@@ -580,7 +626,7 @@ def execute(task: Task) -> dict[str, Any]:
         scenario = sample_scenario(task.scenario, task.seed, radii)
         check_against_road(scenario, radii)
         t_run0 = time.time()
-        result = run(scenario, Path(task.run_dir), controller=task.controller, road=road,
+        result = run(scenario, private, controller=task.controller, road=road,
                      command=list(task.command))
         t_run1 = time.time()
         summary = {k: _plain(v) for k, v in result.summary.items()}
@@ -591,11 +637,15 @@ def execute(task: Task) -> dict[str, Any]:
                    "worker_pid": os.getpid()}
         # unix times [s]: task received, runner.run() start and end, this file written
         sidecar["times_unix"] = [t_start, t_run0, t_run1, time.time()]
-        write_json_atomic(Path(task.run_dir) / SIDECAR, sidecar)
+        write_json_atomic(private / SIDECAR, sidecar)
+        with _deferred(signal.SIGTERM, signal.SIGINT):
+            publish_dir(private, run_dir)
         return out
     except Exception as exc:  # recorded in runs.csv; the batch goes on
         return {"status": "failed", "error": _one_line(exc),
                 "run_wall_s": time.perf_counter() - t0, "worker_peak_rss_mb": _peak_rss_mb()}
+    finally:
+        discard_dir(private)  # gone already when the run was published
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
@@ -645,8 +695,9 @@ def _failed(error: str, status: str = "failed") -> dict[str, Any]:
 
 def _discard_staging(task: Task) -> None:
     run_dir = Path(task.run_dir)
-    for p in run_dir.parent.glob(f".{run_dir.name}.*.staging"):
-        shutil.rmtree(p, ignore_errors=True)
+    for pattern in (f".{run_dir.name}.*.staging", f"..{run_dir.name}.*.staging"):
+        for p in run_dir.parent.glob(pattern):
+            shutil.rmtree(p, ignore_errors=True)
 
 
 class _Worker:
@@ -840,14 +891,33 @@ class DaskExecutor:
                                   f"cannot connect: {exc}") from None
 
     def run(self, tasks: Iterable[Task], on_result: OnResult) -> None:
+        """Submit the runs a few at a time: never more in flight than worker threads.
+
+        With ``allowed-failures = 0`` every task the scheduler has placed on a worker fails
+        with it when it dies, also those only queued there behind the run that killed it. Small
+        task groups are not queued on the scheduler (they are not "root-ish"), so submitting
+        everything at once can put two runs on one worker; a run that crashes its worker then
+        takes an innocent one with it (seen under load in ``test_dask_records_failures``).
+        """
         import distributed
 
+        pending = deque(tasks)
         futures: dict[Any, Task] = {}
+        completed = distributed.as_completed()
+
+        def fill() -> None:
+            slots = max(1, sum(self.client.nthreads().values()))
+            while pending and len(futures) < slots:
+                task = pending.popleft()
+                future = self.client.submit(dask_execute, task, pure=False)
+                futures[future] = task
+                completed.add(future)
+
         try:
-            for task in tasks:
-                futures[self.client.submit(dask_execute, task, pure=False)] = task
-            for future in distributed.as_completed(list(futures)):
-                task = futures[future]
+            fill()
+            while futures:
+                future = next(completed)
+                task = futures.pop(future)
                 try:
                     result = future.result()
                 except distributed.KilledWorker:
@@ -863,6 +933,7 @@ class DaskExecutor:
                     result = _failed(_one_line(exc))
                 on_result(task, result)
                 future.release()
+                fill()
         finally:
             with _sigint_ignored(), contextlib.suppress(Exception):
                 self.client.cancel(list(futures))

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
+from afep_sumo import batch
 from afep_sumo.batch import aggregate, aggregate_columns, run_columns, wilson_interval
 from afep_sumo.cli import main
 from afep_sumo.config import load_scenario
@@ -291,3 +292,130 @@ def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
     assert list(runs.status) == ["ok", "failed", "failed"]
     assert "injected failure" in runs.error[1] and "worker died" in runs.error[2]
+
+
+def test_dask_crash_takes_no_other_run_with_it(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    # A run that kills its dask worker fails alone. Submitted all at once, 4 runs on 2 workers
+    # are placed two per worker and the run queued behind the crash died with it.
+    pytest.importorskip("distributed")
+    scenario = _scenario(tmp_path, CASE1, 1.0)
+    out = tmp_path / "out"
+    monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "0:crash")
+    assert _batch(str(scenario), "--seeds", "0:4", "--controller", "sumo", "--jobs", "2",
+                  "--executor", "dask", "--out", str(out)) == 1
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.status) == ["failed", "ok", "ok", "ok"], list(runs.error)
+    assert "worker died" in runs.error[0]
+    runs_dir = out / "runs" / "case1" / "sumo"
+    assert sorted(p.name for p in runs_dir.iterdir()) == ["seed_1", "seed_2", "seed_3"]
+
+
+def _task(tmp_path: Path, seed: int = 0) -> batch.Task:
+    scenario = load_scenario(_scenario(tmp_path, CASE1, 1.0))
+    run_dir = tmp_path / "out" / "runs" / "case1" / "sumo" / f"seed_{seed}"
+    return batch.Task(scenario, scenario.digest(), seed, "sumo", str(run_dir), 60.0, None,
+                      ("afep-sumo", "batch"))
+
+
+def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    # The runner's reports and the batch's batch.json appear in one rename: when the runner
+    # has finished, the run directory is still not there; afterwards it is, complete.
+    import afep_sumo.runner as runner
+
+    task = _task(tmp_path)
+    run_dir = Path(task.run_dir)
+    real_run = runner.run
+    seen = []
+
+    def run(*args, **kwargs):
+        result = real_run(*args, **kwargs)
+        seen.append(run_dir.exists())
+        return result
+
+    monkeypatch.setattr(runner, "run", run)
+    result = batch.execute(task)
+    assert result["status"] == "ok", result
+    assert seen == [False]
+    assert {"batch.json", "summary.csv", "trace.csv", "events.csv", "run.json"} <= {
+        p.name for p in run_dir.iterdir()}
+    assert [p.name for p in run_dir.parent.iterdir()] == ["seed_0"]  # nothing beside it
+
+
+def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # SIGTERM (the batch stopping its workers) between the runner's end and batch.json: the
+    # worker unwinds with SystemExit; no run directory without batch.json may remain.
+    import afep_sumo.runner as runner
+
+    task = _task(tmp_path)
+    real_run = runner.run
+
+    def run(*args, **kwargs):
+        real_run(*args, **kwargs)
+        raise SystemExit(143)
+
+    monkeypatch.setattr(runner, "run", run)
+    with pytest.raises(SystemExit):
+        batch.execute(task)
+    assert list(Path(task.run_dir).parent.iterdir()) == []
+
+
+def test_sigterm_while_publishing_waits_for_the_rename(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # A SIGTERM that arrives while the finished run is being renamed into place takes effect
+    # after the rename: the directory is complete, and the worker then stops.
+    import afep_sumo.reports as reports
+
+    task = _task(tmp_path)
+    real_publish = reports.publish_dir
+
+    def publish(staging, final):
+        if Path(final) == Path(task.run_dir):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler would run here, were it not deferred
+        real_publish(staging, final)
+
+    def on_sigterm(signum, frame):
+        raise SystemExit(128 + signum)
+
+    monkeypatch.setattr(reports, "publish_dir", publish)
+    old = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with pytest.raises(SystemExit):
+            batch.execute(task)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    run_dir = Path(task.run_dir)
+    assert (run_dir / "batch.json").is_file() and (run_dir / "summary.csv").is_file()
+    assert [p.name for p in run_dir.parent.iterdir()] == ["seed_0"]
+
+
+def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ctrl-C while runs.csv is being written: runs.csv and aggregate.csv are both written,
+    # no temp file is left, and the KeyboardInterrupt comes right after.
+    import afep_sumo.reports as reports
+
+    task = _task(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    book = batch.Book(out, [task])
+    book.add(task, {"status": "failed", "error": "x"})
+    real_write = reports.write_csv_atomic
+    calls = []
+
+    def write(path, frame):
+        calls.append(Path(path).name)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        real_write(path, frame)
+
+    monkeypatch.setattr(reports, "write_csv_atomic", write)
+    with pytest.raises(KeyboardInterrupt):
+        book.write(force=True)
+    assert calls == ["runs.csv", "aggregate.csv"]
+    assert len(pd.read_csv(out / "runs.csv")) == 1 and len(pd.read_csv(out / "aggregate.csv")) == 1
+    assert not list(out.glob("*.tmp"))
