@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.afep-installed
 
-.PHONY: run test bench lint clean-venv
+.PHONY: run test test-fast coverage mutate planted bench lint clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,6 +19,28 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# the suite without SUMO (seconds): the numerical core, configuration, pure report logic
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not sumo"
+
+# branch coverage of the suite, worker processes included: coverage's multiprocessing support
+# (the local batch workers) and its subprocess patch (the CLI subprocesses, dask's workers);
+# settings in pyproject.toml [tool.coverage.*]
+coverage: $(STAMP)
+	rm -f .coverage .coverage.*
+	$(BIN)/python -m coverage run -m pytest
+	$(BIN)/python -m coverage combine -q
+	$(BIN)/python -m coverage report
+
+# mutation testing of the safety-critical modules (long: not part of make test);
+# MODULES=afep_sumo/core/safety.py narrows it, MAX=N samples at most N mutants per module
+mutate: $(STAMP)
+	$(BIN)/python tests/mutation.py mutants $(MODULES) $(if $(MAX),--max $(MAX)) --report mutation-report.md
+
+# the planted changes of issue 12: each must be killed
+planted: $(STAMP)
+	$(BIN)/python tests/mutation.py planted
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done

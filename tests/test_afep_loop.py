@@ -110,6 +110,7 @@ def test_fallback_keeps_the_ego_safe_when_the_gap_never_opens(tmp_path: Path) ->
     assert events[events.event == "fallback"].reason.str.contains("gap").all()
 
 
+@pytest.mark.slow
 def test_traffic_runs_without_collision(tmp_path: Path) -> None:
     s = _summary(_run(tmp_path, "traffic"))
     assert s.collisions == 0 and s.collisions_sumo == 0

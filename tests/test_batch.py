@@ -31,7 +31,6 @@ CONTROLLERS_UNDER_TEST = ("sumo", "afep")
 TIMING = ("run_wall_s", "worker_peak_rss_mb", "wall_time_s", "real_time_factor",
           "plan_time_median_ms", "plan_time_max_ms", "controller_step_median_us")
 
-pytestmark = pytest.mark.sumo
 
 
 def _scenario(tmp_path: Path, source: Path, duration_s: float) -> Path:
@@ -61,6 +60,7 @@ def two_workers(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return scenario, out
 
 
+@pytest.mark.sumo
 def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, Path]) -> None:
     scenario_file, out = two_workers
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
@@ -89,6 +89,7 @@ def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, 
     assert agg.runs[0] == 4 and agg.ok[0] == 4
 
 
+@pytest.mark.sumo
 def test_one_worker_gives_the_same_results(two_workers: tuple[Path, Path],
                                            tmp_path: Path) -> None:
     scenario, two = two_workers
@@ -130,6 +131,8 @@ def test_aggregate_rates_percentiles_and_wilson_interval() -> None:
         binomtest(0, 4).proportion_ci(method="wilson").high)
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_failures_are_recorded_and_resume_reruns_only_them(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
@@ -159,6 +162,8 @@ def test_failures_are_recorded_and_resume_reruns_only_them(
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns)
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
     out = tmp_path / "out"
@@ -196,6 +201,8 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns), d
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_dask_gives_the_same_results(two_workers: tuple[Path, Path], tmp_path: Path) -> None:
     pytest.importorskip("distributed")
     scenario, local = two_workers
@@ -209,6 +216,7 @@ def test_dask_gives_the_same_results(two_workers: tuple[Path, Path], tmp_path: P
         assert (out / d / "trace.csv").read_bytes() == (local / d / "trace.csv").read_bytes()
 
 
+@pytest.mark.sumo
 @pytest.mark.parametrize("controller", CONTROLLERS_UNDER_TEST)
 def test_controllers(controller: str, tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
@@ -220,6 +228,7 @@ def test_controllers(controller: str, tmp_path: Path) -> None:
     assert set(runs.status) == {"ok"} and (runs.sim_time_s == 2.0).all()
 
 
+@pytest.mark.sumo
 def test_progress_lines_on_a_non_tty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scenario = _scenario(tmp_path, CASE1, 1.0)
     assert main(["batch", str(scenario), "--seeds", "0:2", "--controller", "sumo",
@@ -282,6 +291,8 @@ def test_dask_missing_is_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert not out.exists()
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("distributed")
     scenario = _scenario(tmp_path, CASE1, 1.0)
@@ -294,6 +305,8 @@ def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     assert "injected failure" in runs.error[1] and "worker died" in runs.error[2]
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_dask_crash_takes_no_other_run_with_it(tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     # A run that kills its dask worker fails alone. Submitted all at once, 4 runs on 2 workers
@@ -318,6 +331,7 @@ def _task(tmp_path: Path, seed: int = 0) -> batch.Task:
                       ("afep-sumo", "batch"))
 
 
+@pytest.mark.sumo
 def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     # The runner's reports and the batch's batch.json appear in one rename: when the runner
@@ -343,6 +357,7 @@ def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
     assert [p.name for p in run_dir.parent.iterdir()] == ["seed_0"]  # nothing beside it
 
 
+@pytest.mark.sumo
 def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     # SIGTERM (the batch stopping its workers) between the runner's end and batch.json: the
@@ -362,6 +377,7 @@ def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
     assert list(Path(task.run_dir).parent.iterdir()) == []
 
 
+@pytest.mark.sumo
 def test_sigterm_while_publishing_waits_for_the_rename(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     # A SIGTERM that arrives while the finished run is being renamed into place takes effect

@@ -25,7 +25,6 @@ REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
 CASE2 = REPO / "scenarios" / "case2.toml"
 
-pytestmark = pytest.mark.sumo
 
 
 def _run(out: Path, scenario: Path, duration: float, seed: int = 0) -> Path:
@@ -76,6 +75,7 @@ def _plot(directory: Path, capsys: pytest.CaptureFixture[str], *extra: str) -> l
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.sumo
 def test_plot_run_writes_the_figures_at_their_fixed_size(
         run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(run_dir, capsys)
@@ -89,6 +89,7 @@ def test_plot_run_writes_the_figures_at_their_fixed_size(
     assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o666 & ~umask}
 
 
+@pytest.mark.sumo
 def test_snapshots_on_request(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(run_dir, capsys, "--snapshots")
     assert paths[-1] == run_dir / "snapshots.png"
@@ -98,6 +99,7 @@ def test_snapshots_on_request(run_dir: Path, capsys: pytest.CaptureFixture[str])
         [3.0, 6.0, 9.0, 12.0, 15.0])
 
 
+@pytest.mark.sumo
 def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     fig = plots.plot_dynamics(run, moment)
@@ -119,6 +121,7 @@ def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     assert moment.reason in fig.get_suptitle()
 
 
+@pytest.mark.sumo
 def test_trajectories_are_the_trace_positions(run: plots.RunData, road) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     fig = plots.plot_trajectories(run, road, moment)
@@ -133,6 +136,7 @@ def test_trajectories_are_the_trace_positions(run: plots.RunData, road) -> None:
     assert moment.reason in ax.get_title()
 
 
+@pytest.mark.sumo
 def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     scene, maps, target = plots.field_maps_at(run, road, moment)
@@ -155,6 +159,7 @@ def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.sumo
 def test_rebuilt_scene_reproduces_the_recorded_fields(run: plots.RunData, road) -> None:
     """U_b and U_a(current) of the scene rebuilt from trace.csv equal the values the controller
     logged in the same rows (trace floats carry 7 digits, hence rtol 1e-4)."""
@@ -173,6 +178,7 @@ def test_rebuilt_scene_reproduces_the_recorded_fields(run: plots.RunData, road) 
     assert front_repulsion(scene, p) == pytest.approx(at["u_b"], rel=1e-4)
 
 
+@pytest.mark.sumo
 def test_rebuilt_scene_at_the_start(run: plots.RunData, road) -> None:
     # Case 1 at t = 0: SV and PV in lane 2 (index 1), PV 10 deg ahead; IV 2 deg ahead and RV
     # 6 deg behind in lane 1 (index 0).
@@ -240,6 +246,7 @@ def batch_dir(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.sumo
 def test_plot_batch_writes_the_figures(batch_dir: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(batch_dir, capsys)
@@ -248,6 +255,7 @@ def test_plot_batch_writes_the_figures(batch_dir: Path,
         assert _pixels(path) == _expected_pixels(path.stem)
 
 
+@pytest.mark.sumo
 def test_batch_distributions_are_the_runs_columns(batch_dir: Path) -> None:
     runs = pd.read_csv(batch_dir / "runs.csv")
     fig = plots.plot_batch_distributions(runs)
@@ -259,6 +267,7 @@ def test_batch_distributions_are_the_runs_columns(batch_dir: Path) -> None:
         assert len(ax.collections[1].get_offsets()) == 0  # afep: only a failed run
 
 
+@pytest.mark.sumo
 def test_batch_rates_and_their_bars(batch_dir: Path) -> None:
     runs = pd.read_csv(batch_dir / "runs.csv")
     rates = plots.batch_rates(runs)
@@ -361,6 +370,7 @@ def test_not_a_plot_directory(tmp_path: Path, make: str,
         f"{target}: not a run, batch or bench-optimizers directory"]
 
 
+@pytest.mark.sumo
 def test_without_matplotlib_plot_fails_in_one_line(
         run_dir: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:

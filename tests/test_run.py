@@ -19,7 +19,6 @@ from afep_sumo.sim.road import load_road
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
 
-pytestmark = pytest.mark.sumo
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +30,7 @@ def case1_sumo(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.sumo
 def test_run_writes_every_report(case1_sumo: Path) -> None:
     names = {p.name for p in case1_sumo.iterdir()}
     assert {"trace.csv", "summary.csv", "events.csv", "run.json", "sumo"} <= names
@@ -54,6 +54,7 @@ def test_run_writes_every_report(case1_sumo: Path) -> None:
     assert "--seed" in meta["sumo_command"]
 
 
+@pytest.mark.sumo
 def test_vehicles_start_where_the_scenario_puts_them(case1_sumo: Path) -> None:
     scenario = load_scenario(CASE1)
     road = load_road(scenario.network)
@@ -73,6 +74,7 @@ def test_vehicles_start_where_the_scenario_puts_them(case1_sumo: Path) -> None:
         assert row.speed_mps == pytest.approx(v.speed_mps, rel=0.01)
 
 
+@pytest.mark.sumo
 def test_same_seed_same_trace(case1_sumo: Path, tmp_path: Path) -> None:
     out = tmp_path / "again"
     assert main(["run", str(CASE1), "--controller", "sumo", "--out", str(out), "--quiet",
@@ -94,6 +96,7 @@ def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 
 
+@pytest.mark.sumo
 def test_run_draws_a_random_scenario_from_its_seed(tmp_path: Path) -> None:
     random_traffic = REPO / "scenarios" / "random_traffic.toml"
     listed = len(load_scenario(random_traffic).vehicles)

@@ -134,6 +134,7 @@ def test_sine_length_and_shape(sine: ReferencePath) -> None:
     np.testing.assert_allclose(sine.curvature(s), f2 / (1 + f1**2) ** 1.5, atol=6e-3 * kappa_max)
 
 
+@pytest.mark.slow
 def test_sine_round_trip_and_foot_points(sine: ReferencePath) -> None:
     rng = np.random.default_rng(5)
     s = rng.uniform(0.0, sine.length, 400)

@@ -44,14 +44,17 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {p.name.removesuffix(".net.xml"): p for p in build_all(out)}
 
 
+# The geometry tests read the committed nets (no netconvert needed): that they are what the
+# builder makes today is test_regenerated_nets_are_byte_identical_to_committed's job.
 @pytest.fixture(scope="module")
-def nets(built: dict[str, Path]) -> dict[str, sumolib.net.Net]:
-    return {name: sumolib.net.readNet(str(p), withInternal=True) for name, p in built.items()}
+def nets() -> dict[str, sumolib.net.Net]:
+    return {name: sumolib.net.readNet(str(COMMITTED / f"{name}.net.xml"), withInternal=True)
+            for name in SPECS}
 
 
 @pytest.fixture(scope="module")
-def roads(built: dict[str, Path]):
-    return {name: load_road(p) for name, p in built.items()}
+def roads():
+    return {name: load_road(COMMITTED / f"{name}.net.xml") for name in SPECS}
 
 
 def _polar(points) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +77,7 @@ def _ring_lanes(net: sumolib.net.Net, lane_index: int) -> list[sumolib.net.lane.
 
 
 # --- the generated files ---------------------------------------------------------------------
-
+@pytest.mark.sumo
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_regenerated_nets_are_byte_identical_to_committed(built, name):
     committed = COMMITTED / f"{name}.net.xml"
@@ -83,6 +86,7 @@ def test_regenerated_nets_are_byte_identical_to_committed(built, name):
         f"{committed} is stale: regenerate with python -m afep_sumo.network")
 
 
+@pytest.mark.sumo
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_no_volatile_header_or_paths(built, name):
     text = built[name].read_text(encoding="utf-8")
@@ -91,6 +95,7 @@ def test_no_volatile_header_or_paths(built, name):
     assert "netconvertConfiguration" not in text
 
 
+@pytest.mark.sumo
 def test_build_is_deterministic_across_directories(tmp_path):
     a = build_network(RING, tmp_path / "a")
     b = build_network(RING, tmp_path / "b")
@@ -104,6 +109,7 @@ def test_plain_xml_geometry():
     assert connections.count("<connection ") == 4 * 2 + 2
 
 
+@pytest.mark.sumo
 def test_netconvert_failure_raises_with_stderr(tmp_path, monkeypatch):
     from afep_sumo import network
 
@@ -117,6 +123,7 @@ def test_netconvert_failure_raises_with_stderr(tmp_path, monkeypatch):
     assert not (tmp_path / "ring.net.xml").exists()
 
 
+@pytest.mark.sumo
 def test_main_builds_into_out(tmp_path, capsys):
     assert main(["--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ring.net.xml", "ring_wide.net.xml"]
