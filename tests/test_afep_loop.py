@@ -10,6 +10,8 @@ import pandas as pd
 import pytest
 
 from afep_sumo.cli import main
+from afep_sumo.config import load_scenario
+from afep_sumo.runner import load_road_for
 
 REPO = Path(__file__).resolve().parents[1]
 SCEN = REPO / "scenarios"
@@ -118,8 +120,29 @@ def test_traffic_runs_without_collision(tmp_path: Path) -> None:
 
 
 def test_sumo_baseline_reports_the_same_metrics(tmp_path: Path) -> None:
-    s = _summary(_run(tmp_path, "case1", controller="sumo"))
-    assert s.controller == "sumo" and s.n_plans == 0
-    for column in ("min_gap_m", "max_abs_lat_accel_mps2", "max_abs_steer_manoeuvre_deg",
-                   "mean_speed_mps", "real_time_factor"):
-        assert math.isfinite(s[column])
+    run = _run(tmp_path, "case1", controller="sumo")
+    s = _summary(run)
+    assert s.controller == "sumo" and s.n_plans == 0 and s.n_fallbacks == 0
+    trace = pd.read_csv(run / "trace.csv")
+    ego = trace[trace.role == "ego"].reset_index(drop=True)
+    # the summary says what the trace shows, computed again here from trace.csv
+    assert s.sim_time_s == pytest.approx(ego.time_s.iloc[-1] - ego.time_s.iloc[0])
+    assert s.real_time_factor == pytest.approx(s.sim_time_s / s.wall_time_s, rel=1e-5)
+    assert s.mean_speed_mps == pytest.approx(ego.speed_mps.mean(), rel=1e-5)
+    assert s.max_abs_lat_accel_mps2 == pytest.approx(ego.lat_accel_mps2.abs().max(), rel=1e-5)
+    assert s.max_abs_steer_manoeuvre_deg == pytest.approx(
+        ego.steer_manoeuvre_deg.abs().max(), rel=1e-5)
+    # SUMO's own ego passes the slow PV: one lane change, into lane 1, no contact
+    switches = int((ego.lane.diff().fillna(0) != 0).sum())
+    assert s.n_lane_changes == switches == 1
+    assert s.final_lane == ego.lane.iloc[-1] == 1
+    assert s.collisions == 0 and s.collisions_sumo == 0
+    # the smallest gap is no larger than the bumper gap to the PV while both share lane 2
+    pv = trace[trace.vehicle == "PV"].reset_index(drop=True)
+    same = (ego.lane == 2) & (pv.lane == 2)
+    length = 5.0
+    info = load_road_for(load_scenario(SCEN / "case1.toml")).info
+    ring, r_ref = info.length, info.r1
+    ds = (pv.s_m - ego.s_m + 0.5 * ring) % ring - 0.5 * ring
+    gap_pv = (ds * (1.0 - 0.5 * (ego.d_m + pv.d_m) / r_ref) - length)[same]
+    assert 0.0 < s.min_gap_m <= gap_pv.min() + 0.05

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -40,12 +41,21 @@ speed_mps = 2.0
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
-def test_shipped_scenarios_load_and_round_trip(path: Path) -> None:
+def test_shipped_scenarios_load_and_round_trip(path: Path, tmp_path: Path) -> None:
+    # the effective config written back (--dump-config, scenario.toml of a run) loads into the
+    # same scenario: every field equal (but where it was read from), the same hash
     scenario = load_scenario(path)
-    again = tomllib.loads(scenario.to_toml())
-    assert again["scenario"]["name"] == scenario.name
-    assert len(again["vehicles"]) == len(scenario.vehicles)
+    written = tmp_path / path.name
+    written.write_text(scenario.to_toml())
+    again = load_scenario(written)
+    assert replace(again, source=scenario.source) == scenario
+    assert again.digest() == scenario.digest()
+    assert again.to_toml() == scenario.to_toml()  # a fixed point
     assert sum(v.role == "ego" for v in scenario.vehicles) == 1
+    # and the digest sees a change of any planner value
+    changed = replace(scenario, planner=replace(scenario.planner,
+                                                u_c_threshold=scenario.planner.u_c_threshold + 1))
+    assert changed.digest() != scenario.digest()
 
 
 def test_paper_case_tuples() -> None:

@@ -143,6 +143,11 @@ def test_summaries_have_one_row_per_method_and_problem():
     assert all(r["repeats"] == 3 for r in per)
     assert [r["method"] for r in pooled] == ["ipso", "pso"]
     assert pooled[0]["ratio_to_ipso"] == 1.0
+    # every method's ratio is its median time to target over IPSO's (not 1 by construction)
+    ipso_ms = pooled[0]["time_to_target_median_ms"]
+    assert pooled[1]["ratio_to_ipso"] == pytest.approx(
+        pooled[1]["time_to_target_median_ms"] / ipso_ms, rel=1e-12)
+    assert pooled[1]["time_to_target_median_ms"] != ipso_ms
     # the same seeds give the same points evaluated
     again = bo.run_benchmark([p, q], ["ipso", "pso"], 3, bo.BenchConfig(), warmup=False)
     assert [r.outcome.evals_total for r in rows] == [r.outcome.evals_total for r in again]
@@ -177,6 +182,11 @@ def test_command_with_a_tiny_budget_writes_a_well_formed_csv(tmp_path, capsys):
     assert len(runs) == 2 * len(bo.METHODS)
     summary = pd.read_csv(out / "optimizers_summary.csv")
     assert summary.loc[summary["method"] == "ipso", "ratio_to_ipso"].item() == 1.0
+    ipso_ms = summary.loc[summary["method"] == "ipso", "time_to_target_median_ms"].item()
+    others = summary[(summary["method"] != "ipso") & summary["time_to_target_median_ms"].notna()]
+    assert len(others) >= 1
+    np.testing.assert_allclose(others["ratio_to_ipso"],
+                               others["time_to_target_median_ms"] / ipso_ms, rtol=1e-6)
     assert (out / "optimizers.json").is_file()
 
 

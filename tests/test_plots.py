@@ -36,7 +36,9 @@ def _run(out: Path, scenario: Path, duration: float, seed: int = 0) -> Path:
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _run(tmp_path_factory.mktemp("plots") / "case1", CASE1, 15.0)
+    # Case 2 driven by SUMO's own models: its ego changes lanes (about 5.5 s to 10.8 s), so
+    # the figures are drawn around a real lane change, whatever the AFEP planner does today
+    return _run(tmp_path_factory.mktemp("plots") / "case2", CASE2, 15.0)
 
 
 @pytest.fixture(scope="module")
@@ -116,8 +118,9 @@ def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     levels = {float(np.unique(ln.get_ydata())[0]) for ln in fig.axes[1].lines[1:3]}
     p = run.scenario.planner
     assert levels == {p.accel_max_mps2, p.accel_min_mps2}
-    if moment.lane_change is not None:
-        assert t0 == pytest.approx(max(0.0, moment.lane_change[0] - plots.DYNAMICS_MARGIN_S))
+    assert moment.lane_change is not None and moment.reason == "lane-change start"
+    assert 0.0 < moment.lane_change[0] < moment.lane_change[1] < 15.0
+    assert t0 == pytest.approx(max(0.0, moment.lane_change[0] - plots.DYNAMICS_MARGIN_S))
     assert moment.reason in fig.get_suptitle()
 
 
@@ -149,7 +152,8 @@ def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -
     ub = maps["U_b"]
     i, j = np.unravel_index(np.argmax(ub), ub.shape)
     assert abs(maps["s"][i, j] - scene.front.frenet.s) < 1.0  # grid step 0.5 m
-    assert abs(maps["d"][i, j] - scene.front.frenet.d) < road.info.lane_width
+    assert abs(maps["d"][i, j] - scene.front.frenet.d) < 0.5 * road.info.lane_width
+    assert int(maps["lane"][i, j]) == scene.front.lane
     ego_row = run.ego[run.ego["time_s"] == moment.time_s].iloc[0]
     assert target == int(ego_row["candidate_lane"]) - 1
 
@@ -180,8 +184,8 @@ def test_rebuilt_scene_reproduces_the_recorded_fields(run: plots.RunData, road) 
 
 @pytest.mark.sumo
 def test_rebuilt_scene_at_the_start(run: plots.RunData, road) -> None:
-    # Case 1 at t = 0: SV and PV in lane 2 (index 1), PV 10 deg ahead; IV 2 deg ahead and RV
-    # 6 deg behind in lane 1 (index 0).
+    # Case 2 at t = 0 (Case 1's positions): SV and PV in lane 2 (index 1), PV 10 deg ahead; IV
+    # 2 deg ahead and RV 6 deg behind in lane 1 (index 0).
     scene = plots.scene_from_trace(run.trace, 0.0, run.scenario, road)
     assert scene.ego.vid == "SV" and scene.ego.lane == 1
     assert scene.front is not None and scene.front.vid == "PV" and scene.rear is None
@@ -232,7 +236,7 @@ def test_decision_moment_prefers_lane_change_then_trigger_then_max_u_b() -> None
 @pytest.fixture(scope="module")
 def batch_dir(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     base = tmp_path_factory.mktemp("batch")
-    dirs = [run_dir, _run(base / "c1s1", CASE1, 5.0, seed=1), _run(base / "c2s0", CASE2, 5.0)]
+    dirs = [run_dir, _run(base / "c1s0", CASE1, 5.0), _run(base / "c1s1", CASE1, 5.0, seed=1)]
     rows = pd.concat([pd.read_csv(d / "summary.csv") for d in dirs], ignore_index=True)
     rows.insert(3, "status", "ok")
     rows.insert(4, "error", "")
@@ -240,6 +244,7 @@ def batch_dir(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     failed.update(scenario="case2", seed=1, controller="afep", status="failed",
                   error="SimulationError: boom")
     runs = pd.concat([rows, pd.DataFrame([failed])], ignore_index=True)
+    runs = runs.sort_values(["scenario", "controller", "seed"], ignore_index=True)  # as a batch
     out = base / "batch"
     out.mkdir()
     runs.to_csv(out / "runs.csv", index=False)
@@ -274,6 +279,7 @@ def test_batch_rates_and_their_bars(batch_dir: Path) -> None:
     sumo_all = rates[(rates["scenario"] == "all") & (rates["controller"] == "sumo")].iloc[0]
     ok = runs[runs["status"] == "ok"]
     k = int((ok["n_lane_changes"] > 0).sum())
+    assert k == 1  # the 15 s Case 2 run; the 5 s Case 1 runs end before any lane change
     assert sumo_all["n_ok"] == 3 and sumo_all["lane_change_runs"] == k
     assert sumo_all["lane_change_rate"] == pytest.approx(k / 3)
     assert (sumo_all["lane_change_lo"], sumo_all["lane_change_hi"]) == pytest.approx(

@@ -93,11 +93,16 @@ def test_case1_lane_change_meets_the_limits_and_ends_in_the_target_lane():
     # Radius of the samples: from the inner lane centre to the outer one.
     r = np.hypot(tr.x, tr.y)
     assert r[0] == pytest.approx(65.5, abs=1e-3) and r[-1] == pytest.approx(68.5, abs=1e-3)
-    # pose_at: exact at the samples, target lane centre afterwards, s extrapolated at v_end.
-    x, y, hd, v, a = plan.pose_at(sc.time + 0.5 * T)
-    k = np.argmin(np.abs(tr.t - (sc.time + 0.5 * T)))
-    if abs(tr.t[k] - (sc.time + 0.5 * T)) < 1e-9:
-        assert (x, y) == pytest.approx((tr.x[k], tr.y[k]), abs=1e-9)
+    # pose_at: exact at the samples, between them on the same quintics, target lane centre
+    # afterwards, s extrapolated at v_end.
+    k = len(tr.t) // 2
+    x, y, hd, v, a = plan.pose_at(float(tr.t[k]))
+    assert (x, y, v) == pytest.approx((tr.x[k], tr.y[k], tr.speed[k]), abs=1e-9)
+    x, y, hd, v, a = plan.pose_at(0.5 * float(tr.t[k] + tr.t[k + 1]))
+    step = math.hypot(tr.x[k + 1] - tr.x[k], tr.y[k + 1] - tr.y[k])
+    assert math.hypot(x - tr.x[k], y - tr.y[k]) == pytest.approx(0.5 * step, rel=0.02)
+    assert math.hypot(x - tr.x[k + 1], y - tr.y[k + 1]) == pytest.approx(0.5 * step, rel=0.02)
+    assert min(tr.speed[k], tr.speed[k + 1]) - 1e-9 <= v <= max(tr.speed[k], tr.speed[k + 1]) + 1e-9
     x, y, hd, v, a = plan.pose_at(sc.time + T + 4.0)
     s_end, d_end = PATH.to_frenet(np.array([x, y]))
     assert d_end[0] == pytest.approx(OFFSETS[0], abs=1e-3)
@@ -263,19 +268,52 @@ def scenes(draw):
                  followers={other: maybe(other, -60.0, 0.0, "b")}), other
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(case=scenes(), seed=st.integers(0, 2**16))
-def test_planner_property(case, seed):
-    sc, target = case
-    plan = plan_lane_change(sc, target, PATH, FAST, np.random.default_rng(seed))
+def _check_any_plan(sc, target, plan, params):
     tr = plan.trajectory
     for name in ("t", "s", "d", "x", "y", "heading", "speed", "accel", "curvature",
                  "yaw_rate", "slip", "steer_abs", "steer_manoeuvre", "lat_accel", "lat_jerk"):
         assert np.all(np.isfinite(getattr(tr, name))), name
     assert all(math.isfinite(q) for q in plan.pose_at(sc.time + 3.0))
+    assert tr.t[0] == pytest.approx(sc.time) and np.all(np.diff(tr.t) > 0)
+    assert plan.optimiser is not None
     if plan.fallback:
-        assert plan.reason
+        # the keep-lane fallback: in the ego's own lane, with the reason and the search result
+        assert plan.kind == "keep_lane" and plan.reason
+        assert plan.target_lane == sc.ego.lane
+        assert abs(tr.d[-1] - OFFSETS[sc.ego.lane]) < 0.5 * sc.road.lane_width
+        if plan.reason.startswith(("no candidate", "target gap")):
+            assert not plan.optimiser.feasible
     else:
-        assert plan.kind == "lane_change"
-        check_plan_limits(plan, FAST)
+        assert plan.kind == "lane_change" and plan.target_lane == target
+        assert plan.optimiser.feasible
+        check_plan_limits(plan, params)
         assert tr.d[-1] == pytest.approx(OFFSETS[target], abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=scenes(), seed=st.integers(0, 2**16))
+def test_planner_property(case, seed):
+    sc, target = case
+    plan = plan_lane_change(sc, target, PATH, FAST, np.random.default_rng(seed))
+    _check_any_plan(sc, target, plan, FAST)
+
+
+@st.composite
+def open_scenes(draw):
+    """An ego at a speed the limits allow a lane change at, in its lane, and nobody near:
+    every such scene has feasible lane changes, so the planner must find one."""
+    lane = draw(st.integers(0, 1))
+    ego = agent(lane, 0.0, draw(st.floats(4.0, 12.0)), "sv",
+                d_off=draw(st.floats(-0.2, 0.2)), d_dot=draw(st.floats(-0.1, 0.1)),
+                accel=draw(st.floats(-0.5, 0.5)))
+    other = 1 - lane
+    return scene(ego, leaders={other: None}, followers={other: None}), other
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=open_scenes(), seed=st.integers(0, 2**16))
+def test_planner_property_open_road_always_changes_lanes(case, seed):
+    sc, target = case
+    plan = plan_lane_change(sc, target, PATH, P, np.random.default_rng(seed))
+    assert not plan.fallback, plan.reason
+    _check_any_plan(sc, target, plan, P)
