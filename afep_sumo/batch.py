@@ -885,7 +885,8 @@ class DaskExecutor:
                         dashboard_address=None, silence_logs=logging.CRITICAL)
                     self.client = distributed.Client(self.cluster)
                 else:
-                    self.client = distributed.Client(scheduler, timeout=30)
+                    # dask's distributed.comm.timeouts.connect (30 s unless configured)
+                    self.client = distributed.Client(scheduler)
             except (OSError, TimeoutError) as exc:
                 raise ConfigError("--scheduler", scheduler or "local",
                                   f"cannot connect: {exc}") from None
