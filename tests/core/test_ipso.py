@@ -240,7 +240,7 @@ def reference_ipso(cost, lo, hi, rng, n, n_iter):
     g = best(pf, pJ, pk)
     swarms = [X.copy()]
     history = [pJ[g] if pf[g] else pJ[g] + 100.0 * pk[g]]
-    T = n_iter - 1
+    T = max(n_iter - 1, 1)  # a budget of one iteration uses t = 0 only
     for k in range(n_iter):
         f = k / T
         w = 0.9 - 0.5 * (2.0 * f - f * f)  # eq. 19, parabolic inertia
@@ -303,3 +303,104 @@ def test_the_lopsided_problem_exercises_the_adaptive_weights():
     adaptive_rank = np.argsort(viol @ L)
     uniform_rank = np.argsort(viol @ np.full(3, 1.0 / 3.0))
     assert not np.array_equal(adaptive_rank, uniform_rank)
+
+
+def flat(X):
+    """J = 0 everywhere: every comparison is a tie (a tie never replaces a best)."""
+    return np.zeros(X.shape[0]), np.zeros((X.shape[0], 0))
+
+
+@pytest.mark.parametrize("n_iter", [1, 2, 5])
+@pytest.mark.parametrize("fun", [flat, lopsided])
+def test_short_and_flat_runs_follow_the_literal_reference(fun, n_iter):
+    lo, hi = np.full(3, -5.0), np.full(3, 5.0)
+    seen = []
+
+    def record(X):
+        seen.append(X.copy())
+        return fun(X)
+
+    p = replace(REF_P, n_iterations=n_iter)
+    ipso.optimise(record, lo, hi, np.random.default_rng(4), p, early_stop=False)
+    swarms, _, _ = reference_ipso(fun, lo, hi, np.random.default_rng(4), p.n_particles, n_iter)
+    np.testing.assert_allclose(np.stack(seen), swarms, rtol=1e-12, atol=1e-12)
+
+
+def test_schedule_short_budgets_and_small_violations():
+    w, c1, c2 = ipso.ipso_schedule(np.array([0.0, 0.5]), 0.5, REF_P)  # any T > 0
+    np.testing.assert_allclose(w, [0.9, 0.4])
+    np.testing.assert_allclose(c1, [2.5, 0.5])
+    # violations summing to less than 1 still give weights summing to 1
+    np.testing.assert_allclose(ipso.adaptive_weights(np.array([[0.02, -1.0], [0.0, 0.03]])),
+                               [0.4, 0.6])
+
+
+def test_constants_and_results_are_frozen():
+    assert (ipso.CLERC.w, ipso.CLERC.c1, ipso.CLERC.c2) == (0.729, 1.49445, 1.49445)
+    res = ipso.optimise(sphere, LO, HI, np.random.default_rng(0), P, n_iterations=2)
+    for obj, name in ((ipso.CLERC, "w"), (res, "cost")):
+        with pytest.raises(AttributeError):
+            setattr(obj, name, 0.0)
+    assert 0.0 <= res.elapsed_s < 60.0
+
+
+def test_budget_edges():
+    rng = np.random.default_rng(0)
+    one = ipso.optimise(sphere, LO, HI, rng, P, n_particles=1, n_iterations=3, early_stop=False)
+    assert one.evaluations == 4 and one.iterations == 3
+    zero = ipso.optimise(sphere, LO, HI, rng, P, n_iterations=0)
+    assert zero.iterations == 0 and zero.evaluations == P.n_particles
+    assert zero.history.shape == (1,) and zero.status == "max_iterations"
+    # a box with a degenerate dimension (lower == upper) pins it
+    pinned = ipso.optimise(sphere, LO, np.array([LO[0], 5.0]), rng, P, n_iterations=5)
+    assert pinned.x[0] == LO[0]
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="n_iterations"):
+            ipso.optimise(sphere, LO, HI, rng, P, n_iterations=bad)
+    with pytest.raises(ValueError, match="one shape"):
+        ipso.optimise(sphere, LO, np.array([5.0, 5.0, 5.0]), rng, P)
+    with pytest.raises(ValueError, match="finite"):
+        ipso.optimise(sphere, LO, np.array([5.0, np.inf]), rng, P)
+
+
+def test_callback_stopping_at_the_initial_evaluation():
+    calls = []
+
+    def stop_now(it, x, cost, feasible):
+        calls.append(it)
+        return True
+
+    res = ipso.optimise(sphere, LO, HI, np.random.default_rng(0), P, callback=stop_now)
+    assert calls == [0]
+    assert res.status == "callback" and res.iterations == 0
+    assert res.evaluations == P.n_particles
+
+
+def _scripted(costs, feasible_from=0):
+    """A cost whose value (the same for every particle) follows ``costs`` call by call;
+    infeasible before call ``feasible_from``."""
+    calls = [0]
+
+    def fun(X):
+        k = min(calls[0], len(costs) - 1)
+        calls[0] += 1
+        g = 1.0 if k < feasible_from else -1.0
+        return np.full(X.shape[0], float(costs[k])), np.full((X.shape[0], 1), g)
+
+    return fun
+
+
+@pytest.mark.parametrize("costs,feasible_from,patience,want", [
+    # improving by 10 until call 5, then flat: the stall count restarts at each improvement
+    ([1000.0 - 10.0 * min(k, 5) for k in range(60)], 0, 3, 8),
+    # improving by 1e-4 at J = 1000: below tol * |J| = 1e-3, so no progress at all
+    ([1000.0 - 1e-4 * k for k in range(60)], 0, 3, 3),
+    # patience 1: the first iteration without progress stops
+    ([5.0] * 60, 0, 1, 1),
+    # infeasible for the first three evaluations: counting starts at the first feasible best
+    ([5.0] * 60, 3, 2, 5),
+])
+def test_early_stopping_counts_exactly(costs, feasible_from, patience, want):
+    p = replace(P, early_stop_patience=patience, early_stop_tol=1e-6)
+    res = ipso.optimise(_scripted(costs, feasible_from), LO, HI, np.random.default_rng(0), p)
+    assert res.status == "converged" and res.iterations == want

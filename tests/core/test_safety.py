@@ -154,3 +154,17 @@ def test_ttc_broadcasts_and_ignores_tiny_closing_speeds():
     # gaps 10 - 4 = 6 and 10 - 5 = 5; TTC only where closing: 5 / 1 = 5 and 6 / 0.5 = 12
     np.testing.assert_allclose(gap, [[6.0, 5.0], [6.0, 5.0]])
     np.testing.assert_allclose(ttc, [[np.inf, 5.0], [12.0, np.inf]])
+
+
+def test_onsets_of_a_single_step_record():
+    assert contact_onsets(np.array([[True]])) == 1
+    assert contact_onsets(np.array([[False]])) == 0
+
+
+def test_ttc_at_the_edges_of_its_definition():
+    # gap 0.5 m closing at 1 m/s: 0.5 s; bumpers exactly touching (gap 0): contact, not a TTC;
+    # a closing speed of exactly 1e-6 m/s counts as not closing
+    gap, ttc = bumper_gap_and_ttc(np.array([4.5, 4.0, 10.0]), np.zeros(3),
+                                  np.array([1.0, 1.0, 1e-6]), 4.0, 1.8, 4.0, 1.8)
+    np.testing.assert_allclose(gap, [0.5, 0.0, 6.0])
+    np.testing.assert_allclose(ttc, [0.5, np.inf, np.inf])

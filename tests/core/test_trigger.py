@@ -120,6 +120,31 @@ def test_single_lane_never_fires():
     assert d.cond_b
     assert not d.fire and d.target_lane is None and d.candidate_lane is None
     assert d.per_lane == () and d.u_c == 0.0 and d.u_a_adjacent == d.u_a_current
+    assert not d.cond_c and not d.cond_a
+    assert d.u_total == pytest.approx(d.u_a_current + d.u_b) and d.u_b > 0.0
+
+
+def test_thresholds_are_strict():
+    # eq. 24's inequalities are strict: a field exactly at its threshold does not fire
+    sc = open_gap_scene()
+    base = evaluate_trigger(sc, replace(P, w_lat=0.0))
+    at = evaluate_trigger(sc, replace(P, w_lat=0.0, u_b_threshold=base.u_b,
+                                      u_c_threshold=base.u_c))
+    assert not at.cond_b and not at.cond_c and not at.fire
+    # on a straight road without a lateral weight and with no leaders, every lane attracts
+    # equally: the adjacent lane does not attract "more"
+    road = STRAIGHT3
+    free = scene(agent(10.0, 1, 5.0, road=road), road=road)
+    d = evaluate_trigger(free, replace(P, w_lat=0.0))
+    assert all(a.u_a == d.u_a_current and not a.cond_a for a in d.per_lane)
+
+
+def test_decisions_are_frozen():
+    d = evaluate_trigger(case1(), P)
+    with pytest.raises(AttributeError):
+        d.fire = True  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        d.per_lane[0].fires = True  # type: ignore[misc]
 
 
 STRAIGHT3 = RoadInfo(length=1000.0, closed=False, r1=100.0, lane_offsets=(-3.0, 0.0, 3.0),
