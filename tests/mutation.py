@@ -43,7 +43,7 @@ GUARDS: dict[str, tuple[str, ...]] = {
     "afep_sumo/core/frenet.py": ("tests/core/test_frenet.py",),
     "afep_sumo/core/fields.py": ("tests/core/test_fields.py", "tests/core/test_trigger.py"),
     "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py"),
-    "afep_sumo/metrics.py": ("tests/test_collision.py",),
+    "afep_sumo/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
 }
 
 

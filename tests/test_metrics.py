@@ -1,0 +1,140 @@
+"""The run metrics on hand-placed vehicles: every expected number is worked out in the test.
+
+No SUMO: a :class:`RunRecord` is built from vehicles driven along their lane circles by hand
+(the SUMO path of the same code is tested by ``test_collision.py`` and ``test_run.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afep_sumo.config import load_scenario
+from afep_sumo.controllers import ControllerLog
+from afep_sumo.metrics import RunRecord, build_reports, lane_changes, ssm_min_ttc
+from afep_sumo.runner import load_road_for
+
+REPO = Path(__file__).resolve().parents[1]
+CASE1 = REPO / "scenarios" / "case1.toml"
+R_INNER, R_OUTER = 65.5, 68.5  # lane 2 (SUMO index 1) and lane 1 (index 0) centres [m]
+DT = 0.1
+N_STEPS = 11  # t = 0.0 ... 1.0
+
+
+def _circle(theta0_deg: float, radius: float, speed: float, times: np.ndarray) -> np.ndarray:
+    """x, y, heading of a vehicle driving counter-clockwise along a circle at ``speed``."""
+    phi = math.radians(theta0_deg) + speed * times / radius
+    return np.stack([radius * np.cos(phi), radius * np.sin(phi), phi + math.pi / 2], axis=-1)
+
+
+def _record(tmp_path: Path, *, pv_deg: float = 20.0, ego_speed: float = 8.0,
+            pv_speed: float = 2.0, log: ControllerLog | None = None,
+            wall_time_s: float = 0.5) -> RunRecord:
+    scenario = load_scenario(CASE1)
+    road = load_road_for(scenario)
+    times = np.arange(N_STEPS) * DT
+    # (angle at t = 0, lane radius, ground speed, SUMO lane index); SUMO reports the HDVs'
+    # speeds in centreline units (x 67 / lane radius on this ring), the moved ego's as set
+    vehicles = [(0.0, R_INNER, ego_speed, 1), (pv_deg, R_INNER, pv_speed, 1),
+                (-90.0, R_OUTER, 1.0, 0), (-120.0, R_OUTER, 1.0, 0)]
+    snaps = np.zeros((N_STEPS, 4, 6))
+    for i, (deg, radius, speed, lane) in enumerate(vehicles):
+        snaps[:, i, :3] = _circle(deg, radius, speed, times)
+        snaps[:, i, 3] = speed if i == 0 else speed * 67.0 / radius
+        snaps[:, i, 5] = lane
+    return RunRecord(
+        scenario=scenario, controller="afep", road=road.info, path=road.path,
+        centreline_offset=road.centreline_offset, ids=("SV", "PV", "IV", "RV"),
+        roles=("ego", "PV", "IV", "RV"), times=times, snapshots=snaps, sumo_collisions=[],
+        log=log or ControllerLog(), wall_time_s=wall_time_s, sumo_dir=tmp_path / "sumo",
+        sumo_command=[], ego_controlled=True)
+
+
+def test_gap_and_ttc_to_the_vehicle_ahead(tmp_path: Path) -> None:
+    # PV 20 deg ahead on the 65.5 m circle, 8 vs 2 m/s: bumper gap 65.5 * 20 deg - 5 m
+    # = 17.864 m at t = 0, closing at 6 m/s; smallest at t = 1 s: 11.864 m, TTC 1.977 s.
+    # The outer-lane vehicles are 3 m to the side: never counted.
+    s = build_reports(_record(tmp_path)).summary
+    gap_end = R_INNER * math.radians(20.0) - 5.0 - 6.0 * 1.0
+    assert s["min_gap_m"] == pytest.approx(gap_end, abs=5e-3)  # lane centres: 65.49-65.51 m
+    assert s["min_ttc_s"] == pytest.approx(gap_end / 6.0, rel=1e-3)
+    assert s["collisions"] == 0 and s["collisions_sumo"] == 0
+
+
+def test_no_ttc_when_the_gap_opens_and_when_alongside(tmp_path: Path) -> None:
+    # the ego slower than the PV: the gap grows, no time to collision
+    s = build_reports(_record(tmp_path, ego_speed=1.0, pv_speed=2.0)).summary
+    assert s["min_ttc_s"] == ""
+    assert s["min_gap_m"] == pytest.approx(R_INNER * math.radians(20.0) - 5.0, abs=5e-3)
+
+
+def test_ego_dynamics_on_its_lane_circle(tmp_path: Path) -> None:
+    # constant 8 m/s on the 65.5 m circle: a_y = v^2 / R, yaw rate v / R, no manoeuvre steering
+    s = build_reports(_record(tmp_path)).summary
+    assert s["mean_speed_mps"] == pytest.approx(8.0)
+    assert s["max_abs_accel_mps2"] == pytest.approx(0.0, abs=1e-9)
+    assert s["max_abs_lat_accel_mps2"] == pytest.approx(64.0 / R_INNER, rel=1e-2)
+    assert s["max_abs_yaw_rate_radps"] == pytest.approx(8.0 / R_INNER, rel=1e-3)
+    assert s["max_abs_steer_manoeuvre_deg"] < 0.05
+    assert s["max_abs_steer_deg"] == pytest.approx(math.degrees(math.atan(2.7 / R_INNER)),
+                                                   abs=0.05)
+    assert s["limit_violations"] == 0
+    assert s["n_lane_changes"] == 0 and s["final_lane"] == 2
+    assert s["lane_change_start_s"] == "" and s["lane_change_end_s"] == ""
+
+
+def test_timings_and_real_time_factor(tmp_path: Path) -> None:
+    log = ControllerLog(plan_times_s=[0.002, 0.004, 0.009], step_times_s=[1e-6, 3e-6],
+                        observe_times_s=[2e-6, 2e-6])
+    s = build_reports(_record(tmp_path, log=log, wall_time_s=0.25)).summary
+    assert s["sim_time_s"] == pytest.approx(1.0)
+    assert s["real_time_factor"] == pytest.approx(4.0)  # 1 s simulated in 0.25 s
+    assert s["n_plans"] == 3
+    assert s["plan_time_median_ms"] == pytest.approx(4.0)
+    assert s["plan_time_max_ms"] == pytest.approx(9.0)
+    assert s["controller_step_median_us"] == pytest.approx(4.0)  # median of 3 and 5 us
+    s = build_reports(_record(tmp_path, wall_time_s=0.0)).summary
+    assert s["real_time_factor"] == "" and s["plan_time_median_ms"] == ""
+    assert s["controller_step_median_us"] == ""
+
+
+def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
+    times = np.arange(10) * 0.1
+    offsets = np.array([-1.5, 1.5])
+    # within 0.1 m of the old centre last at index 3, of the new one first at index 6
+    d = np.array([-1.5, -1.5, -1.5, -1.45, -1.0, 0.5, 1.45, 1.5, 1.5, 1.5])
+    lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.3), pytest.approx(0.6),
+                                                      0, 1)]
+    assert lane_changes(times, np.zeros(10, dtype=int), d, offsets) == []
+    # a controller's lane_change_begin before the visible start moves the start to it
+    rec = _record(tmp_path)
+    e = 0
+    snaps = rec.snapshots.copy()
+    phi = np.arctan2(snaps[:, e, 1], snaps[:, e, 0])
+    radius = np.r_[[R_INNER] * 4, np.linspace(R_INNER + 0.5, R_OUTER - 0.5, 3), [R_OUTER] * 4]
+    snaps[:, e, 0], snaps[:, e, 1] = radius * np.cos(phi), radius * np.sin(phi)
+    log = ControllerLog(events=[{"time_s": 0.1, "vehicle": "SV", "event": "lane_change_begin"}])
+    rep = build_reports(replace(rec, snapshots=snaps, log=log))
+    s = rep.summary
+    assert s["n_lane_changes"] == 1 and s["final_lane"] == 1
+    assert s["lane_change_start_s"] == pytest.approx(0.1)
+    assert s["lane_change_end_s"] == pytest.approx(0.7)
+    starts = rep.events[rep.events.event == "lane_change_start"]
+    assert list(starts.target_lane) == [1] and list(starts.reason) == ["from lane 2"]
+
+
+def test_ssm_minimum_ttc(tmp_path: Path) -> None:
+    assert ssm_min_ttc(tmp_path) == math.inf  # no file
+    (tmp_path / "ssm.xml").write_text(
+        '<SSMLog>\n<conflict begin="1"><minTTC time="1.5" value="2.5"/></conflict>\n'
+        '<conflict begin="2"><minTTC time="2.0" value="NA"/></conflict>\n'
+        '<conflict begin="3"><minTTC time="3.0" value="1.25"/><maxDRAC value="0.5"/>'
+        '</conflict>\n</SSMLog>\n')
+    assert ssm_min_ttc(tmp_path) == 1.25
+    (tmp_path / "ssm.xml").write_text('<SSMLog>\n<conflict><minTTC value="3.5"/></conflict>\n<con')
+    assert ssm_min_ttc(tmp_path) == 3.5  # a truncated file: what was read before the break
