@@ -130,3 +130,61 @@ def test_frenet_dynamics_are_finite(s_dot, d, d_dot, s_ddot, d_ddot, kr):
                  "steer_abs", "steer_manoeuvre"):
         assert np.all(np.isfinite(getattr(prof, name))), name
     assert np.all(np.isfinite(dyn.limit_margins(prof, P)))
+
+
+def test_lateral_jerk_is_the_derivative_of_the_lateral_acceleration():
+    # a changing offset on a curved reference, with s accelerating and its jerk non-zero:
+    # every term of the analytic jerk (s''' (1 - kappa d), 2 kappa s'' d', kappa s' d'') matters
+    t = np.linspace(0.0, 4.0, 4001)
+    kr = 1.0 / 67.0
+    s_dot, s_ddot, s_dddot = 5.0 + 0.6 * t + 0.15 * t**2, 0.6 + 0.3 * t, np.full_like(t, 0.3)
+    d = 1.5 * np.sin(0.8 * t)
+    d1, d2, d3 = 1.2 * np.cos(0.8 * t), -0.96 * np.sin(0.8 * t), -0.768 * np.cos(0.8 * t)
+    prof = dyn.frenet_dynamics(s_dot, s_ddot, s_dddot, d, d1, d2, d3, kr, P)
+    numeric = np.gradient(prof.lat_accel, t, edge_order=2)
+    np.testing.assert_allclose(prof.lat_jerk[5:-5], numeric[5:-5], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(prof.accel[5:-5], np.gradient(prof.speed, t)[5:-5], rtol=1e-4,
+                               atol=1e-6)
+
+
+def test_records_are_frozen():
+    prof = _circle_profile(67.0, 0.0, 5.0)
+    g = dyn.global_trajectory_dynamics(np.arange(5.0), np.arange(5.0), np.zeros(5), P)
+    for obj, name in ((prof, "speed"), (dyn.limits(P), "slip"), (g, "t")):
+        with pytest.raises(AttributeError):
+            setattr(obj, name, 0.0)
+
+
+def test_yaw_limit_uses_a_speed_floor_of_0_1_mps_by_default():
+    # at 0.05 m/s the yaw-rate limit mu g / max(v, 0.1): margin = 1 rad/s * 0.1 / (mu g) - 1
+    z = np.zeros(3)
+    prof = dyn.DynamicsProfile(speed=z + 0.05, accel=z, curvature=z, lat_accel=z, lat_jerk=z,
+                               yaw_rate=z + 1.0, slip=z, steer_abs=z, steer_road=z,
+                               steer_manoeuvre=z)
+    g = dyn.limit_margins(prof, P)
+    assert g[1] == pytest.approx(0.1 / (P.mu * P.g_mps2) - 1.0)
+    assert dyn.limit_margins(prof, P, v_floor_mps=0.05)[1] == pytest.approx(
+        0.05 / (P.mu * P.g_mps2) - 1.0)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="v_floor_mps"):
+            dyn.limit_margins(prof, P, v_floor_mps=bad)
+
+
+def test_bad_inputs_are_refused():
+    t, x = np.arange(5.0), np.arange(5.0)
+    for tt, xx, yy, what in (
+        (t[:2], x[:2], x[:2], "at least 3"),
+        (t[:3], x[:3], x[:3] * 0, None),  # 3 samples are enough
+        (np.stack([t, t]), np.stack([x, x]), np.stack([x, x]), "1-D"),
+        (np.array([0.0, 1.0, 1.0, 2.0, 3.0]), x, x, "strictly increasing"),
+        (t, x, np.array([0.0, 1.0, np.nan, 3.0, 4.0]), "finite"),
+        (np.array([0.0, 1.0, 2.0, 3.0, np.inf]), x, x, "finite"),
+    ):
+        if what is None:
+            dyn.global_trajectory_dynamics(tt, xx, yy, P)
+        else:
+            with pytest.raises(ValueError, match=what):
+                dyn.global_trajectory_dynamics(tt, xx, yy, P)
+    for name, bad in (("mu", 0.0), ("mu", math.inf), ("a_y_max_g", -0.1), ("g_mps2", math.nan)):
+        with pytest.raises(ValueError, match=name):
+            dyn.limits(replace(P, **{name: bad}))
