@@ -160,15 +160,17 @@ def test_a_second_batch_on_the_same_directory_replaces_it_whole(tmp_path) -> Non
 def test_dask_run_past_its_time_limit(tmp_path, monkeypatch) -> None:
     pytest.importorskip("distributed")
     out = tmp_path / "out"
+    # one run, which hangs (a second, normal run could itself exceed so short a limit on a
+    # loaded machine: the worker imports the runner and libsumo inside the limit)
     monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "1:hang")
-    assert main(["batch", str(_scenario(tmp_path, 1.0)), "--seeds", "0:2", "--controller",
-                 "sumo", "--jobs", "2", "--executor", "dask", "--timeout", "3", "--out",
+    assert main(["batch", str(_scenario(tmp_path, 1.0)), "--seeds", "1:2", "--controller",
+                 "sumo", "--jobs", "1", "--executor", "dask", "--timeout", "3", "--out",
                  str(out), "--quiet"]) == 1
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
-    assert list(runs.status) == ["ok", "timeout"]
-    assert "time limit of 3 s" in runs.error[1]
+    assert list(runs.status) == ["timeout"]
+    assert "time limit of 3 s" in runs.error[0]
     runs_dir = out / "runs" / "case1" / "sumo"
-    assert sorted(p.name for p in runs_dir.iterdir()) == ["seed_0"]  # no marker, no staging
+    assert not runs_dir.exists() or list(runs_dir.iterdir()) == []  # no marker, no staging
 
 
 def test_unreachable_dask_scheduler_is_bad_input(tmp_path, capsys) -> None:

@@ -310,8 +310,14 @@ def flat(X):
     return np.zeros(X.shape[0]), np.zeros((X.shape[0], 0))
 
 
+def half_flat(X):
+    """J = 0; feasible where x0 <= 0: ties among feasible points while others are infeasible
+    (Deb's rules on the general path)."""
+    return np.zeros(X.shape[0]), X[:, :1].copy()
+
+
 @pytest.mark.parametrize("n_iter", [1, 2, 5])
-@pytest.mark.parametrize("fun", [flat, lopsided])
+@pytest.mark.parametrize("fun", [flat, half_flat, lopsided])
 def test_short_and_flat_runs_follow_the_literal_reference(fun, n_iter):
     lo, hi = np.full(3, -5.0), np.full(3, 5.0)
     seen = []
