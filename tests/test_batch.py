@@ -169,13 +169,20 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
     out = tmp_path / "out"
     args = ["batch", str(scenario), "--seeds", "0:6", "--controller", "sumo", "--jobs", "2",
             "--out", str(out)]
-    env = dict(os.environ, AFEP_SUMO_BATCH_HOOK="*:sleep=0.6")
+    # seed 0 finishes at once; the others wait 30 s first, so the batch is surely still running
+    # when the test (which may itself be descheduled for seconds on a loaded machine) sees seed
+    # 0 and presses Ctrl-C (with equal runs, the batch sometimes finished first: exit 0)
+    env = dict(os.environ, AFEP_SUMO_BATCH_HOOK=",".join(f"{s}:sleep=30" for s in range(1, 6)))
+    # SIGINT at its default in the child: a suite started in the background (`make test &`,
+    # nohup) has it ignored, and the child would inherit that and never be interrupted
     proc = subprocess.Popen([sys.executable, "-m", "afep_sumo.cli", *args], env=env,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = out / "runs" / "case1" / "sumo" / "seed_0" / "batch.json"
     deadline = time.monotonic() + 60
     while not first.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
+    assert first.exists() and proc.poll() is None, "the batch was meant to be running here"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
