@@ -188,9 +188,10 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
     assert proc.returncode == 130, err
     assert "interrupted" in err
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
-    assert 1 <= len(runs) < 6 and set(runs.status) == {"ok"}
+    assert len(runs) < 6 and set(runs.status) <= {"ok"}
     runs_dir = out / "runs" / "case1" / "sumo"
     finished = sorted(p.name for p in runs_dir.iterdir())
+    assert "seed_0" in finished
     # every directory is a complete run (no staging left); a run that completed while the
     # batch was stopping may have its directory without its row yet: resume adopts it
     assert {f"seed_{s}" for s in runs.seed} <= set(finished)
