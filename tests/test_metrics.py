@@ -138,3 +138,66 @@ def test_ssm_minimum_ttc(tmp_path: Path) -> None:
     assert ssm_min_ttc(tmp_path) == 1.25
     (tmp_path / "ssm.xml").write_text('<SSMLog>\n<conflict><minTTC value="3.5"/></conflict>\n<con')
     assert ssm_min_ttc(tmp_path) == 3.5  # a truncated file: what was read before the break
+
+
+def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]]
+               ) -> RunRecord:
+    """vehicles: (id, role, angle at t = 0 [deg], lane radius, ground speed, SUMO lane index,
+    ground acceleration reported) in the order SUMO lists them."""
+    scenario = load_scenario(CASE1)
+    road = load_road_for(scenario)
+    times = np.arange(N_STEPS) * DT
+    snaps = np.zeros((N_STEPS, len(vehicles), 6))
+    for i, (_, role, deg, radius, speed, lane, accel) in enumerate(vehicles):
+        snaps[:, i, :3] = _circle(deg, radius, speed, times)
+        units = 1.0 if role == "ego" else 67.0 / radius  # SUMO's centreline units
+        snaps[:, i, 3] = speed * units
+        snaps[:, i, 4] = accel * units
+        snaps[:, i, 5] = lane
+    return RunRecord(
+        scenario=scenario, controller="afep", road=road.info, path=road.path,
+        centreline_offset=road.centreline_offset, ids=tuple(v[0] for v in vehicles),
+        roles=tuple(v[1] for v in vehicles), times=times, snapshots=snaps, sumo_collisions=[],
+        log=ControllerLog(), wall_time_s=1.0, sumo_dir=tmp_path / "sumo", sumo_command=[],
+        ego_controlled=True)
+
+
+def test_gap_and_ttc_behind_with_the_ego_not_listed_first(tmp_path: Path) -> None:
+    # ego listed second; PV 20 deg ahead at 2 m/s; RV 15 deg behind in the ego's lane at
+    # 14 m/s, closing at 6 m/s from behind: bumper gap 65.5 * 15 deg - 5 = 12.147 m at t = 0,
+    # 6.147 m at t = 1 s, TTC 1.0245 s (smaller than the PV's 11.864 / 6 = 1.977 s)
+    rec = _record_of(tmp_path, [
+        ("PV", "PV", 20.0, R_INNER, 2.0, 1, 0.0), ("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0),
+        ("IV", "IV", 3.0, R_OUTER, 8.0, 0, 0.0), ("RV", "RV", -15.0, R_INNER, 14.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    gap_rv = R_INNER * math.radians(15.0) - 5.0 - 6.0
+    assert s["min_gap_m"] == pytest.approx(gap_rv, abs=5e-3)
+    assert s["min_ttc_s"] == pytest.approx(gap_rv / 6.0, rel=1e-3)
+    assert s["collisions"] == 0  # the IV alongside, one lane over: no contact
+    assert s["mean_speed_mps"] == pytest.approx(8.0)
+
+
+def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:
+    # SUMO-driven vehicles report centreline units: the trace gives ground speeds and
+    # accelerations; curvature = yaw rate / speed, and the lane's curvature when standing
+    rec = _record_of(tmp_path, [
+        ("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0), ("PV", "PV", 20.0, R_INNER, 2.0, 1, 0.5),
+        ("IV", "IV", 3.0, R_OUTER, 0.0, 0, 0.0), ("RV", "RV", -40.0, R_OUTER, 6.0, 0, -1.0)])
+    trace = build_reports(rec).trace
+    by = {vid: trace[trace.vehicle == vid] for vid in ("SV", "PV", "IV", "RV")}
+    for vid, speed, accel, radius, lane in (("SV", 8.0, None, R_INNER, 2),
+                                            ("PV", 2.0, 0.5, R_INNER, 2),
+                                            ("IV", 0.0, 0.0, R_OUTER, 1),
+                                            ("RV", 6.0, -1.0, R_OUTER, 1)):
+        v = by[vid]
+        np.testing.assert_allclose(v.speed_mps, speed, rtol=2e-3, atol=1e-9)
+        if accel is not None:
+            np.testing.assert_allclose(v.accel_mps2, accel, rtol=2e-3, atol=1e-9)
+        np.testing.assert_allclose(v.yaw_rate_radps, speed / radius, rtol=1e-3, atol=1e-9)
+        np.testing.assert_allclose(v.curvature_1pm, 1.0 / radius, rtol=2e-3)
+        assert set(v.lane) == {lane} and set(v.sumo_lane_index) == {lane - 1}
+        assert list(v.role)[0] == ("ego" if vid == "SV" else vid)
+    np.testing.assert_allclose(by["PV"].angle_deg.to_numpy()[[0, -1]],
+                               [20.0, 20.0 + math.degrees(2.0 * 1.0 / R_INNER)], atol=1e-6)
+    assert list(trace.vehicle[:4]) == ["SV", "PV", "IV", "RV"]  # one row per vehicle per step
+    assert len(trace) == 4 * N_STEPS
