@@ -185,7 +185,8 @@ class AfepController(Controller):
                     duration_s=plan.duration if lane_change else "",
                     shortest_duration_s=plan.shortest_duration if lane_change else "",
                     end_speed_mps=plan.end_speed if lane_change else "",
-                    ramp_delay=float(opt.x[2]) if lane_change and opt is not None else "",
+                    ramp_delay=float(opt.x[2]) if lane_change and opt is not None
+                    and opt.x.size > 2 else "",
                     on_bound=" ".join(plan.on_bound))
         if plan.fallback:
             self.log.n_fallbacks += 1

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
+from afep_sumo import batch
 from afep_sumo.batch import aggregate, aggregate_columns, run_columns, wilson_interval
 from afep_sumo.cli import main
 from afep_sumo.config import load_scenario
@@ -30,7 +31,6 @@ CONTROLLERS_UNDER_TEST = ("sumo", "afep")
 TIMING = ("run_wall_s", "worker_peak_rss_mb", "wall_time_s", "real_time_factor",
           "plan_time_median_ms", "plan_time_max_ms", "controller_step_median_us")
 
-pytestmark = pytest.mark.sumo
 
 
 def _scenario(tmp_path: Path, source: Path, duration_s: float) -> Path:
@@ -62,6 +62,7 @@ def two_workers(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return scenario, out
 
 
+@pytest.mark.sumo
 def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, Path]) -> None:
     scenario_file, out = two_workers
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
@@ -90,6 +91,7 @@ def test_one_row_per_run_sorted_with_the_run_summaries(two_workers: tuple[Path, 
     assert agg.runs[0] == 4 and agg.ok[0] == 4
 
 
+@pytest.mark.sumo
 def test_one_worker_gives_the_same_results(two_workers: tuple[Path, Path],
                                            tmp_path: Path) -> None:
     scenario, two = two_workers
@@ -131,6 +133,8 @@ def test_aggregate_rates_percentiles_and_wilson_interval() -> None:
         binomtest(0, 4).proportion_ci(method="wilson").high)
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_failures_are_recorded_and_resume_reruns_only_them(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
@@ -160,26 +164,36 @@ def test_failures_are_recorded_and_resume_reruns_only_them(
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns)
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
     out = tmp_path / "out"
     args = ["batch", str(scenario), "--seeds", "0:6", "--controller", "sumo", "--jobs", "2",
             "--out", str(out)]
-    env = dict(os.environ, AFEP_SUMO_BATCH_HOOK="*:sleep=0.6")
+    # seed 0 finishes at once; the others wait 30 s first, so the batch is surely still running
+    # when the test (which may itself be descheduled for seconds on a loaded machine) sees seed
+    # 0 and presses Ctrl-C (with equal runs, the batch sometimes finished first: exit 0)
+    env = dict(os.environ, AFEP_SUMO_BATCH_HOOK=",".join(f"{s}:sleep=30" for s in range(1, 6)))
+    # SIGINT at its default in the child: a suite started in the background (`make test &`,
+    # nohup) has it ignored, and the child would inherit that and never be interrupted
     proc = subprocess.Popen([sys.executable, "-m", "afep_sumo.cli", *args], env=env,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = out / "runs" / "case1" / "sumo" / "seed_0" / "batch.json"
     deadline = time.monotonic() + 60
     while not first.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
+    assert first.exists() and proc.poll() is None, "the batch was meant to be running here"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
-    assert 1 <= len(runs) < 6 and set(runs.status) == {"ok"}
+    assert len(runs) < 6 and set(runs.status) <= {"ok"}
     runs_dir = out / "runs" / "case1" / "sumo"
     finished = sorted(p.name for p in runs_dir.iterdir())
+    assert "seed_0" in finished
     # every directory is a complete run (no staging left); a run that completed while the
     # batch was stopping may have its directory without its row yet: resume adopts it
     assert {f"seed_{s}" for s in runs.seed} <= set(finished)
@@ -197,6 +211,8 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns), d
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_dask_gives_the_same_results(two_workers: tuple[Path, Path], tmp_path: Path) -> None:
     pytest.importorskip("distributed")
     scenario, local = two_workers
@@ -210,6 +226,7 @@ def test_dask_gives_the_same_results(two_workers: tuple[Path, Path], tmp_path: P
         assert (out / d / "trace.csv").read_bytes() == (local / d / "trace.csv").read_bytes()
 
 
+@pytest.mark.sumo
 @pytest.mark.parametrize("controller", CONTROLLERS_UNDER_TEST)
 def test_controllers(controller: str, tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, CASE1, 2.0)
@@ -221,6 +238,7 @@ def test_controllers(controller: str, tmp_path: Path) -> None:
     assert set(runs.status) == {"ok"} and (runs.sim_time_s == 2.0).all()
 
 
+@pytest.mark.sumo
 def test_progress_lines_on_a_non_tty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scenario = _scenario(tmp_path, CASE1, 1.0)
     assert main(["batch", str(scenario), "--seeds", "0:2", "--controller", "sumo",
@@ -283,6 +301,8 @@ def test_dask_missing_is_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert not out.exists()
 
 
+@pytest.mark.slow
+@pytest.mark.sumo
 def test_dask_records_failures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("distributed")
     scenario = _scenario(tmp_path, CASE1, 1.0)
@@ -316,3 +336,135 @@ def test_progress_eta_settles_on_a_smoothed_rate() -> None:
         if i > 30:
             etas.append(progress.eta_s(now[0], i) / (200 - i))
     assert min(etas) > 0.8 and max(etas) < 1.25, (min(etas), max(etas))
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_dask_crash_takes_no_other_run_with_it(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    # A run that kills its dask worker fails alone. Submitted all at once, 4 runs on 2 workers
+    # are placed two per worker and the run queued behind the crash died with it.
+    pytest.importorskip("distributed")
+    scenario = _scenario(tmp_path, CASE1, 1.0)
+    out = tmp_path / "out"
+    monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "0:crash")
+    assert _batch(str(scenario), "--seeds", "0:4", "--controller", "sumo", "--jobs", "2",
+                  "--executor", "dask", "--out", str(out)) == 1
+    runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
+    assert list(runs.status) == ["failed", "ok", "ok", "ok"], list(runs.error)
+    assert "worker died" in runs.error[0]
+    runs_dir = out / "runs" / "case1" / "sumo"
+    assert sorted(p.name for p in runs_dir.iterdir()) == ["seed_1", "seed_2", "seed_3"]
+
+
+def _task(tmp_path: Path, seed: int = 0) -> batch.Task:
+    scenario = load_scenario(_scenario(tmp_path, CASE1, 1.0))
+    run_dir = tmp_path / "out" / "runs" / "case1" / "sumo" / f"seed_{seed}"
+    return batch.Task(scenario, scenario.digest(), seed, "sumo", str(run_dir), 60.0, None,
+                      ("afep-sumo", "batch"))
+
+
+@pytest.mark.sumo
+def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    # The runner's reports and the batch's batch.json appear in one rename: when the runner
+    # has finished, the run directory is still not there; afterwards it is, complete.
+    import afep_sumo.runner as runner
+
+    task = _task(tmp_path)
+    run_dir = Path(task.run_dir)
+    real_run = runner.run
+    seen = []
+
+    def run(*args, **kwargs):
+        result = real_run(*args, **kwargs)
+        seen.append(run_dir.exists())
+        return result
+
+    monkeypatch.setattr(runner, "run", run)
+    result = batch.execute(task)
+    assert result["status"] == "ok", result
+    assert seen == [False]
+    assert {"batch.json", "summary.csv", "events.csv", "run.json"} <= {
+        p.name for p in run_dir.iterdir()}
+    assert [p.name for p in run_dir.parent.iterdir()] == ["seed_0"]  # nothing beside it
+
+
+@pytest.mark.sumo
+def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # SIGTERM (the batch stopping its workers) between the runner's end and batch.json: the
+    # worker unwinds with SystemExit; no run directory without batch.json may remain.
+    import afep_sumo.runner as runner
+
+    task = _task(tmp_path)
+    real_run = runner.run
+
+    def run(*args, **kwargs):
+        real_run(*args, **kwargs)
+        raise SystemExit(143)
+
+    monkeypatch.setattr(runner, "run", run)
+    with pytest.raises(SystemExit):
+        batch.execute(task)
+    assert list(Path(task.run_dir).parent.iterdir()) == []
+
+
+@pytest.mark.sumo
+def test_sigterm_while_publishing_waits_for_the_rename(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # A SIGTERM that arrives while the finished run is being renamed into place takes effect
+    # after the rename: the directory is complete, and the worker then stops.
+    import afep_sumo.reports as reports
+
+    task = _task(tmp_path)
+    real_publish = reports.publish_dir
+
+    def publish(staging, final):
+        if Path(final) == Path(task.run_dir):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler would run here, were it not deferred
+        real_publish(staging, final)
+
+    def on_sigterm(signum, frame):
+        raise SystemExit(128 + signum)
+
+    monkeypatch.setattr(reports, "publish_dir", publish)
+    old = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with pytest.raises(SystemExit):
+            batch.execute(task)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    run_dir = Path(task.run_dir)
+    assert (run_dir / "batch.json").is_file() and (run_dir / "summary.csv").is_file()
+    assert [p.name for p in run_dir.parent.iterdir()] == ["seed_0"]
+
+
+def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ctrl-C while runs.csv is being written: runs.csv and aggregate.csv are both written,
+    # no temp file is left, and the KeyboardInterrupt comes right after.
+    import afep_sumo.reports as reports
+
+    task = _task(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    book = batch.Book(out, [task])
+    book.add(task, {"status": "failed", "error": "x"})
+    real_write = reports.write_csv_atomic
+    calls = []
+
+    def write(path, frame):
+        calls.append(Path(path).name)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        real_write(path, frame)
+
+    monkeypatch.setattr(reports, "write_csv_atomic", write)
+    with pytest.raises(KeyboardInterrupt):
+        book.write(force=True)
+    assert calls == ["runs.csv", "aggregate.csv"]
+    assert len(pd.read_csv(out / "runs.csv")) == 1 and len(pd.read_csv(out / "aggregate.csv")) == 1
+    assert not list(out.glob("*.tmp"))

@@ -25,7 +25,6 @@ REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
 CASE2 = REPO / "scenarios" / "case2.toml"
 
-pytestmark = pytest.mark.sumo
 
 
 def _run(out: Path, scenario: Path, duration: float, seed: int = 0) -> Path:
@@ -37,7 +36,9 @@ def _run(out: Path, scenario: Path, duration: float, seed: int = 0) -> Path:
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _run(tmp_path_factory.mktemp("plots") / "case1", CASE1, 15.0)
+    # Case 2 driven by SUMO's own models: its ego changes lanes (about 5.5 s to 10.8 s), so
+    # the figures are drawn around a real lane change, whatever the AFEP planner does today
+    return _run(tmp_path_factory.mktemp("plots") / "case2", CASE2, 15.0)
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +77,7 @@ def _plot(directory: Path, capsys: pytest.CaptureFixture[str], *extra: str) -> l
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.sumo
 def test_plot_run_writes_the_figures_at_their_fixed_size(
         run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(run_dir, capsys)
@@ -89,6 +91,7 @@ def test_plot_run_writes_the_figures_at_their_fixed_size(
     assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o666 & ~umask}
 
 
+@pytest.mark.sumo
 def test_snapshots_on_request(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(run_dir, capsys, "--snapshots")
     assert paths[-1] == run_dir / "snapshots.png"
@@ -98,6 +101,7 @@ def test_snapshots_on_request(run_dir: Path, capsys: pytest.CaptureFixture[str])
         [3.0, 6.0, 9.0, 12.0, 15.0])
 
 
+@pytest.mark.sumo
 def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     fig = plots.plot_dynamics(run, moment)
@@ -115,12 +119,14 @@ def test_dynamics_series_are_the_trace_columns(run: plots.RunData) -> None:
     p = run.scenario.planner
     assert levels == {p.accel_max_mps2, p.accel_min_mps2}
     assert t0 == pytest.approx(run.ego.time_s.min())  # nothing before the change is hidden
-    if moment.lane_change is not None:
-        assert t1 == pytest.approx(min(moment.lane_change[1] + plots.DYNAMICS_MARGIN_S,
-                                       run.ego.time_s.max()))
+    assert moment.lane_change is not None and moment.reason == "lane-change start"
+    assert 0.0 < moment.lane_change[0] < moment.lane_change[1] < 15.0
+    assert t1 == pytest.approx(min(moment.lane_change[1] + plots.DYNAMICS_MARGIN_S,
+                                   run.ego.time_s.max()))
     assert moment.reason in fig.get_suptitle()
 
 
+@pytest.mark.sumo
 def test_trajectories_are_the_trace_positions(run: plots.RunData, road) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     fig = plots.plot_trajectories(run, road, moment)
@@ -135,6 +141,7 @@ def test_trajectories_are_the_trace_positions(run: plots.RunData, road) -> None:
     assert moment.reason in ax.get_title()
 
 
+@pytest.mark.sumo
 def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -> None:
     moment = plots.decision_moment(run.trace, run.events)
     scene, maps, target = plots.field_maps_at(run, road, moment)
@@ -152,7 +159,8 @@ def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -
     ub = maps["U_b"]
     i, j = np.unravel_index(np.argmax(ub), ub.shape)
     assert abs(maps["s"][i, j] - scene.front.frenet.s) < 1.0  # grid step 0.5 m
-    assert abs(maps["d"][i, j] - scene.front.frenet.d) < road.info.lane_width
+    assert abs(maps["d"][i, j] - scene.front.frenet.d) < 0.5 * road.info.lane_width
+    assert int(maps["lane"][i, j]) == scene.front.lane
     ego_row = run.ego[run.ego["time_s"] == moment.time_s].iloc[0]
     assert target == int(ego_row["candidate_lane"]) - 1
 
@@ -162,6 +170,7 @@ def test_field_maps_are_drawn_from_the_rebuilt_scene(run: plots.RunData, road) -
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.sumo
 def test_rebuilt_scene_reproduces_the_recorded_fields(run: plots.RunData, road) -> None:
     """U_b and U_a(current) of the scene rebuilt from trace.csv equal the values the controller
     logged in the same rows (trace floats carry 7 digits, hence rtol 1e-4)."""
@@ -180,9 +189,10 @@ def test_rebuilt_scene_reproduces_the_recorded_fields(run: plots.RunData, road) 
     assert front_repulsion(scene, p) == pytest.approx(at["u_b"], rel=1e-4)
 
 
+@pytest.mark.sumo
 def test_rebuilt_scene_at_the_start(run: plots.RunData, road) -> None:
-    # Case 1 at t = 0: SV and PV in lane 2 (index 1), PV 10 deg ahead; IV 2 deg ahead and RV
-    # 6 deg behind in lane 1 (index 0).
+    # Case 2 at t = 0 (Case 1's positions): SV and PV in lane 2 (index 1), PV 10 deg ahead; IV
+    # 2 deg ahead and RV 6 deg behind in lane 1 (index 0).
     scene = plots.scene_from_trace(run.trace, 0.0, run.scenario, road)
     assert scene.ego.vid == "SV" and scene.ego.lane == 1
     assert scene.front is not None and scene.front.vid == "PV" and scene.rear is None
@@ -233,7 +243,7 @@ def test_decision_moment_prefers_lane_change_then_trigger_then_max_u_b() -> None
 @pytest.fixture(scope="module")
 def batch_dir(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     base = tmp_path_factory.mktemp("batch")
-    dirs = [run_dir, _run(base / "c1s1", CASE1, 5.0, seed=1), _run(base / "c2s0", CASE2, 5.0)]
+    dirs = [run_dir, _run(base / "c1s0", CASE1, 5.0), _run(base / "c1s1", CASE1, 5.0, seed=1)]
     rows = pd.concat([pd.read_csv(d / "summary.csv") for d in dirs], ignore_index=True)
     rows.insert(3, "status", "ok")
     rows.insert(4, "error", "")
@@ -241,12 +251,14 @@ def batch_dir(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     failed.update(scenario="case2", seed=1, controller="afep", status="failed",
                   error="SimulationError: boom")
     runs = pd.concat([rows, pd.DataFrame([failed])], ignore_index=True)
+    runs = runs.sort_values(["scenario", "controller", "seed"], ignore_index=True)  # as a batch
     out = base / "batch"
     out.mkdir()
     runs.to_csv(out / "runs.csv", index=False)
     return out
 
 
+@pytest.mark.sumo
 def test_plot_batch_writes_the_figures(batch_dir: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     paths = _plot(batch_dir, capsys)
@@ -255,6 +267,7 @@ def test_plot_batch_writes_the_figures(batch_dir: Path,
         assert _pixels(path) == _expected_pixels(path.stem)
 
 
+@pytest.mark.sumo
 def test_batch_distributions_are_the_runs_columns(batch_dir: Path) -> None:
     runs = pd.read_csv(batch_dir / "runs.csv")
     fig = plots.plot_batch_distributions(runs)
@@ -285,12 +298,14 @@ def test_batch_distributions_outlier_gets_a_log_axis() -> None:
     assert "log scale" in fig.axes[2].get_ylabel()
 
 
+@pytest.mark.sumo
 def test_batch_rates_and_their_bars(batch_dir: Path) -> None:
     runs = pd.read_csv(batch_dir / "runs.csv")
     rates = plots.batch_rates(runs)
     sumo_all = rates[(rates["scenario"] == "all") & (rates["controller"] == "sumo")].iloc[0]
     ok = runs[runs["status"] == "ok"]
     k = int((ok["n_lane_changes"] > 0).sum())
+    assert k == 1  # the 15 s Case 2 run; the 5 s Case 1 runs end before any lane change
     assert sumo_all["n_ok"] == 3 and sumo_all["lane_change_runs"] == k
     assert sumo_all["lane_change_rate"] == pytest.approx(k / 3)
     assert (sumo_all["lane_change_lo"], sumo_all["lane_change_hi"]) == pytest.approx(
@@ -387,6 +402,7 @@ def test_not_a_plot_directory(tmp_path: Path, make: str,
         f"afep-sumo: {target}: not a run, batch or bench-optimizers directory"]
 
 
+@pytest.mark.sumo
 def test_without_matplotlib_plot_fails_in_one_line(
         run_dir: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
@@ -413,6 +429,7 @@ def test_optimizers_figure_uses_the_pooled_medians_and_leaves_room(
     assert [t.get_text() for t in ax.get_xticklabels()] == ["IPSO", "PSO", "GA (DEAP)"]
 
 
+@pytest.mark.sumo
 def test_background_traffic_has_one_legend_entry(run: plots.RunData, road) -> None:
     trace = run.trace.copy()
     extra = trace[trace.vehicle == "IV"].assign(vehicle="H1", role="HDV")

@@ -990,7 +990,8 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
                    limit_tightening: float) -> Plan | str:
     """The lane-change plan of candidate ``res.x`` checked on the dense output grid against the
     untightened limits and the safety gaps, or the reason it fails there."""
-    T, v_end, ramp = float(res.x[0]), float(res.x[1]), float(res.x[2])
+    T, v_end = float(res.x[0]), float(res.x[1])
+    ramp = float(res.x[2]) if res.x.size > 2 else 0.0
     b_lat = np.array([prob.d0, prob.lat_state[1], prob.lat_state[2], prob.d1, 0.0, 0.0])
     lat = quintic.solve_coefficients(0.0, T, b_lat)
     lon = quintic.solve_coefficients(
@@ -1026,7 +1027,7 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     on_bound = tuple(
         f"{name}={'min' if x - lo <= 1e-6 * max(sp, 1.0) else 'max'}"
         for name, x, lo, hi, sp in zip(DECISION_VARIABLES, res.x, prob.lower, prob.upper, span,
-                                       strict=True)
+                                       strict=False)
         if sp > 0 and (x - lo <= 1e-6 * max(sp, 1.0) or hi - x <= 1e-6 * max(sp, 1.0)))
     return Plan(
         kind="lane_change", target_lane=int(target_lane), t0=float(scene.time), duration=T,

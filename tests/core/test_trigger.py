@@ -120,6 +120,31 @@ def test_single_lane_never_fires():
     assert d.cond_b
     assert not d.fire and d.target_lane is None and d.candidate_lane is None
     assert d.per_lane == () and d.u_c == 0.0 and d.u_a_adjacent == d.u_a_current
+    assert not d.cond_c and not d.cond_a
+    assert d.u_total == pytest.approx(d.u_a_current + d.u_b) and d.u_b > 0.0
+
+
+def test_thresholds_are_strict():
+    # eq. 24's inequalities are strict: a field exactly at its threshold does not fire
+    sc = open_gap_scene()
+    base = evaluate_trigger(sc, replace(P, w_lat=0.0))
+    at = evaluate_trigger(sc, replace(P, w_lat=0.0, u_b_threshold=base.u_b,
+                                      u_c_threshold=base.u_c))
+    assert not at.cond_b and not at.cond_c and not at.fire
+    # on a straight road without a lateral weight and with no leaders, every lane attracts
+    # equally: the adjacent lane does not attract "more"
+    road = STRAIGHT3
+    free = scene(agent(10.0, 1, 5.0, road=road), road=road)
+    d = evaluate_trigger(free, replace(P, w_lat=0.0))
+    assert all(a.u_a == d.u_a_current and not a.cond_a for a in d.per_lane)
+
+
+def test_decisions_are_frozen():
+    d = evaluate_trigger(case1(), P)
+    with pytest.raises(AttributeError):
+        d.fire = True  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        d.per_lane[0].fires = True  # type: ignore[misc]
 
 
 STRAIGHT3 = RoadInfo(length=1000.0, closed=False, r1=100.0, lane_offsets=(-3.0, 0.0, 3.0),
@@ -169,3 +194,33 @@ def test_trigger_is_finite_and_consistent(angles, speeds, present, ego_lane):
         assert math.isfinite(v)
     assert d.fire == (d.cond_a and d.cond_b and d.cond_c)
     assert d.target_lane in (None, other)
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_three_lanes_both_fire_lowest_u_a_wins_not_lowest_total(mirror):
+    # Both adjacent lanes fire. One has no leader (U_a lowest) but a fast follower 35 m back
+    # (U_c higher, below the threshold); the other a leader slightly slower than v_des (U_a a
+    # little higher) and no follower. Eq. 24 ranks the lanes that fire by U_a alone, so the free
+    # lane wins although its U_a + U_c is the larger; mirrored, so that neither "the left lane",
+    # "the right lane", "the lowest U_a + U_c" nor "the highest U_a" can pass both cases.
+    free, slowed = (2, 0) if mirror else (0, 2)
+    ego = agent(10.0, 1, 5.0, road=STRAIGHT3)
+    front = agent(11.0, 1, 1.0, road=STRAIGHT3)
+    sc = scene(ego, front=front, road=STRAIGHT3,
+               leaders={slowed: agent(30.0, slowed, 4.8, road=STRAIGHT3)},
+               followers={free: agent(-10.0, free, 12.0, road=STRAIGHT3)})
+    p = replace(P, u_b_threshold=0.0)
+    d = evaluate_trigger(sc, p)
+    lanes = {a.lane: a for a in d.per_lane}
+    # the situation is the one described (checked with the public field functions)
+    for k in (0, 2):
+        assert lanes[k].fires
+        assert lanes[k].u_a == pytest.approx(F.attraction_for_lane(sc, k, p))
+        assert lanes[k].u_c == pytest.approx(F.lane_change_risk(sc, k, p).u_c)
+    assert lanes[free].u_a < lanes[slowed].u_a
+    assert lanes[free].u_c > lanes[slowed].u_c
+    assert lanes[free].u_a + lanes[free].u_c > lanes[slowed].u_a + lanes[slowed].u_c
+    # the decision
+    assert d.fire and d.target_lane == d.candidate_lane == free
+    assert d.u_a_adjacent == lanes[free].u_a and d.u_c == lanes[free].u_c
+    assert d.u_total == pytest.approx(d.u_a_current + d.u_b + lanes[free].u_c)
