@@ -62,7 +62,8 @@ def synthetic_problems() -> dict[str, LaneChangeProblem]:
     one and four neighbours, braking and drifting egos."""
     crowded = scene(agent(1, 0.0, 6.0, "sv", d_off=0.2, d_dot=0.1, accel=-0.5),
                     front=agent(1, 25.0, 3.0, "pv"), rear=agent(1, -15.0, 7.0, "bv"),
-                    leaders={0: agent(0, 12.0, 4.0, "lv")}, followers={0: agent(0, -8.0, 8.0, "fv")})
+                    leaders={0: agent(0, 12.0, 4.0, "lv")},
+                    followers={0: agent(0, -8.0, 8.0, "fv")})
     lonely = scene(agent(1, 0.0, 5.0, "sv"), leaders={0: None}, followers={0: None})
     one = scene(agent(0, 0.0, 9.0, "sv", accel=0.8), followers={1: agent(1, -6.0, 3.0, "iv")})
     absolute = replace(P, steer_reference="absolute")
