@@ -6,11 +6,19 @@ planner's own lane-change problems captured from closed-loop runs
 (``benchmarks/problems/*.json``, :mod:`afep_sumo.problems`), with one protocol for all methods
 (``docs/optimizers.md`` has the reasoning and the results):
 
-- **Same problem.** Every method minimises the same :meth:`LaneChangeProblem.cost` (objective
-  ``J``, constraints ``G <= 0``) in the same box, through the same instrumented wrapper
-  (:class:`Recorder`), which logs the time, the number of points and the values of every call.
+- **Same problem.** Every method minimises the same cost (objective ``J``, constraints
+  ``G <= 0``) in the same box, through the same instrumented wrapper (:class:`Recorder`),
+  which logs the time, the number of points and the values of every call. ``--kernel``
+  chooses that cost: ``numpy`` is :meth:`LaneChangeProblem.cost`; ``numba`` (``auto``'s choice
+  where numba works) is the compiled swarm cost of
+  :func:`afep_sumo.core.ipso_kernel.compiled_cost` (the same values to about 1e-15), and the
+  four swarm methods then run the compiled IPSO loop, cost and update in one call
+  (:func:`afep_sumo.core.ipso_kernel.optimise_problem`, the same iterates as ``optimise``),
+  timed as :func:`_fused_swarm` describes, since no wrapper can see inside that call.
 - **Target.** ``J_target = J* + tol max(|J*|, 1e-9)`` with ``J*`` the problem's reference
-  optimum (:func:`reference_optimum`, stored in the problem file) and ``tol = 1e-3``.
+  optimum (:func:`reference_optimum`, stored in the problem file; computed at load time, on a
+  41-point grid per variable, when the stored one is for another number of variables) and
+  ``tol = 1e-3``.
 - **Time to target.** Wall time from the start of the method call (its own set-up included)
   to the return of the first cost call in which a *feasible* point with ``J <= J_target`` was
   evaluated; the number of points evaluated up to and including that call. A run that never
@@ -66,7 +74,10 @@ feasible one, and among infeasible points the smaller violation wins.
 Outputs (``--out``, default ``results/bench_optimizers``): ``optimizers.csv`` (one row per
 method and problem), ``optimizers_summary.csv`` (one row per method, pooled over problems, with
 the ratio to IPSO), ``optimizers_runs.csv`` (every run), ``optimizers.json`` (configuration,
-machine, command) and, with matplotlib, ``optimizers.png`` (Fig. 6). No paper equation is
+machine and load, kernel, reference sources, command), ``optimizers_section.md`` (the results
+section of ``docs/optimizers.md``; ``--update-docs FILE`` writes it between the markers
+:data:`DOCS_BEGIN` and :data:`DOCS_END` of FILE) and, with matplotlib, ``optimizers.png``
+(Fig. 6). No paper equation is
 implemented here.
 """
 
@@ -115,6 +126,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PROBLEMS = ROOT / "benchmarks" / "problems"
 DEFAULT_OUT = Path("results") / "bench_optimizers"
 _BIG = 1e300  # stands for +inf inside quantiles
+#: The markers of the generated results section in docs/optimizers.md (``--update-docs``).
+DOCS_BEGIN = "<!-- BEGIN bench-optimizers results (generated) -->"
+DOCS_END = "<!-- END bench-optimizers results (generated) -->"
 
 
 # ----------------------------------------------------------------------------- set-up
@@ -184,6 +198,11 @@ class BenchProblem:
     params: PlannerParams
     reference_cost: float
     setup_s: float = 0.0  # time to build the problem (shared by all methods, not counted)
+    #: the LaneChangeProblem behind ``cost`` and the kernel ``cost`` runs on: with "numba",
+    #: ``cost`` is the compiled swarm cost and the swarm methods run the compiled IPSO loop
+    problem: Any = None
+    kernel: str = "numpy"
+    reference_source: str = "stored"
 
     def target_cost(self, tol_rel: float) -> float:
         """``J* + tol_rel max(|J*|, 1e-9)``."""
@@ -285,6 +304,51 @@ def _swarm_params(p: BenchProblem, cfg: BenchConfig) -> PlannerParams:
 def _ipso(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
           cfg: BenchConfig) -> None:
     optimise(cost, p.lower, p.upper, rng, _swarm_params(p, cfg), adaptive=True)
+
+
+def _swarm_setup(method: str, p: BenchProblem, cfg: BenchConfig
+                 ) -> tuple[PlannerParams, bool, PSOConstants]:
+    """Parameters, ``adaptive`` and constants of a swarm method (as its runner above)."""
+    params = _swarm_params(p, cfg)
+    if method == "ipso":
+        return params, True, CLERC
+    if method == "ipso_tuned":
+        w_max, w_min, c1s, c1e, c2s, c2e = cfg.ipso_tuned
+        return (replace(params, w_max=w_max, w_min=w_min, c1_start=c1s, c1_end=c1e,
+                        c2_start=c2s, c2_end=c2e), True, CLERC)
+    if method == "pso":
+        return params, False, cfg.pso_constants
+    return params, False, cfg.pso_tuned
+
+
+def _fused_swarm(method: str, p: BenchProblem, rng: np.random.Generator,
+                 cfg: BenchConfig) -> Outcome:
+    """A swarm method on the compiled IPSO kernel (cost and loop in one call, so no
+    :class:`Recorder` can see the evaluations). Two runs from the same generator state, each
+    timed from the call to its return: one that stops after the first evaluation holding a
+    feasible point with ``J <= target`` (time and points to target; its extra cost over the
+    protocol is the return from the kernel, a few microseconds) and the complete run (total
+    time, points, final cost). Both runs follow the same swarm up to the target."""
+    from afep_sumo.core.ipso_kernel import optimise_problem
+
+    params, adaptive, constants = _swarm_setup(method, p, cfg)
+    target = p.target_cost(cfg.tol_rel)
+    state = rng.bit_generator.state
+    t0 = time.perf_counter_ns()
+    hit = optimise_problem(p.problem, rng, params, adaptive=adaptive, constants=constants,
+                           kernel="numba", stop_cost=target)
+    t1 = time.perf_counter_ns()
+    rng.bit_generator.state = state
+    t2 = time.perf_counter_ns()
+    full = optimise_problem(p.problem, rng, params, adaptive=adaptive, constants=constants,
+                            kernel="numba")
+    t3 = time.perf_counter_ns()
+    ok = hit.status == "target"
+    return Outcome(success=ok, time_to_target_s=(t1 - t0) * 1e-9 if ok else math.inf,
+                   evals_to_target=float(hit.evaluations) if ok else math.inf,
+                   evals_total=full.evaluations, calls=full.iterations + 1,
+                   time_total_s=(t3 - t2) * 1e-9,
+                   final_cost=full.cost if full.feasible else math.inf)
 
 
 def _ipso_tuned(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
@@ -448,6 +512,7 @@ def _de(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
                            updating="deferred")
 
 
+_SWARM_METHODS = ("ipso", "pso", "ipso_tuned", "pso_tuned")
 _RUNNERS: dict[str, Callable[[CostFunction, BenchProblem, np.random.Generator, BenchConfig],
                              None]] = {
     "ipso": _ipso, "pso": _pso, "ga": _ga, "active_set": _active_set,
@@ -475,6 +540,8 @@ def run_method(method: str, problem: BenchProblem, rng: np.random.Generator,
     if method not in _RUNNERS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     cfg = cfg or BenchConfig()
+    if problem.kernel == "numba" and method in _SWARM_METHODS:
+        return _fused_swarm(method, problem, rng, cfg)
     rec = Recorder(problem.cost)
     t0 = time.perf_counter_ns()
     _RUNNERS[method](rec, problem, rng, cfg)
@@ -487,10 +554,11 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
                       zoom_rounds: int = 5) -> dict[str, Any]:
     """The best known optimum of a problem, from several long searches.
 
-    Sources, each recorded: a ``grid x grid`` grid over the box; DE (population 80, up to 1000
-    generations, tol 1e-12) and IPSO and PSO (100 particles x 300 iterations, no early stop) on
-    the problem; then, around the best feasible point so far, ``zoom_rounds`` 41 x 41 grids each
-    ten times narrower, and SLSQP polishes from it. The answer is the lowest feasible ``J`` of
+    Sources, each recorded: a grid of ``grid`` points per variable over the box; DE
+    (population 40 per variable, up to 1000 generations, tol 1e-12) and IPSO and PSO (100
+    particles x 300 iterations, no early stop) on the problem; then, around the best feasible
+    point so far, ``zoom_rounds`` grids of 41 points per variable, each ten times narrower, and
+    SLSQP polishes from it. The answer is the lowest feasible ``J`` of
     every point evaluated.
 
     Returns
@@ -567,8 +635,9 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
         "feasible": best_x is not None,
         "sources": sources,
         "evaluations": n_eval,
-        "rule": f"best feasible J of: grid {grid}x{grid}, DE pop 80 x 1000 gen, IPSO and PSO "
-                f"100 x 300, {zoom_rounds} zoom grids 41x41, SLSQP polish",
+        "rule": f"best feasible J of: grid {'x'.join([str(grid)] * lo.size)}, DE pop "
+                f"{40 * lo.size} x 1000 gen, IPSO and PSO 100 x 300, {zoom_rounds} zoom grids "
+                f"{'x'.join(['41'] * lo.size)}, SLSQP polish",
     }
 
 
@@ -762,11 +831,33 @@ def tune(problems: Sequence[BenchProblem], cfg: BenchConfig, seeds: int = 4,
 
 
 # ----------------------------------------------------------------------------- CLI
+@dataclass(frozen=True)
+class _CostView:
+    """A problem as :func:`reference_optimum` reads it, with another cost function."""
+
+    cost: CostFunction
+    lower: FloatArray
+    upper: FloatArray
+    params: PlannerParams
+
+
 def load_bench_problems(directory: Path, limit: int | None = None,
-                        names: Sequence[str] | None = None) -> list[BenchProblem]:
-    """The captured problems of ``directory`` with a feasible reference, as BenchProblems."""
+                        names: Sequence[str] | None = None, kernel: str = "numpy",
+                        progress: Callable[[str], None] | None = None) -> list[BenchProblem]:
+    """The captured problems of ``directory`` with a feasible reference, as BenchProblems.
+
+    ``kernel``: ``"numpy"`` gives every method ``LaneChangeProblem.cost``; ``"numba"`` (or
+    ``"auto"`` where numba works) the compiled swarm cost of
+    :func:`afep_sumo.core.ipso_kernel.compiled_cost`, and the swarm methods the compiled IPSO
+    loop. A stored reference for another number of decision variables than the problem has
+    (files captured before a change of the planner) is replaced by a reference computed here,
+    by :func:`reference_optimum` with a 41-point grid per variable (the source is recorded in
+    :attr:`BenchProblem.reference_source`); a problem without a feasible point is dropped.
+    """
+    from afep_sumo.core.ipso_kernel import compiled_cost, resolve_kernel
     from afep_sumo.problems import load_problems, reference_path_for
 
+    use = resolve_kernel(kernel)
     paths: dict[str, Any] = {}
     out: list[BenchProblem] = []
     for cp in load_problems(directory):
@@ -780,11 +871,100 @@ def load_bench_problems(directory: Path, limit: int | None = None,
         t0 = time.perf_counter()
         prob = cp.build(path)
         setup = time.perf_counter() - t0
-        out.append(BenchProblem(cp.name, prob.cost, prob.lower, prob.upper, prob.params,
-                                float(cp.reference["cost"]), setup))
+        cost = compiled_cost(prob, use)
+        ref_cost = float(cp.reference["cost"])
+        source = "stored"
+        if len(cp.reference.get("x") or ()) != prob.lower.size:
+            ref = reference_optimum(_CostView(cost, prob.lower, prob.upper, prob.params),
+                                    np.random.default_rng(np.random.SeedSequence([7, len(out)])),
+                                    grid=41)
+            if not ref["feasible"]:
+                if progress is not None:
+                    progress(f"{cp.name}: no feasible point, dropped")
+                continue
+            ref_cost = float(ref["cost"])
+            source = (f"computed ({len(cp.reference['x'])}-variable reference stored): "
+                      f"{ref['rule']}")
+            if progress is not None:
+                progress(f"{cp.name}: reference J* = {ref_cost:.10g} computed")
+        out.append(BenchProblem(cp.name, cost, prob.lower, prob.upper, prob.params, ref_cost,
+                                setup, problem=prob, kernel=use, reference_source=source))
         if limit is not None and len(out) >= limit:
             break
     return out
+
+
+_LABELS = {"ipso": "`ipso`", "pso": "`pso` (Clerc)", "ga": "`ga` (DEAP)",
+           "active_set": "`active_set` (SLSQP)",
+           "differential_evolution": "`differential_evolution`", "ipso_tuned": "`ipso_tuned`",
+           "pso_tuned": "`pso_tuned`"}
+
+
+def results_markdown(pooled: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str:
+    """The results section of ``docs/optimizers.md``, between :data:`DOCS_BEGIN` and
+    :data:`DOCS_END` (written to ``optimizers_section.md``; ``--update-docs`` splices it)."""
+    k = meta["kernel"]
+    cost = ("the compiled swarm cost (`ipso_kernel.compiled_cost`, numba "
+            f"{k['numba']}); the swarm methods run the compiled IPSO loop "
+            "(`ipso_kernel.optimise_problem`)" if k["kernel"] == "numba" else
+            "`LaneChangeProblem.cost` (numpy)")
+    computed = sum(1 for v in meta["reference_sources"].values() if v != "stored")
+    m = meta["machine"]
+    lines = [
+        DOCS_BEGIN,
+        "",
+        "### Results on the compiled cost (generated)",
+        "",
+        "Regenerate: `afep-sumo bench-optimizers --repeats "
+        f"{meta['repeats']} --update-docs docs/optimizers.md` "
+        "(writes `results/bench_optimizers/` and this section).",
+        "",
+        f"- Date {meta['date']}; {len(meta['problems'])} problems x {meta['repeats']} repeats; "
+        f"every method on {cost}; the protocol of [Protocol](#protocol) unchanged.",
+        f"- Machine: {m['platform']}, {m['cpu_count']} cores, Python {m['python']}, numpy "
+        f"{m['numpy']}; load average (1, 5, 15 min) before "
+        f"{', '.join(f'{x:.1f}' for x in meta['load_avg_before'])}, after "
+        f"{', '.join(f'{x:.1f}' for x in meta['load_avg_after'])} (shared: other jobs ran; "
+        "the methods are interleaved, so the ratios hold better than the times).",
+        f"- Reference optima: {len(meta['problems']) - computed} stored, {computed} computed "
+        "in the run (the stored ones were for another number of decision variables; "
+        "`optimizers.json` records the rule).",
+        "",
+        "| method | time to target median [ms] | p25 - p75 [ms] | success | ratio to IPSO "
+        "| evals to target (median) | time of the whole run median [ms] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in pooled:
+        lines.append(
+            f"| {_LABELS.get(r['method'], r['method'])} | {r['time_to_target_median_ms']:.3g} "
+            f"| {r['time_to_target_p25_ms']:.3g} - {r['time_to_target_p75_ms']:.3g} "
+            f"| {100 * r['success_rate']:.1f} % | {r['ratio_to_ipso']:.3g} "
+            f"| {r['evals_median']:.0f} | {r['time_total_median_ms']:.3g} |")
+    by = {r["method"]: r for r in pooled}
+    if "ipso" in by:
+        notes = []
+        for mth, paper in (("ga", 9.5), ("active_set", 13.0)):
+            if mth in by:
+                notes.append(f"{_LABELS[mth]} {by[mth]['ratio_to_ipso']:.3g}x (paper {paper}x)")
+        if notes:
+            lines += ["", "Time to target relative to IPSO: " + "; ".join(notes) + "."]
+    lines += ["", DOCS_END, ""]
+    return "\n".join(lines)
+
+
+def update_docs(path: Path, section: str) -> None:
+    """Replace the text between the markers in ``path`` by ``section`` (append it if the
+    markers are missing); the file is written atomically."""
+    text = path.read_text() if path.exists() else ""
+    if DOCS_BEGIN in text and DOCS_END in text:
+        head, rest = text.split(DOCS_BEGIN, 1)
+        tail = rest.split(DOCS_END, 1)[1]
+        text = head + section.rstrip("\n") + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -805,6 +985,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="do not draw optimizers.png")
     parser.add_argument("--tune", action="store_true",
                         help="run the tuning grids instead (writes tuning.csv)")
+    parser.add_argument("--kernel", choices=("auto", "numba", "numpy"), default="auto",
+                        help="cost of every method: the compiled one (numba; the swarm "
+                        "methods then run the compiled IPSO loop) or LaneChangeProblem.cost "
+                        "(numpy); auto: numba when installed (default)")
+    parser.add_argument("--update-docs", type=Path, default=None, metavar="MARKDOWN",
+                        help="also write the results section between the markers "
+                        f"{DOCS_BEGIN!r} and {DOCS_END!r} of this file")
 
 
 def command(args: argparse.Namespace) -> int:
@@ -822,7 +1009,9 @@ def command(args: argparse.Namespace) -> int:
         return 2
     names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
     try:
-        problems = load_bench_problems(Path(args.problems), args.limit, names)
+        problems = load_bench_problems(Path(args.problems), args.limit, names,
+                                       kernel=args.kernel,
+                                       progress=lambda s: print(s, file=sys.stderr))
     except ValueError as exc:
         print(f"bench-optimizers: {exc}", file=sys.stderr)
         return 2
@@ -832,6 +1021,7 @@ def command(args: argparse.Namespace) -> int:
         return 2
     cfg = BenchConfig(tol_rel=float(args.tol))
     out = Path(args.out)
+    load_before = list(os.getloadavg())
     if args.tune:
         rows = tune(problems, cfg, progress=lambda s: print(s, file=sys.stderr))
         write_csv_atomic(out / "tuning.csv", rows_frame(rows, (
@@ -854,16 +1044,26 @@ def command(args: argparse.Namespace) -> int:
           "evals_to_target": r.outcome.evals_to_target, "evals_total": r.outcome.evals_total,
           "calls": r.outcome.calls, "time_total_ms": r.outcome.time_total_s * 1e3,
           "final_cost": r.outcome.final_cost} for r in rows), RUN_COLUMNS))
-    write_json_atomic(out / "optimizers.json", {
+    from afep_sumo.core.ipso_kernel import kernel_info
+
+    meta = {
         "command": list(sys.argv), "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__},
+        "load_avg_before": load_before, "load_avg_after": list(os.getloadavg()),
+        "kernel": kernel_info(problems[0].kernel),
         "problems": [p.name for p in problems], "methods": methods, "repeats": args.repeats,
         "seed": args.seed, "config": cfg.describe(), "wall_s": wall,
         "problem_setup_ms_median": float(np.median([p.setup_s * 1e3 for p in problems])),
+        "reference_sources": {p.name: p.reference_source for p in problems},
         "summary": pooled,
-    })
+    }
+    write_json_atomic(out / "optimizers.json", meta)
+    section = results_markdown(pooled, meta)
+    (out / "optimizers_section.md").write_text(section)
+    if args.update_docs is not None:
+        update_docs(Path(args.update_docs), section)
     for row in pooled:
         print(f"{row['method']:>24}: median {row['time_to_target_median_ms']:.3g} ms "
               f"(p25 {row['time_to_target_p25_ms']:.3g}, p75 {row['time_to_target_p75_ms']:.3g}),"

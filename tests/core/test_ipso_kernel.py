@@ -431,3 +431,43 @@ def test_kernel_info_and_warm_up():
     assert info["load_s"] >= 0.0
     assert K.kernel_info("numpy") == {"kernel": "numpy", "numba": None, "cache_dir": None,
                                       "load_s": None}
+
+
+# ----------------------------------------------------------------------------- the comparison
+def test_the_optimiser_comparison_counts_the_compiled_swarm_like_the_recorder(captured):
+    """bench-optimizers on the compiled kernel: the fused IPSO run reports the points to the
+    target and in total that the instrumented numpy run counts, seed for seed."""
+    from afep_sumo import bench_optimizers as bo
+
+    name = "case1"
+    prob = captured[name]
+    cfg = bo.BenchConfig()
+    full = K.optimise_problem(prob, np.random.default_rng(0), replace(
+        prob.params, early_stop_patience=cfg.stall_patience, early_stop_tol=cfg.stall_tol))
+    ref = float(full.history[3])  # a target the swarm reaches after a few iterations
+    common = dict(lower=prob.lower, upper=prob.upper, params=prob.params, reference_cost=ref,
+                  problem=prob)
+    fused = bo.BenchProblem(name, K.compiled_cost(prob, "numba"), kernel="numba", **common)
+    plain = bo.BenchProblem(name, prob.cost, kernel="numpy", **common)
+    for method in ("ipso", "pso", "ipso_tuned"):
+        a = bo.run_method(method, fused, np.random.default_rng(1), cfg)
+        b = bo.run_method(method, plain, np.random.default_rng(1), cfg)
+        assert (a.success, a.evals_to_target, a.evals_total, a.calls) == (
+            b.success, b.evals_to_target, b.evals_total, b.calls)
+        assert a.final_cost == pytest.approx(b.final_cost, abs=1e-9)
+    for method in ("ga", "differential_evolution", "active_set"):  # the Recorder on both
+        a = bo.run_method(method, fused, np.random.default_rng(2), cfg)
+        b = bo.run_method(method, plain, np.random.default_rng(2), cfg)
+        assert a.evals_total == b.evals_total and a.calls == b.calls
+
+
+def test_the_generated_section_replaces_only_its_own_text(tmp_path):
+    from afep_sumo import bench_optimizers as bo
+
+    doc = tmp_path / "optimizers.md"
+    doc.write_text("# Title\n\nhand-written\n")
+    bo.update_docs(doc, f"{bo.DOCS_BEGIN}\nfirst\n{bo.DOCS_END}\n")
+    bo.update_docs(doc, f"{bo.DOCS_BEGIN}\nsecond\n{bo.DOCS_END}\n")
+    text = doc.read_text()
+    assert text.startswith("# Title\n\nhand-written\n") and "first" not in text
+    assert text.count(bo.DOCS_BEGIN) == 1 and "second" in text
