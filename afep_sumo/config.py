@@ -602,6 +602,11 @@ _PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "early_stop_patience": (0, 100000, False),
 }
 _STEER_REFERENCES = ("road", "absolute")
+#: The choices of the planner's string parameters.
+PLANNER_CHOICES: dict[str, tuple[str, ...]] = {
+    "steer_reference": _STEER_REFERENCES,
+    "kernel": ("auto", "numba", "numpy"),
+}
 #: Bounds of a planner parameter missing from :data:`_PLANNER_BOUNDS`.
 _PLANNER_DEFAULT_BOUNDS = (0.0, 1e9, False)
 
@@ -612,7 +617,7 @@ def _parse_planner(r: _Reader) -> PlannerParams:
     for f in fields(PlannerParams):
         default = getattr(defaults, f.name)
         if isinstance(default, str):
-            values[f.name] = r.string(f.name, default, _STEER_REFERENCES)
+            values[f.name] = r.string(f.name, default, PLANNER_CHOICES[f.name])
             continue
         lo, hi, lo_open = _PLANNER_BOUNDS.get(f.name, _PLANNER_DEFAULT_BOUNDS)
         values[f.name] = r.number(f.name, default, lo, hi,

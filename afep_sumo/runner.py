@@ -23,6 +23,7 @@ from afep_sumo import __version__
 from afep_sumo.config import OutputOptions, Scenario, check_against_road
 from afep_sumo.controllers import Controller, make_controller
 from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.ipso_kernel import warm_up
 from afep_sumo.core.scene import RoadInfo
 from afep_sumo.errors import SimulationError
 from afep_sumo.metrics import RunRecord, build_reports
@@ -144,6 +145,9 @@ def _simulate(scenario: Scenario, road: Road, staging: Path, controller_name: st
     n_steps = round(sim_cfg.duration_s / dt)
     ego_controlled = controller_name == "afep"
     ego_id = scenario.ego.id
+    if ego_controlled:
+        # compile or load the IPSO kernel before the clock runs (once per process)
+        warm_up(scenario.planner.kernel)
     sim = SumoSimulator(scenario, road.geometry, staging / "sumo", sim_cfg.seed,
                         ego_controlled=ego_controlled, gui=gui, output=output)
     rng = np.random.default_rng(sim_cfg.seed)

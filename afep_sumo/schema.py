@@ -108,7 +108,7 @@ def planner_keys() -> list[tuple[str, Key]]:
         description, unit = _unit_from_comment(c.description)
         if isinstance(default, str):
             key = Key(f.name, "string", default, description,
-                      choices=config._STEER_REFERENCES, unit="")
+                      choices=config.PLANNER_CHOICES[f.name], unit="")
         else:
             lo, hi, lo_open = config._PLANNER_BOUNDS.get(f.name, config._PLANNER_DEFAULT_BOUNDS)
             kind = "integer" if isinstance(default, int) else "number"

@@ -46,7 +46,7 @@ def _is_sumo_command(args: Any) -> bool:
     words = [str(a) for a in args] if isinstance(args, list | tuple) else str(args).split()
     if not words:
         return False
-    return PurePath(words[0]).name in _SUMO_PROGRAMS or "afep_sumo.cli" in words
+    return PurePath(words[0]).name in _SUMO_PROGRAMS or any("afep_sumo.cli" in w for w in words)
 
 
 class _WatchedPopen(subprocess.Popen):  # type: ignore[type-arg]

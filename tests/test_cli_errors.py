@@ -154,11 +154,12 @@ def test_out_under_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 @pytest.mark.sumo
 def test_disk_full_during_a_run_is_one_line_exit_1(tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    with _mounted(tmp_path / "tiny", "size=256k") as disk:
-        # fill the file system but for a few kilobytes: the probe passes, the reports do not fit
+    with _mounted(tmp_path / "tiny", "size=512k") as disk:
+        # fill the file system but for room for SUMO's inputs (the network copy, 58 kB, and the
+        # routes): SUMO starts, and its outputs and the reports do not fit
         filler = disk / "filler"
         st = os.statvfs(disk)
-        filler.write_bytes(b"\0" * (st.f_bavail * st.f_frsize - 8192))
+        filler.write_bytes(b"\0" * (st.f_bavail * st.f_frsize - 96 * 1024))
         out = disk / "run"
         assert main(["run", str(CASE1), "--out", str(out), *SHORT]) == 1
         line = _one_line(capsys.readouterr().err)

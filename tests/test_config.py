@@ -244,9 +244,9 @@ vtype = "van"
 """
 
 
-@pytest.mark.sumo
-@pytest.mark.parametrize("lane,speed,ok", [(2, 11.7, True), (2, 11.8, False), (2, 12.0, False),
-                                            (1, 12.0, True)])
+@pytest.mark.parametrize("lane,speed,ok", [
+    pytest.param(2, 11.7, True, marks=pytest.mark.sumo), (2, 11.8, False), (2, 12.0, False),
+    pytest.param(1, 12.0, True, marks=pytest.mark.sumo)])
 def test_start_speed_checked_in_sumo_units(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                            lane: int, speed: float, ok: bool) -> None:
     """Issue 10 item 9: SUMO gets speeds in centreline units (x1.023 on the inner lane 2); a

@@ -75,6 +75,8 @@ class PlannerParams:
     # their lane); 0 = followers keep their speed [m/s^2]
 
     # --- IPSO (eqs. 19-23) ----------------------------------------------------------------
+    kernel: str = "auto"  # IPSO implementation: "numba" (compiled), "numpy", "auto" = numba
+    # when it imports (falls back to numpy with one warning)
     n_particles: int = 30  # IPSO swarm size
     n_iterations: int = 50  # IPSO iteration budget T of eq. 19
     w_max: float = 0.9  # eq. 19: inertia weight at the first iteration

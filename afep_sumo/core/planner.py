@@ -82,7 +82,8 @@ from afep_sumo.core import dynamics as dyn
 from afep_sumo.core import quintic
 from afep_sumo.core.fields import lane_reference
 from afep_sumo.core.frenet import ReferencePath
-from afep_sumo.core.ipso import OptimiseResult, optimise
+from afep_sumo.core.ipso import OptimiseResult
+from afep_sumo.core.ipso_kernel import optimise_problem
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Agent, Scene
 
@@ -962,8 +963,8 @@ def plan_lane_change(
             if not reoptimise:
                 res = kept
     if res is None:
-        res = optimise(prob.cost, prob.lower, prob.upper, rng, params, adaptive=adaptive,
-                       early_stop=early_stop)
+        res = optimise_problem(prob, rng, params, adaptive=adaptive, early_stop=early_stop,
+                               kernel=params.kernel)
         if kept is not None and (not res.feasible or kept.cost < res.cost):
             res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
                           constraints=kept.constraints)

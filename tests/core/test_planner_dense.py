@@ -22,15 +22,17 @@ def force(monkeypatch, pick):
     """Make the planner's optimiser return ``pick(lower, upper)``, scored by the real cost."""
     seen = {}
 
-    def fake_optimise(cost, lower, upper, rng, params, **kwargs):
-        x = np.asarray(pick(np.asarray(lower, float), np.asarray(upper, float)), dtype=float)
-        J, G = cost(x[None, :])
+    def fake_optimise(prob, rng, params, **kwargs):
+        x = np.asarray(pick(np.asarray(prob.lower, float), np.asarray(prob.upper, float)),
+                       dtype=float)
+        x = np.append(x, np.zeros(3 - x.size))  # no speed-ramp delay
+        J, G = prob.cost(x[None, :])
         seen["G"] = G[0]
         return OptimiseResult(x=x, cost=float(J[0]), feasible=bool(np.all(G[0] <= 0.0)),
                               constraints=G[0], iterations=0, evaluations=1, history=J.copy(),
                               status="max_iterations", elapsed_s=0.0)
 
-    monkeypatch.setattr(planner, "optimise", fake_optimise)
+    monkeypatch.setattr(planner, "optimise_problem", fake_optimise)
     return seen
 
 
