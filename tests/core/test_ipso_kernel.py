@@ -157,9 +157,11 @@ def planted_cost(old: str, new: str):
     """A compiled cost with one line of the kernel's source changed (no cache)."""
     src = textwrap.dedent(inspect.getsource(K._PY_FUNCS["_swarm_cost"]))
     assert old in src
-    ns = dict(vars(K))
+    # a name and module of its own, so that its compiled symbols never meet the kernel's
+    src = src.replace("def _swarm_cost(", "def _planted_swarm_cost(")
+    ns = {**vars(K), "__name__": "planted_ipso_kernel"}
     exec(compile(src.replace(old, new), "<planted>", "exec"), ns)  # noqa: S102
-    planted = numba.njit(error_model="numpy")(ns["_swarm_cost"])
+    planted = numba.njit(error_model="numpy")(ns["_planted_swarm_cost"])
 
     def factory(prob):
         pp = K.pack_problem(prob)
