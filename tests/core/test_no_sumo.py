@@ -7,7 +7,7 @@ import sys
 import textwrap
 
 CORE = ("frenet", "fields", "trigger", "quintic", "dynamics", "ipso", "planner", "safety",
-        "params", "scene")
+        "params", "scene", "ipso_kernel")
 
 
 def test_core_imports_and_plans_with_sumo_blocked() -> None:
