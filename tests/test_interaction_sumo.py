@@ -161,3 +161,21 @@ def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path) -
     assert s.limit_violations > 0  # the emergency return is sharper than the comfort limits
     assert s.limit_violations_outside_emergency == 0
     assert s.collisions == 0 and s.collisions_sumo == 0
+
+
+def test_held_headings_do_not_feed_on_themselves(tmp_path: Path) -> None:
+    """safety_vans seed 61: when SUMO starts a van's lane change its angle steps by 8 deg and
+    stays. The first spike filter compared with its own held value and went into a 4-step
+    cycle (heading +-0.17 rad, the van's centre +-0.6 m sideways every 0.2 s), which the own
+    contact check read as 3 collisions with the ego. No path now kinks step after step."""
+    scenario = load_scenario(REPO / "scenarios" / "safety_vans.toml").with_seed(61)
+    scenario = sample_scenario(scenario, 61, tuple(load_road(scenario.network).lane_radii_m))
+    scenario = replace(scenario, simulation=replace(scenario.simulation, duration_s=20.0))
+    result = run(scenario, tmp_path / "run", progress=False)
+    trace = pd.read_csv(result.run_dir / "trace.csv")
+    for _, v in trace.groupby("vehicle"):
+        d = v.d_m.to_numpy()
+        # SUMO's own lane-change kinematics can kink a path for a step or two; the cycle
+        # kinked it at every step for seconds
+        assert np.count_nonzero(np.abs(d[2:] - 2 * d[1:-1] + d[:-2]) > 0.3) <= 3
+    assert pd.read_csv(result.run_dir / "summary.csv").iloc[0].collisions == 0

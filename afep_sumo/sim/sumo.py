@@ -28,8 +28,8 @@ ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,1
                 "HDV": "160,160,160"}
 
 
-#: A one-step change of a SUMO-reported heading by this much more than the step before is an
-#: artefact of SUMO's angle output, not a turn [rad].
+#: A one-step change of a SUMO-reported heading by more than this is held for a step: it may be
+#: an artefact of SUMO's angle output, not a turn [rad].
 HEADING_JUMP_RAD = math.radians(5.0)
 
 
@@ -81,6 +81,7 @@ class SumoSimulator(Simulator):
         self._specs = {v.id: v for v in scenario.vehicles}
         self._lengths = np.zeros(0)
         self._prev_heading: np.ndarray | None = None
+        self._prev_raw: np.ndarray | None = None
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
         self._sumo_driven = np.zeros(0, dtype=bool)
@@ -265,23 +266,27 @@ class SumoSimulator(Simulator):
             rows[i] = (xf, yf, v.getAngle(vid), v.getSpeed(vid), v.getAcceleration(vid),
                        v.getLaneIndex(vid))
         heading = np.radians(90.0 - rows[:, 2])
-        if self._prev_heading is not None and self._prev_heading.shape == heading.shape:
+        raw = heading
+        if self._prev_raw is not None and self._prev_raw.shape == raw.shape:
             # SUMO's reported angle of a vehicle it drives can spike for a single step (25 deg
             # during a sublane lane change in random_traffic seed 0); converted to a centre
-            # along that angle the body jumps sideways by a metre and back. A jump of more than
-            # HEADING_JUMP_RAD in one step is taken as such a spike and the heading is carried
-            # on from the last steps instead, for one step only (a jump that persists is real).
-            # The controlled ego's angle is the one the controller set, and is kept.
-            jump = (heading - self._prev_heading + math.pi) % (2.0 * math.pi) - math.pi
-            spike = (np.abs(jump - self._prev_turn) > HEADING_JUMP_RAD) & self._sumo_driven \
-                & ~self._held
-            heading = np.where(spike, self._prev_heading + self._prev_turn, heading)
-            turn = (heading - self._prev_heading + math.pi) % (2.0 * math.pi) - math.pi
-            self._prev_turn = np.where(spike, self._prev_turn, turn)
+            # along that angle the body jumps sideways by a metre and back. A step in which the
+            # reported angle moves by more than HEADING_JUMP_RAD from the step before is held
+            # (the last heading carried on by the last turn), for one step only: the next step
+            # takes SUMO's angle again, whatever it is (so a jump that persists, as when SUMO
+            # starts a lane change, costs one step of lag and nothing else). The comparison is
+            # between SUMO's own angles, never with a held value, so holding cannot feed on
+            # itself. The controlled ego's angle is the one the controller set, and is kept.
+            jump = (raw - self._prev_raw + math.pi) % (2.0 * math.pi) - math.pi
+            spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven & ~self._held
+            heading = np.where(spike, self._prev_heading + self._prev_turn, raw)
+            self._prev_turn = np.where(spike, self._prev_turn,
+                                       np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD))
             self._held = spike
         else:
             self._prev_turn = np.zeros_like(heading)
             self._held = np.zeros(heading.shape, dtype=bool)
+        self._prev_raw = raw
         self._prev_heading = heading
         half = 0.5 * self._lengths
         rows[:, 0] -= half * np.cos(heading)
