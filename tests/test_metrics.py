@@ -103,14 +103,22 @@ def test_timings_and_real_time_factor(tmp_path: Path) -> None:
 
 
 def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
-    times = np.arange(10) * 0.1
+    times = np.arange(12) * 0.1
     offsets = np.array([-1.5, 1.5])
-    # within 0.1 m of the old centre last at index 3, of the new one first at index 6
-    d = np.array([-1.5, -1.5, -1.5, -1.45, -1.0, 0.5, 1.45, 1.5, 1.5, 1.5])
+    # the nearest lane switches at index 6; within 0.1 m of the old centre last at index 2
+    # (0.2 m and 0.15 m off before the switch), of the new one first at index 7
+    d = np.array([-1.5, -1.5, -1.5, -1.3, -1.35, -0.5, 0.5, 1.45, 1.5, 1.5, 1.5, 1.5])
     lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
-    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.3), pytest.approx(0.6),
+    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.2), pytest.approx(0.7),
                                                       0, 1)]
-    assert lane_changes(times, np.zeros(10, dtype=int), d, offsets) == []
+    assert lane_changes(times, np.zeros(12, dtype=int), d, offsets) == []
+    # and back again
+    back = np.r_[d, d[::-1]]
+    t2 = np.arange(24) * 0.1
+    lane2 = np.argmin(np.abs(back[:, None] - offsets), axis=1)
+    assert lane_changes(t2, lane2, back, offsets) == [
+        (pytest.approx(0.2), pytest.approx(0.7), 0, 1), (pytest.approx(1.6), pytest.approx(2.1),
+                                                          1, 0)]
     # a controller's lane_change_begin before the visible start moves the start to it
     rec = _record(tmp_path)
     e = 0
@@ -126,6 +134,12 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
     assert s["lane_change_end_s"] == pytest.approx(0.7)
     starts = rep.events[rep.events.event == "lane_change_start"]
     assert list(starts.target_lane) == [1] and list(starts.reason) == ["from lane 2"]
+    ends = rep.events[rep.events.event == "lane_change_end"]
+    assert list(ends.target_lane) == [1] and list(ends.time_s) == [pytest.approx(0.7)]
+    # a mark after the visible start is not the start
+    late = ControllerLog(events=[{"time_s": 0.5, "vehicle": "SV", "event": "lane_change_begin"}])
+    assert build_reports(replace(rec, snapshots=snaps, log=late)).summary[
+        "lane_change_start_s"] == pytest.approx(0.3)
 
 
 def test_ssm_minimum_ttc(tmp_path: Path) -> None:
