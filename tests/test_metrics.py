@@ -215,3 +215,31 @@ def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:
                                [20.0, 20.0 + math.degrees(2.0 * 1.0 / R_INNER)], atol=1e-6)
     assert list(trace.vehicle[:4]) == ["SV", "PV", "IV", "RV"]  # one row per vehicle per step
     assert len(trace) == 4 * N_STEPS
+
+
+def test_limit_violations_lateral_acceleration_alone(tmp_path: Path) -> None:
+    # 17 m/s on the 65.5 m circle: a_y = 4.41 m/s^2 > 0.4 g = 3.92 at every step, while the yaw
+    # rate (0.26 < mu g / v = 0.46 rad/s), side slip (1.3 deg) and manoeuvre steering (0) hold
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 17.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    assert s["max_abs_lat_accel_mps2"] == pytest.approx(17.0**2 / R_INNER, rel=1e-2)
+    assert s["limit_violations"] == N_STEPS
+
+
+def test_limit_violations_steering_alone(tmp_path: Path) -> None:
+    # 4 m/s with a small lateral wiggle (d = 0.08 sin 2t): manoeuvre steering of about 3 deg
+    # exceeds the 2 deg limit at some steps; a_y, yaw rate and slip stay far below theirs
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 4.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    snaps = rec.snapshots.copy()
+    phi = np.arctan2(snaps[:, 0, 1], snaps[:, 0, 0])
+    radius = R_INNER - 0.08 * np.sin(2.0 * rec.times)
+    snaps[:, 0, 0], snaps[:, 0, 1] = radius * np.cos(phi), radius * np.sin(phi)
+    rep = build_reports(replace(rec, snapshots=snaps))
+    ego = rep.trace[rep.trace.role == "ego"]
+    over = int((ego.steer_manoeuvre_deg.abs() > 2.0).sum())
+    assert 0 < over < N_STEPS
+    assert ego.steer_manoeuvre_deg.abs().max() < 4.0
+    assert ego.lat_accel_mps2.abs().max() < 0.5 * 0.4 * 9.81
+    assert rep.summary["limit_violations"] == over
