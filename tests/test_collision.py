@@ -116,13 +116,14 @@ def test_sumo_reports_are_deduplicated_per_pair(rammed) -> None:
     t0 = 1.1
     reports = [Collision(round(t0 + k * dt, 9), "SV", "PV", "collision") for k in range(4)]
     reports += [Collision(round(t0 + 10 * dt, 9), "SV", "PV", "collision")]  # after a pause
+    reports += [Collision(round(t0 + 12 * dt, 9), "SV", "PV", "collision")]  # one step missed
     reports += [Collision(t0, "IV", "RV", "collision")]  # not the ego
     reports += [Collision(round(t0 + k * dt, 9), "RV", "SV", "collision") for k in range(2)]
     rep = build_reports(replace(rec, sumo_collisions=reports))
-    assert rep.summary["collisions_sumo"] == 3
+    assert rep.summary["collisions_sumo"] == 4
     sumo = rep.events[rep.events.event == "collision_sumo"]
     assert sorted(zip(sumo.time_s.round(3), sumo.other, strict=True)) == [
-        (1.1, "PV"), (1.1, "RV"), (2.1, "PV")]
+        (1.1, "PV"), (1.1, "RV"), (2.1, "PV"), (2.3, "PV")]
     # with no report at all, SUMO's count is 0 while the own check still finds the contact
     rep = build_reports(replace(rec, sumo_collisions=[]))
     assert rep.summary["collisions_sumo"] == 0 and rep.summary["collisions"] == 1

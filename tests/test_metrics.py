@@ -154,8 +154,8 @@ def test_ssm_minimum_ttc(tmp_path: Path) -> None:
     assert ssm_min_ttc(tmp_path) == 3.5  # a truncated file: what was read before the break
 
 
-def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]]
-               ) -> RunRecord:
+def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]],
+               t0: float = 0.0) -> RunRecord:
     """vehicles: (id, role, angle at t = 0 [deg], lane radius, ground speed, SUMO lane index,
     ground acceleration reported) in the order SUMO lists them."""
     scenario = load_scenario(CASE1)
@@ -164,6 +164,7 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
     snaps = np.zeros((N_STEPS, len(vehicles), 6))
     for i, (_, role, deg, radius, speed, lane, accel) in enumerate(vehicles):
         snaps[:, i, :3] = _circle(deg, radius, speed, times)
+        snaps[:, i, 2] = np.angle(np.exp(1j * snaps[:, i, 2]))  # SUMO's headings wrap
         units = 1.0 if role == "ego" else 67.0 / radius  # SUMO's centreline units
         snaps[:, i, 3] = speed * units
         snaps[:, i, 4] = accel * units
@@ -171,9 +172,9 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
     return RunRecord(
         scenario=scenario, controller="afep", road=road.info, path=road.path,
         centreline_offset=road.centreline_offset, ids=tuple(v[0] for v in vehicles),
-        roles=tuple(v[1] for v in vehicles), times=times, snapshots=snaps, sumo_collisions=[],
-        log=ControllerLog(), wall_time_s=1.0, sumo_dir=tmp_path / "sumo", sumo_command=[],
-        ego_controlled=True)
+        roles=tuple(v[1] for v in vehicles), times=times + t0, snapshots=snaps,
+        sumo_collisions=[], log=ControllerLog(), wall_time_s=1.0, sumo_dir=tmp_path / "sumo",
+        sumo_command=[], ego_controlled=True)
 
 
 def test_gap_and_ttc_behind_with_the_ego_not_listed_first(tmp_path: Path) -> None:
@@ -243,3 +244,38 @@ def test_limit_violations_steering_alone(tmp_path: Path) -> None:
     assert ego.steer_manoeuvre_deg.abs().max() < 4.0
     assert ego.lat_accel_mps2.abs().max() < 0.5 * 0.4 * 9.81
     assert rep.summary["limit_violations"] == over
+
+
+def test_seams_wrapped_angles_and_the_ego_rows(tmp_path: Path) -> None:
+    # the ego listed third, crossing the seam of s at the ray to Exit 2 (angle 0); the PV's
+    # heading crossing +-pi (at 90 deg); the IV's polar angle crossing 180 deg; a record that
+    # starts at t = 5 s
+    rec = _record_of(tmp_path, [
+        ("PV", "PV", 89.8, R_INNER, 4.0, 1, 0.0), ("IV", "IV", 179.8, R_OUTER, 6.0, 0, 0.0),
+        ("SV", "ego", -0.3, R_INNER, 8.0, 1, 0.0)], t0=5.0)
+    rep = build_reports(rec)
+    trace = rep.trace
+    for vid, speed, radius in (("PV", 4.0, R_INNER), ("IV", 6.0, R_OUTER), ("SV", 8.0, R_INNER)):
+        v = trace[trace.vehicle == vid]
+        assert np.all(np.diff(v.s_m) > 0.0), vid  # s unwrapped over time, per vehicle
+        assert np.all(np.diff(v.angle_deg) > 0.0), vid  # the polar angle too
+        np.testing.assert_allclose(v.yaw_rate_radps, speed / radius, rtol=1e-3)
+    ego = trace.role == "ego"
+    assert trace.lat_accel_mps2[ego].notna().all() and trace.lat_accel_mps2[~ego].isna().all()
+    assert rep.summary["sim_time_s"] == pytest.approx(1.0)
+    assert rep.summary["max_abs_yaw_rate_radps"] == pytest.approx(8.0 / R_INNER, rel=1e-3)
+
+
+def test_an_ego_alone(tmp_path: Path) -> None:
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    assert s["collisions"] == 0 and s["min_gap_m"] == "" and s["min_ttc_s"] == ""
+
+
+def test_records_are_frozen(tmp_path: Path) -> None:
+    from afep_sumo.metrics import kinematics
+
+    rec = _record(tmp_path)
+    for obj, name in ((rec, "times"), (kinematics(rec), "speed")):
+        with pytest.raises(AttributeError):
+            setattr(obj, name, None)
