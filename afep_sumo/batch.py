@@ -61,6 +61,10 @@ WORKER_LOG = "workers.log"
 STATUSES = ("ok", "failed", "timeout")
 #: Longest error message kept in runs.csv [characters].
 MAX_ERROR_CHARS = 400
+#: ``error`` of a run that did not fail (a word, so that pandas reads the column as strings).
+NO_ERROR = "none"
+#: Local worker processes allowed per CPU (``--jobs``).
+MAX_JOBS_PER_CPU = 4
 
 #: runs.csv: the run's identity and outcome, then the run's summary.csv columns.
 RUN_COLUMNS_HEAD = ("scenario", "seed", "controller", "status", "error", "run_dir", "base_hash",
@@ -96,7 +100,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", required=True, metavar="A:B",
                         help="seeds A to B-1 (half-open, as in Python)")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
-                        help="worker processes (default: the number of CPUs)")
+                        help="worker processes, 1 to 4 x the number of CPUs (default: the "
+                             "number of CPUs; with --scheduler, at most 4096 tasks in flight)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"batch directory (default {DEFAULT_OUT})")
     parser.add_argument("--resume", action="store_true",
@@ -112,6 +117,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a value in every scenario "
                                                   "(repeatable), e.g. simulation.duration_s=5")
+    parser.add_argument("--outputs", default=None, metavar="LIST",
+                        help="files each run writes: comma-separated trace, fcd, ssm, gz "
+                             "(compressed), or none / all (default: the scenario's [output], "
+                             "else ssm,gz; see docs/scenarios.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -184,8 +193,11 @@ def plan(args: argparse.Namespace) -> list[Task]:
     """Check every option and scenario; the runs to do. Raises ConfigError, writes nothing."""
     seeds = parse_seeds(args.seeds)
     controllers = parse_controllers(args.controller)
-    if args.jobs is not None and args.jobs < 1:
-        raise ConfigError("--jobs", str(args.jobs), "must be at least 1")
+    max_jobs = MAX_JOBS_PER_CPU * (os.cpu_count() or 1) if args.scheduler is None else 4096
+    if args.jobs is not None and not 1 <= args.jobs <= max_jobs:
+        where = "with --scheduler" if args.scheduler is not None else \
+            f"{os.cpu_count() or 1} CPUs here; each worker runs one SUMO"
+        raise ConfigError("--jobs", str(args.jobs), f"must be in [1, {max_jobs}] ({where})")
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ConfigError("--timeout", str(args.timeout), "must be a positive number of seconds")
     if args.scheduler is not None and args.executor != "dask":
@@ -196,9 +208,15 @@ def plan(args: argparse.Namespace) -> list[Task]:
         except ImportError:
             raise ConfigError("--executor", "dask", "needs dask.distributed: "
                                                     "pip install 'afep-sumo[dask]'") from None
-    if args.out.exists() and not args.out.is_dir():
-        raise ConfigError("--out", str(args.out), "exists and is not a directory")
+    from afep_sumo.cli import check_writable_dir
+
+    # absolute before any work ships: a dask worker's working directory is not the client's
+    args.out = Path(os.path.abspath(args.out))
+    check_writable_dir("--out", args.out)
     hook = parse_hook(os.environ.get(HOOK_ENV))
+    from afep_sumo.config import parse_outputs
+
+    outputs = parse_outputs(args.outputs) if args.outputs is not None else None
 
     from afep_sumo.config import check_against_road
     from afep_sumo.sim.road import load_road
@@ -211,6 +229,8 @@ def plan(args: argparse.Namespace) -> list[Task]:
         if resolved in seen.values():
             continue
         scenario = load_scenario(path, args.overrides)
+        if outputs is not None:
+            scenario = scenario.with_output(outputs)
         if scenario.name in seen:
             raise ConfigError(str(path), "scenario.name", f"{scenario.name!r} is also the name of "
                                                           f"{seen[scenario.name]}: run "
@@ -221,6 +241,8 @@ def plan(args: argparse.Namespace) -> list[Task]:
         scenarios.append(scenario)
 
     sets = [x for item in args.overrides for x in ("--set", item)]
+    if args.outputs is not None:
+        sets += ["--outputs", args.outputs]
     tasks = []
     for scenario in scenarios:
         base_hash = scenario.digest()
@@ -388,7 +410,7 @@ class Book:
     def add(self, task: Task, result: dict[str, Any]) -> None:
         row = dict(result.get("summary") or {})
         row.update(scenario=task.scenario.name, seed=task.seed, controller=task.controller,
-                   status=result["status"], error=result.get("error", ""),
+                   status=result["status"], error=result.get("error") or NO_ERROR,
                    run_dir=(os.path.relpath(task.run_dir, self.out)
                             if result["status"] == "ok" else ""), base_hash=task.base_hash,
                    run_wall_s=result.get("run_wall_s"),
@@ -492,15 +514,27 @@ def aggregate(runs: Any) -> Any:
 
 
 class Progress:
-    """``done/total, failed, ETA`` on stderr: redrawn in place on a TTY, else a line per 10 %."""
+    """``done/total, failed, ETA`` on stderr: redrawn in place on a TTY, else a line per 10 %.
 
-    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None) -> None:
+    The ETA is the runs left times a smoothed wall time per finished run (an exponential moving
+    average over completions, :attr:`ALPHA` per run), so it settles instead of following each
+    burst of completions, and the workers' start-up does not inflate it.
+    """
+
+    #: Weight of each finished run in the smoothed time per run (exponential moving average).
+    ALPHA = 0.1
+
+    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.total = total
         self.quiet = quiet
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.monotonic()
+        self.clock = clock
+        self.t0 = clock()
         self.done0: int | None = None
+        self._prev: tuple[float, int] | None = None  # (time, done) of the last completion
+        self.interval_s: float | None = None  # smoothed wall time per finished run
         self._decile = -1
         self._last = -math.inf
         self._drawn = False
@@ -511,7 +545,8 @@ class Progress:
         done = counts["done"]
         if self.done0 is None:
             self.done0 = done  # runs taken over by --resume do not count for the ETA
-        now = time.monotonic()
+        now = self.clock()
+        self._observe(now, done)
         decile = (10 * done) // max(self.total, 1)
         if self.tty:
             if not force and now - self._last < 0.1 and done < self.total:
@@ -520,10 +555,10 @@ class Progress:
             return
         self._decile, self._last = decile, now
         bad = counts["failed"] + counts["timeout"]
-        rate_done = done - self.done0
         eta = "--:--:--"
-        if rate_done > 0:
-            eta = _hms((now - self.t0) / rate_done * (self.total - done))
+        seconds = self.eta_s(now, done)
+        if seconds is not None:
+            eta = _hms(seconds)
         width = 24
         fill = round(width * done / max(self.total, 1))
         line = (f"batch [{'#' * fill}{'.' * (width - fill)}] {done}/{self.total} done, "
@@ -534,6 +569,32 @@ class Progress:
         else:
             self.stream.write(line + "\n")
         self.stream.flush()
+
+    def _observe(self, now: float, done: int) -> None:
+        """Fold the runs finished since the last completion into the smoothed time per run
+        (the start-up before the first completion does not count)."""
+        if self._prev is None:
+            if done > (self.done0 or 0):
+                self._prev = (now, done)
+            return
+        t_prev, d_prev = self._prev
+        if done <= d_prev:
+            return
+        k = done - d_prev
+        per_run = (now - t_prev) / k
+        weight = 1.0 - (1.0 - self.ALPHA) ** k
+        self.interval_s = per_run if self.interval_s is None else (
+            self.interval_s + weight * (per_run - self.interval_s))
+        self._prev = (now, done)
+
+    def eta_s(self, now: float, done: int) -> float | None:
+        """Seconds left: the smoothed time per run x the runs left (until two completions:
+        the elapsed time per finished run); None before the first completion."""
+        left = self.total - done
+        if self.interval_s is not None:
+            return self.interval_s * left
+        finished = done - (self.done0 or 0)
+        return (now - self.t0) / finished * left if finished > 0 else None
 
     def close(self) -> None:
         if self._drawn:
@@ -627,7 +688,7 @@ def execute(task: Task) -> dict[str, Any]:
         check_against_road(scenario, radii)
         t_run0 = time.time()
         result = run(scenario, private, controller=task.controller, road=road,
-                     command=list(task.command))
+                     command=list(task.command), batch=True)
         t_run1 = time.time()
         summary = {k: _plain(v) for k, v in result.summary.items()}
         out = {"status": "ok", "error": "", "summary": summary,

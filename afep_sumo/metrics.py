@@ -21,6 +21,8 @@ Definitions (also in ``docs/metrics.md``):
 
 from __future__ import annotations
 
+import contextlib
+import gzip
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -40,6 +42,10 @@ from afep_sumo.reports import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, ro
 from afep_sumo.sim.adapter import Collision
 
 LANE_TOLERANCE_M = 0.1
+#: Event names of events.csv for a controller's lane-change manoeuvre (its plan started and
+#: finished executing); ``lane_change_start`` / ``lane_change_end`` are the observed switch of
+#: lanes (from the trace). Older controller names are written under the new ones.
+MANOEUVRE_START, MANOEUVRE_END = "manoeuvre_start", "manoeuvre_end"
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "role", "x_m", "y_m", "heading_rad", "speed_mps", "accel_mps2",
@@ -66,6 +72,7 @@ class RunRecord:
     sumo_dir: Path
     sumo_command: list[str]
     ego_controlled: bool
+    replay_command: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -107,12 +114,15 @@ def kinematics(rec: RunRecord) -> Kinematics:
     s_wrapped = s_flat.reshape(T, N)
     d = d_flat.reshape(T, N)
     s = np.unwrap(s_wrapped * (2.0 * math.pi / length), axis=0) * (length / (2.0 * math.pi))
+    # one lap per vehicle, continuous: at t = 0 every s lies in [-L/2, L/2) (a vehicle just
+    # behind the start of the reference has a small negative s, not one close to L)
+    s = s - length * np.floor((s[:1] + 0.5 * length) / length)
     kappa_r = rec.path.curvature(s_wrapped.ravel()).reshape(T, N)
     psi_r = rec.path.heading(s_wrapped.ravel()).reshape(T, N)
     ratio = (1.0 - kappa_r * d) / (1.0 - kappa_r * rec.centreline_offset)
-    sumo_driven = np.ones(N, dtype=bool)
-    if rec.ego_controlled:
-        sumo_driven[rec.roles.index("ego")] = False
+    sumo_driven = np.ones((T, N), dtype=bool)
+    if rec.ego_controlled:  # from the first move on; the inserted state is SUMO's
+        sumo_driven[1:, rec.roles.index("ego")] = False
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
@@ -129,6 +139,12 @@ def kinematics(rec: RunRecord) -> Kinematics:
     return Kinematics(x=x, y=y, heading=heading, speed=speed, accel=accel, s=s, d=d,
                       kappa_r=kappa_r, psi_r=psi_r, yaw_rate=yaw_rate, curvature=curvature,
                       angle_deg=angle, lane=lane, sumo_lane=snap[..., 5].astype(int))
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles [rad] into (-pi, pi] (NaN stays NaN)."""
+    out = np.mod(a + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(out == -math.pi, math.pi, out)
 
 
 def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
@@ -149,28 +165,47 @@ def lane_changes(times: np.ndarray, lane: np.ndarray, d: np.ndarray,
 
 
 def ssm_min_ttc(sumo_dir: Path) -> float:
-    """Smallest TTC in SUMO's SSM output (inf when none or no file)."""
+    """Smallest TTC in SUMO's SSM output, ssm.xml or ssm.xml.gz (inf when none or no file)."""
     path = Path(sumo_dir) / "ssm.xml"
     best = math.inf
     if not path.exists():
-        return best
+        path = path.with_name("ssm.xml.gz")
+        if not path.exists():
+            return best
     try:
-        for _, elem in ET.iterparse(path):
-            if elem.tag == "minTTC":
-                value = elem.get("value", "NA")
-                try:
-                    best = min(best, float(value))
-                except ValueError:
-                    pass
-            elif elem.tag == "conflict":
-                elem.clear()
-    except ET.ParseError:
+        with (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")) as fh:
+            for _, elem in ET.iterparse(fh):
+                if elem.tag == "minTTC":
+                    with contextlib.suppress(ValueError):
+                        best = min(best, float(elem.get("value", "NA")))
+                elif elem.tag == "conflict":
+                    elem.clear()
+    except (ET.ParseError, OSError, EOFError):
         return best
     return best
 
 
 def _finite(value: float) -> float | str:
     return float(value) if np.isfinite(value) else ""
+
+
+#: Below this speed [m/s] a vehicle's steering is not computed from its path (see below):
+#: the curvature of finite-differenced positions grows as 1 / v^3 with their rounding noise.
+STEER_MIN_SPEED_MPS = 1.0
+#: An emergency's window in the limit count reaches this many steps beyond its ends: the
+#: executed curvature comes from central differences of the positions.
+EMERGENCY_MARGIN_STEPS = 2
+
+
+def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """(duration, shortest duration) [s] of the plan that began the first lane change."""
+    last_plan = None
+    for ev in events:
+        if ev["event"] == "plan" and ev.get("duration_s", "") != "":
+            last_plan = ev
+        elif ev["event"] == MANOEUVRE_START and last_plan is not None:
+            return float(last_plan["duration_s"]), float(last_plan["shortest_duration_s"])
+    return None
 
 
 def build_reports(rec: RunRecord) -> Reports:
@@ -234,12 +269,19 @@ def build_reports(rec: RunRecord) -> Reports:
     dyn = global_trajectory_dynamics(rec.times, kin.x[:, e], kin.y[:, e], params,
                                      kappa_road=kappa_lane).dynamics
     lim = limits(params)
-    steer_limited = dyn.steer_manoeuvre if lim.steer_road else dyn.steer_abs
+    # A vehicle (nearly) standing still has no defined path curvature: its steering is taken
+    # as road following there (the manoeuvre part 0), never a 92 deg artefact of dividing a
+    # heading wobble by a speed near 0.
+    moving = np.abs(dyn.speed) >= STEER_MIN_SPEED_MPS
+    steer_manoeuvre = np.where(moving, dyn.steer_manoeuvre, 0.0)
+    steer_abs = np.where(moving, dyn.steer_abs, np.arctan(params.wheelbase_m * kappa_lane))
+    steer_limited = steer_manoeuvre if lim.steer_road else steer_abs
+    slip = np.where(moving, dyn.slip, 0.0)  # nor a side slip
     v_x = np.maximum(np.abs(dyn.speed), 0.1)
     violated = (
         (np.abs(dyn.lat_accel) > lim.lat_accel * (1 + 1e-9))
         | (np.abs(dyn.yaw_rate) * v_x > lim.yaw_accel * (1 + 1e-9))
-        | (np.abs(dyn.slip) > lim.slip * (1 + 1e-9))
+        | (np.abs(slip) > lim.slip * (1 + 1e-9))
         | (np.abs(steer_limited) > lim.steer * (1 + 1e-9))
     )
 
@@ -247,7 +289,7 @@ def build_reports(rec: RunRecord) -> Reports:
     changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
     # A controller that decides lane changes marks their start itself (the decision instant,
     # before the first visible lateral motion): use its mark when one precedes the switch.
-    begins = [ev["time_s"] for ev in rec.log.events if ev["event"] == "lane_change_begin"]
+    begins = [ev["time_s"] for ev in events if ev["event"] == MANOEUVRE_START]
     for i, (start, end, a, b) in enumerate(changes):
         marks = [t for t in begins if t <= start + 1e-9 and (i == 0 or t > changes[i - 1][1])]
         if marks:
@@ -257,6 +299,22 @@ def build_reports(rec: RunRecord) -> Reports:
                        "target_lane": b + 1, "reason": f"from lane {a + 1}"})
         events.append({"time_s": end, "vehicle": ego_id, "event": "lane_change_end",
                        "target_lane": b + 1})
+
+    # emergency manoeuvres (the controller's ``emergency`` events, with their duration) and the
+    # steps they cover; the first lane change's plan: its duration and the shortest allowed
+    emergencies = [ev for ev in rec.log.events if ev["event"] == "emergency"]
+    in_emergency = np.zeros(rec.times.shape, dtype=bool)
+    ends = [float(ev["time_s"]) for ev in rec.log.events if ev["event"] == "emergency_end"]
+    dt = float(rec.scenario.simulation.step_length_s)
+    for ev in emergencies:
+        t0 = float(ev["time_s"])
+        # until the return reached the lane centre (its clock slows at low speed), else its
+        # nominal duration; widened by EMERGENCY_MARGIN_STEPS for the finite differences
+        # the executed dynamics come from
+        t1 = min((t for t in ends if t >= t0), default=t0 + float(ev.get("duration_s") or 0.0))
+        pad = EMERGENCY_MARGIN_STEPS * dt + 1e-9
+        in_emergency |= (rec.times >= t0 - pad) & (rec.times <= t1 + pad)
+    planned = _first_lane_change_plan(rec.log.events)
 
     plan_ms = np.asarray(rec.log.plan_times_s) * 1e3
     own = np.asarray(rec.log.step_times_s)
@@ -276,9 +334,9 @@ def build_reports(rec: RunRecord) -> Reports:
         "max_abs_lat_accel_mps2": float(np.max(np.abs(dyn.lat_accel))),
         "max_abs_lat_jerk_mps3": float(np.max(np.abs(dyn.lat_jerk))),
         "max_abs_yaw_rate_radps": float(np.max(np.abs(dyn.yaw_rate))),
-        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(dyn.slip)))),
-        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(dyn.steer_abs)))),
-        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(dyn.steer_manoeuvre)))),
+        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(slip)))),
+        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(steer_abs)))),
+        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(steer_manoeuvre)))),
         "limit_violations": int(np.count_nonzero(violated)),
         "mean_speed_mps": float(np.mean(kin.speed[:, e])),
         "n_plans": len(plan_ms),
@@ -296,6 +354,10 @@ def build_reports(rec: RunRecord) -> Reports:
         "controller_step_median_us": float(np.median(step_us)) if step_us.size else "",
         "scenario_hash": scenario.digest(),
         "schema_version": SCHEMA_VERSION,
+        "n_emergencies": len(emergencies),
+        "limit_violations_outside_emergency": int(np.count_nonzero(violated & ~in_emergency)),
+        "lc_duration_planned_s": planned[0] if planned else "",
+        "lc_duration_shortest_s": planned[1] if planned else "",
     }
 
     # --- trace ---------------------------------------------------------------------------------
@@ -317,12 +379,18 @@ def build_reports(rec: RunRecord) -> Reports:
         column[ego_rows[: len(values)]] = values
         cols[name] = column
     for name, values in (("lat_accel_mps2", dyn.lat_accel), ("lat_jerk_mps3", dyn.lat_jerk),
-                         ("slip_deg", np.degrees(dyn.slip)),
-                         ("steer_deg", np.degrees(dyn.steer_abs)),
-                         ("steer_manoeuvre_deg", np.degrees(dyn.steer_manoeuvre))):
+                         ("slip_deg", np.degrees(slip)),
+                         ("steer_deg", np.degrees(steer_abs)),
+                         ("steer_manoeuvre_deg", np.degrees(steer_manoeuvre))):
         column = np.full(T * N, np.nan)
         column[ego_rows] = values
         cols[name] = column
+    for name in ("heading_rad", "planned_heading_rad"):  # one range everywhere: (-pi, pi]
+        values = pd.to_numeric(pd.Series(cols[name]), errors="coerce").to_numpy(dtype=float)
+        wrapped = wrap_angle(values)
+        cols[name] = wrapped if name == "heading_rad" else np.array(
+            [float(w) if np.isfinite(v) else None for v, w in zip(values, wrapped, strict=True)],
+            dtype=object)
     trace = pd.DataFrame(cols, columns=list(TRACE_COLUMNS))
 
     events.sort(key=lambda ev: ev["time_s"])

@@ -7,10 +7,14 @@ an interrupted run never leaves a half-written CSV. Floats use one fixed format.
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
+import re
 import shutil
+import socket
 import tempfile
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,12 +35,17 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     # additions
     "lane_change_end_s", "collisions_sumo", "min_ttc_ssm_s", "max_abs_accel_mps2",
     "final_lane", "controller_step_median_us", "scenario_hash", "schema_version",
+    # issue 10: emergencies apart from comfort-limit violations; the first lane change's
+    # planned duration beside the shortest the limits allow
+    "n_emergencies", "limit_violations_outside_emergency", "lc_duration_planned_s",
+    "lc_duration_shortest_s",
 )
 
 #: events.csv columns.
 EVENT_COLUMNS: tuple[str, ...] = (
     "time_s", "vehicle", "event", "other", "target_lane", "cost", "iterations", "evaluations",
-    "status", "reason",
+    "status", "reason", "duration_s", "shortest_duration_s", "end_speed_mps", "ramp_delay",
+    "on_bound",
 )
 
 
@@ -47,17 +56,32 @@ def _umask() -> int:
 
 
 def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically; gzipped when the name ends in ``.gz``
+    (with no time stamp, so that the same text gives the same bytes)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = text.encode("utf-8")
+    if path.suffix == ".gz":
+        data = gzip.compress(data, compresslevel=6, mtime=0)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a report is an ordinary file
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise with_path(exc, path) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def with_path(exc: OSError, path: Path | str) -> OSError:
+    """``exc`` naming ``path`` when it names no file (a failed write() names none)."""
+    if exc.filename is not None or exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror or os.strerror(exc.errno), str(path))
 
 
 def csv_text(frame: pd.DataFrame) -> str:
@@ -72,18 +96,88 @@ def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
     write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
 
 
+def trace_path(run_dir: Path) -> Path:
+    """A run's trace: ``trace.csv`` or ``trace.csv.gz`` (``[output] compress``); the plain
+    name when neither exists."""
+    run_dir = Path(run_dir)
+    gz = run_dir / "trace.csv.gz"
+    return gz if gz.is_file() and not (run_dir / "trace.csv").is_file() else run_dir / "trace.csv"
+
+
 def rows_frame(rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> pd.DataFrame:
     """A frame with exactly these columns (missing values empty), from dict rows."""
     frame = pd.DataFrame(list(rows), columns=list(columns))
     return frame
 
 
+#: A staging directory is named ``.<final>.<host>-<pid>.<random>.staging``.
+_STAGING_RE = re.compile(r"^\.(?P<final>.+)\.(?P<host>[^.]*)-(?P<pid>\d+)\.[^.]+\.staging$")
+#: Staging directories without a known live owner are removed once older than this [s].
+STALE_STAGING_S = 24 * 3600.0
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname())[:40] or "host"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_staging(final: Path) -> list[Path]:
+    """Remove the staging (and ``.old-``) directories of ``final`` left by killed runs.
+
+    One is stale when its owner process (named in it) is gone from this host; one of another
+    host, or of the old unnamed form, when it is older than :data:`STALE_STAGING_S`. A live
+    run's staging directory is never touched. Returns what was removed.
+    """
+    final = Path(final)
+    parent = final.parent
+    removed: list[Path] = []
+    if not parent.is_dir():
+        return removed
+    host = _host()
+    now = time.time()
+    for p in parent.glob(f".{glob_escape(final.name)}.*"):
+        name = p.name
+        if not p.is_dir() or not (name.endswith(".staging") or f".{final.name}.old-" in name):
+            continue
+        m = _STAGING_RE.match(name)
+        if m is not None and m["final"] == final.name and m["host"] == host:
+            stale = not _alive(int(m["pid"]))
+        elif ".old-" in name and name.rsplit("-", 1)[-1].isdigit():
+            stale = not _alive(int(name.rsplit("-", 1)[-1]))
+        else:
+            try:
+                stale = now - p.stat().st_mtime > STALE_STAGING_S
+            except OSError:
+                continue
+        if stale:
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
 def staging_dir(final: Path) -> Path:
-    """A fresh staging directory beside ``final`` (same filesystem, so the swap is a rename)."""
+    """A fresh staging directory beside ``final`` (same filesystem, so the swap is a rename).
+
+    Staging directories that killed runs left beside ``final`` are removed first.
+    """
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".staging",
-                                    dir=final.parent))
+    remove_stale_staging(final)
+    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_host()}-{os.getpid()}.",
+                                    suffix=".staging", dir=final.parent))
     staging.chmod(0o777 & ~_umask())
     return staging
 

@@ -101,11 +101,11 @@ def test_vehicle_not_inserted(tmp_path, monkeypatch, capsys) -> None:
     real = SumoSimulator._routes_xml
 
     def routes(self):  # the PV departs at 30 s (listed last: SUMO wants departures sorted)
-        xml = real(self)
+        vtypes, xml, ego = real(self)
         pv = re.search(r'  <vehicle id="PV" [^\n]*\n', xml).group(0)
         xml = xml.replace(pv, "").replace("</routes>", pv.replace('depart="0"', 'depart="30"')
                                           + "</routes>")
-        return xml
+        return vtypes, xml, ego
 
     monkeypatch.setattr(SumoSimulator, "_routes_xml", routes)
     line = _fails_cleanly(tmp_path, capsys)
@@ -143,12 +143,12 @@ def test_a_second_batch_on_the_same_directory_replaces_it_whole(tmp_path) -> Non
     args = ["batch", str(scenario), "--controller", "sumo", "--jobs", "1", "--out", str(out),
             "--quiet"]
     assert main([*args, "--seeds", "0:2"]) == 0
-    first = (out / "runs" / "case1" / "sumo" / "seed_0" / "trace.csv").read_bytes()
+    first = (out / "runs" / "case1" / "sumo" / "seed_0" / "events.csv").read_bytes()
     (out / ".aggregate.csv.x1y2.tmp").write_text("left by a killed batch")
     assert main([*args, "--seeds", "0:3"]) == 0  # not --resume: every run again
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
     assert list(runs.seed) == [0, 1, 2] and set(runs.status) == {"ok"}
-    assert (out / "runs" / "case1" / "sumo" / "seed_0" / "trace.csv").read_bytes() == first
+    assert (out / "runs" / "case1" / "sumo" / "seed_0" / "events.csv").read_bytes() == first
     assert pd.read_csv(out / "aggregate.csv").runs[0] == 3
     assert not list(out.rglob("*.tmp"))
     runs_dir = out / "runs" / "case1" / "sumo"

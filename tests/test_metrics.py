@@ -46,6 +46,7 @@ def _record(tmp_path: Path, *, pv_deg: float = 20.0, ego_speed: float = 8.0,
         snaps[:, i, :3] = _circle(deg, radius, speed, times)
         snaps[:, i, 3] = speed if i == 0 else speed * 67.0 / radius
         snaps[:, i, 5] = lane
+    snaps[0, 0, 3] *= 67.0 / R_INNER  # the inserted state is SUMO's (centreline units)
     return RunRecord(
         scenario=scenario, controller="afep", road=road.info, path=road.path,
         centreline_offset=road.centreline_offset, ids=("SV", "PV", "IV", "RV"),
@@ -75,7 +76,7 @@ def test_no_ttc_when_the_gap_opens_and_when_alongside(tmp_path: Path) -> None:
 def test_ego_dynamics_on_its_lane_circle(tmp_path: Path) -> None:
     # constant 8 m/s on the 65.5 m circle: a_y = v^2 / R, yaw rate v / R, no manoeuvre steering
     s = build_reports(_record(tmp_path)).summary
-    assert s["mean_speed_mps"] == pytest.approx(8.0)
+    assert s["mean_speed_mps"] == pytest.approx(8.0, rel=1e-4)
     assert s["max_abs_accel_mps2"] == pytest.approx(0.0, abs=1e-9)
     assert s["max_abs_lat_accel_mps2"] == pytest.approx(64.0 / R_INNER, rel=1e-2)
     assert s["max_abs_yaw_rate_radps"] == pytest.approx(8.0 / R_INNER, rel=1e-3)
@@ -119,14 +120,14 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
     assert lane_changes(t2, lane2, back, offsets) == [
         (pytest.approx(0.2), pytest.approx(0.7), 0, 1), (pytest.approx(1.6), pytest.approx(2.1),
                                                           1, 0)]
-    # a controller's lane_change_begin before the visible start moves the start to it
+    # a controller's manoeuvre_start before the visible start moves the start to it
     rec = _record(tmp_path)
     e = 0
     snaps = rec.snapshots.copy()
     phi = np.arctan2(snaps[:, e, 1], snaps[:, e, 0])
     radius = np.r_[[R_INNER] * 4, np.linspace(R_INNER + 0.5, R_OUTER - 0.5, 3), [R_OUTER] * 4]
     snaps[:, e, 0], snaps[:, e, 1] = radius * np.cos(phi), radius * np.sin(phi)
-    log = ControllerLog(events=[{"time_s": 0.1, "vehicle": "SV", "event": "lane_change_begin"}])
+    log = ControllerLog(events=[{"time_s": 0.1, "vehicle": "SV", "event": "manoeuvre_start"}])
     rep = build_reports(replace(rec, snapshots=snaps, log=log))
     s = rep.summary
     assert s["n_lane_changes"] == 1 and s["final_lane"] == 1
@@ -137,7 +138,7 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
     ends = rep.events[rep.events.event == "lane_change_end"]
     assert list(ends.target_lane) == [1] and list(ends.time_s) == [pytest.approx(0.7)]
     # a mark after the visible start is not the start
-    late = ControllerLog(events=[{"time_s": 0.5, "vehicle": "SV", "event": "lane_change_begin"}])
+    late = ControllerLog(events=[{"time_s": 0.5, "vehicle": "SV", "event": "manoeuvre_start"}])
     assert build_reports(replace(rec, snapshots=snaps, log=late)).summary[
         "lane_change_start_s"] == pytest.approx(0.3)
 
@@ -169,6 +170,8 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
         snaps[:, i, 3] = speed * units
         snaps[:, i, 4] = accel * units
         snaps[:, i, 5] = lane
+        if role == "ego":  # the inserted state is SUMO's (centreline units)
+            snaps[0, i, 3:5] *= 67.0 / radius
     return RunRecord(
         scenario=scenario, controller="afep", road=road.info, path=road.path,
         centreline_offset=road.centreline_offset, ids=tuple(v[0] for v in vehicles),
@@ -189,7 +192,7 @@ def test_gap_and_ttc_behind_with_the_ego_not_listed_first(tmp_path: Path) -> Non
     assert s["min_gap_m"] == pytest.approx(gap_rv, abs=5e-3)
     assert s["min_ttc_s"] == pytest.approx(gap_rv / 6.0, rel=1e-3)
     assert s["collisions"] == 0  # the IV alongside, one lane over: no contact
-    assert s["mean_speed_mps"] == pytest.approx(8.0)
+    assert s["mean_speed_mps"] == pytest.approx(8.0, rel=1e-4)
 
 
 def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:

@@ -51,7 +51,8 @@ def test_run_writes_every_report(case1_sumo: Path) -> None:
     meta = json.loads((case1_sumo / "run.json").read_text())
     assert meta["seed"] == 0 and len(meta["scenario_hash"]) == 64
     assert meta["versions"]["sumo"].startswith("SUMO 1.28")
-    assert "--seed" in meta["sumo_command"]
+    assert meta["sumo_command"] == ["sumo", "-c", "sumo/live.sumocfg"]
+    assert '<seed value="0"/>' in (case1_sumo / "sumo" / "live.sumocfg").read_text()
 
 
 @pytest.mark.sumo
@@ -91,7 +92,7 @@ def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture
     code = main(["run", str(scenario), "--out", str(out), "--quiet", "--set",
                  "vehicles.PV.lane=5"])
     assert code == 2
-    assert "vehicles[1].lane" in capsys.readouterr().err
+    assert "vehicles.PV.lane" in capsys.readouterr().err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 
@@ -109,3 +110,29 @@ def test_run_draws_a_random_scenario_from_its_seed(tmp_path: Path) -> None:
         drawn = load_scenario(out / "scenario.toml")
         assert len(drawn.vehicles) > listed and not drawn.random
     assert traces[0] == traces[1] and traces[0] != traces[2]
+
+
+@pytest.mark.sumo
+def test_trace_conventions(case1_sumo: Path, tmp_path: Path) -> None:
+    """Issue 13 item 4: one heading range, s continuous and starting near 0, ground speeds."""
+    out = tmp_path / "afep"
+    assert main(["run", str(CASE1), "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=3"]) == 0
+    scenario = load_scenario(CASE1)
+    length = 2 * math.pi * 67.0
+    for run in (case1_sumo, out):
+        trace = pd.read_csv(run / "trace.csv")
+        for col in ("heading_rad", "planned_heading_rad"):
+            values = trace[col].dropna()
+            assert ((values > -math.pi) & (values <= math.pi)).all(), col
+        first = trace[trace.time_s == 0].set_index("vehicle")
+        assert (first.s_m.abs() < 0.5 * length).all()
+        gap = first.s_m["PV"] - first.s_m["SV"]  # 10 deg apart, along the reference path
+        assert math.radians(10.0) * 65.5 - 0.1 < gap < math.radians(10.0) * 68.5 + 0.1
+        for v in scenario.vehicles:  # ground speed, not SUMO's lane units (2.2 % off)
+            assert first.speed_mps[v.id] == pytest.approx(v.speed_mps, rel=2e-3), v.id
+        for _, g in trace.groupby("vehicle"):
+            assert (np.diff(g.s_m.to_numpy()) > -0.01).all()  # continuous, forward
+    ego = pd.read_csv(out / "trace.csv").query("role == 'ego'")
+    jump = (ego.planned_heading_rad.to_numpy()[:-1] - ego.heading_rad.to_numpy()[1:])
+    assert np.abs(jump).max() < 0.1  # a naive difference never jumps by 2 pi
