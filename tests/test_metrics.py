@@ -200,12 +200,12 @@ def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:
     # accelerations; curvature = yaw rate / speed, and the lane's curvature when standing
     rec = _record_of(tmp_path, [
         ("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0), ("PV", "PV", 20.0, R_INNER, 2.0, 1, 0.5),
-        ("IV", "IV", 3.0, R_OUTER, 0.0, 0, 0.0), ("RV", "RV", -40.0, R_OUTER, 6.0, 0, -1.0)])
+        ("IV", "IV", 150.0, R_INNER, 0.0, 1, 0.0), ("RV", "RV", -40.0, R_OUTER, 6.0, 0, -1.0)])
     trace = build_reports(rec).trace
     by = {vid: trace[trace.vehicle == vid] for vid in ("SV", "PV", "IV", "RV")}
     for vid, speed, accel, radius, lane in (("SV", 8.0, None, R_INNER, 2),
                                             ("PV", 2.0, 0.5, R_INNER, 2),
-                                            ("IV", 0.0, 0.0, R_OUTER, 1),
+                                            ("IV", 0.0, 0.0, R_INNER, 2),  # standing
                                             ("RV", 6.0, -1.0, R_OUTER, 1)):
         v = by[vid]
         np.testing.assert_allclose(v.speed_mps, speed, rtol=2e-3, atol=1e-9)
