@@ -104,14 +104,22 @@ def test_timings_and_real_time_factor(tmp_path: Path) -> None:
 
 
 def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
-    times = np.arange(10) * 0.1
+    times = np.arange(12) * 0.1
     offsets = np.array([-1.5, 1.5])
-    # within 0.1 m of the old centre last at index 3, of the new one first at index 6
-    d = np.array([-1.5, -1.5, -1.5, -1.45, -1.0, 0.5, 1.45, 1.5, 1.5, 1.5])
+    # the nearest lane switches at index 6; within 0.1 m of the old centre last at index 2
+    # (0.2 m and 0.15 m off before the switch), of the new one first at index 7
+    d = np.array([-1.5, -1.5, -1.5, -1.3, -1.35, -0.5, 0.5, 1.45, 1.5, 1.5, 1.5, 1.5])
     lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
-    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.3), pytest.approx(0.6),
+    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.2), pytest.approx(0.7),
                                                       0, 1)]
-    assert lane_changes(times, np.zeros(10, dtype=int), d, offsets) == []
+    assert lane_changes(times, np.zeros(12, dtype=int), d, offsets) == []
+    # and back again
+    back = np.r_[d, d[::-1]]
+    t2 = np.arange(24) * 0.1
+    lane2 = np.argmin(np.abs(back[:, None] - offsets), axis=1)
+    assert lane_changes(t2, lane2, back, offsets) == [
+        (pytest.approx(0.2), pytest.approx(0.7), 0, 1), (pytest.approx(1.6), pytest.approx(2.1),
+                                                          1, 0)]
     # a controller's manoeuvre_start before the visible start moves the start to it
     rec = _record(tmp_path)
     e = 0
@@ -127,6 +135,12 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
     assert s["lane_change_end_s"] == pytest.approx(0.7)
     starts = rep.events[rep.events.event == "lane_change_start"]
     assert list(starts.target_lane) == [1] and list(starts.reason) == ["from lane 2"]
+    ends = rep.events[rep.events.event == "lane_change_end"]
+    assert list(ends.target_lane) == [1] and list(ends.time_s) == [pytest.approx(0.7)]
+    # a mark after the visible start is not the start
+    late = ControllerLog(events=[{"time_s": 0.5, "vehicle": "SV", "event": "manoeuvre_start"}])
+    assert build_reports(replace(rec, snapshots=snaps, log=late)).summary[
+        "lane_change_start_s"] == pytest.approx(0.3)
 
 
 def test_ssm_minimum_ttc(tmp_path: Path) -> None:
@@ -141,8 +155,8 @@ def test_ssm_minimum_ttc(tmp_path: Path) -> None:
     assert ssm_min_ttc(tmp_path) == 3.5  # a truncated file: what was read before the break
 
 
-def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]]
-               ) -> RunRecord:
+def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]],
+               t0: float = 0.0) -> RunRecord:
     """vehicles: (id, role, angle at t = 0 [deg], lane radius, ground speed, SUMO lane index,
     ground acceleration reported) in the order SUMO lists them."""
     scenario = load_scenario(CASE1)
@@ -151,6 +165,7 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
     snaps = np.zeros((N_STEPS, len(vehicles), 6))
     for i, (_, role, deg, radius, speed, lane, accel) in enumerate(vehicles):
         snaps[:, i, :3] = _circle(deg, radius, speed, times)
+        snaps[:, i, 2] = np.angle(np.exp(1j * snaps[:, i, 2]))  # SUMO's headings wrap
         units = 1.0 if role == "ego" else 67.0 / radius  # SUMO's centreline units
         snaps[:, i, 3] = speed * units
         snaps[:, i, 4] = accel * units
@@ -160,9 +175,9 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
     return RunRecord(
         scenario=scenario, controller="afep", road=road.info, path=road.path,
         centreline_offset=road.centreline_offset, ids=tuple(v[0] for v in vehicles),
-        roles=tuple(v[1] for v in vehicles), times=times, snapshots=snaps, sumo_collisions=[],
-        log=ControllerLog(), wall_time_s=1.0, sumo_dir=tmp_path / "sumo", sumo_command=[],
-        ego_controlled=True)
+        roles=tuple(v[1] for v in vehicles), times=times + t0, snapshots=snaps,
+        sumo_collisions=[], log=ControllerLog(), wall_time_s=1.0, sumo_dir=tmp_path / "sumo",
+        sumo_command=[], ego_controlled=True)
 
 
 def test_gap_and_ttc_behind_with_the_ego_not_listed_first(tmp_path: Path) -> None:
@@ -185,12 +200,12 @@ def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:
     # accelerations; curvature = yaw rate / speed, and the lane's curvature when standing
     rec = _record_of(tmp_path, [
         ("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0), ("PV", "PV", 20.0, R_INNER, 2.0, 1, 0.5),
-        ("IV", "IV", 3.0, R_OUTER, 0.0, 0, 0.0), ("RV", "RV", -40.0, R_OUTER, 6.0, 0, -1.0)])
+        ("IV", "IV", 150.0, R_INNER, 0.0, 1, 0.0), ("RV", "RV", -40.0, R_OUTER, 6.0, 0, -1.0)])
     trace = build_reports(rec).trace
     by = {vid: trace[trace.vehicle == vid] for vid in ("SV", "PV", "IV", "RV")}
     for vid, speed, accel, radius, lane in (("SV", 8.0, None, R_INNER, 2),
                                             ("PV", 2.0, 0.5, R_INNER, 2),
-                                            ("IV", 0.0, 0.0, R_OUTER, 1),
+                                            ("IV", 0.0, 0.0, R_INNER, 2),  # standing
                                             ("RV", 6.0, -1.0, R_OUTER, 1)):
         v = by[vid]
         np.testing.assert_allclose(v.speed_mps, speed, rtol=2e-3, atol=1e-9)
@@ -204,3 +219,66 @@ def test_trace_kinematics_in_ground_units(tmp_path: Path) -> None:
                                [20.0, 20.0 + math.degrees(2.0 * 1.0 / R_INNER)], atol=1e-6)
     assert list(trace.vehicle[:4]) == ["SV", "PV", "IV", "RV"]  # one row per vehicle per step
     assert len(trace) == 4 * N_STEPS
+
+
+def test_limit_violations_lateral_acceleration_alone(tmp_path: Path) -> None:
+    # 17 m/s on the 65.5 m circle: a_y = 4.41 m/s^2 > 0.4 g = 3.92 at every step, while the yaw
+    # rate (0.26 < mu g / v = 0.46 rad/s), side slip (1.3 deg) and manoeuvre steering (0) hold
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 17.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    assert s["max_abs_lat_accel_mps2"] == pytest.approx(17.0**2 / R_INNER, rel=1e-2)
+    assert s["limit_violations"] == N_STEPS
+
+
+def test_limit_violations_steering_alone(tmp_path: Path) -> None:
+    # 4 m/s with a small lateral wiggle (d = 0.08 sin 2t): manoeuvre steering of about 3 deg
+    # exceeds the 2 deg limit at some steps; a_y, yaw rate and slip stay far below theirs
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 4.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    snaps = rec.snapshots.copy()
+    phi = np.arctan2(snaps[:, 0, 1], snaps[:, 0, 0])
+    radius = R_INNER - 0.08 * np.sin(2.0 * rec.times)
+    snaps[:, 0, 0], snaps[:, 0, 1] = radius * np.cos(phi), radius * np.sin(phi)
+    rep = build_reports(replace(rec, snapshots=snaps))
+    ego = rep.trace[rep.trace.role == "ego"]
+    over = int((ego.steer_manoeuvre_deg.abs() > 2.0).sum())
+    assert 0 < over < N_STEPS
+    assert ego.steer_manoeuvre_deg.abs().max() < 4.0
+    assert ego.lat_accel_mps2.abs().max() < 0.5 * 0.4 * 9.81
+    assert rep.summary["limit_violations"] == over
+
+
+def test_seams_wrapped_angles_and_the_ego_rows(tmp_path: Path) -> None:
+    # the ego listed third, crossing the seam of s at the ray to Exit 2 (angle 0); the PV's
+    # heading crossing +-pi (at 90 deg); the IV's polar angle crossing 180 deg; a record that
+    # starts at t = 5 s
+    rec = _record_of(tmp_path, [
+        ("PV", "PV", 89.8, R_INNER, 4.0, 1, 0.0), ("IV", "IV", 179.8, R_OUTER, 6.0, 0, 0.0),
+        ("SV", "ego", -0.3, R_INNER, 8.0, 1, 0.0)], t0=5.0)
+    rep = build_reports(rec)
+    trace = rep.trace
+    for vid, speed, radius in (("PV", 4.0, R_INNER), ("IV", 6.0, R_OUTER), ("SV", 8.0, R_INNER)):
+        v = trace[trace.vehicle == vid]
+        assert np.all(np.diff(v.s_m) > 0.0), vid  # s unwrapped over time, per vehicle
+        assert np.all(np.diff(v.angle_deg) > 0.0), vid  # the polar angle too
+        np.testing.assert_allclose(v.yaw_rate_radps, speed / radius, rtol=1e-3)
+    ego = trace.role == "ego"
+    assert trace.lat_accel_mps2[ego].notna().all() and trace.lat_accel_mps2[~ego].isna().all()
+    assert rep.summary["sim_time_s"] == pytest.approx(1.0)
+    assert rep.summary["max_abs_yaw_rate_radps"] == pytest.approx(8.0 / R_INNER, rel=1e-3)
+
+
+def test_an_ego_alone(tmp_path: Path) -> None:
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    assert s["collisions"] == 0 and s["min_gap_m"] == "" and s["min_ttc_s"] == ""
+
+
+def test_records_are_frozen(tmp_path: Path) -> None:
+    from afep_sumo.metrics import kinematics
+
+    rec = _record(tmp_path)
+    for obj, name in ((rec, "times"), (kinematics(rec), "speed")):
+        with pytest.raises(AttributeError):
+            setattr(obj, name, None)
