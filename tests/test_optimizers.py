@@ -165,21 +165,21 @@ def _args(**kw) -> argparse.Namespace:
 def test_command_with_a_tiny_budget_writes_a_well_formed_csv(tmp_path, capsys):
     probs = tmp_path / "problems"
     probs.mkdir()
-    shutil.copy(PROBLEMS / "case1.json", probs / "case1.json")
+    shutil.copy(PROBLEMS / "case3.json", probs / "case3.json")
     out = tmp_path / "bench"
-    assert bo.command(_args(out=out, repeats=2, problems=probs, no_plot=True)) == 0
+    assert bo.command(_args(out=out, repeats=4, problems=probs, no_plot=True)) == 0
     frame = pd.read_csv(out / "optimizers.csv")
     need = ["method", "problem", "repeats", "success_rate", "time_to_target_median_ms",
             "time_to_target_p75_ms", "final_cost_median", "evals_median"]
     assert list(frame.columns[:3]) == need[:3] and set(need) <= set(frame.columns)
     assert sorted(frame["method"]) == sorted(bo.METHODS)
-    assert (frame["problem"] == "case1").all() and (frame["repeats"] == 2).all()
+    assert (frame["problem"] == "case3").all() and (frame["repeats"] == 4).all()
     assert frame["success_rate"].between(0.0, 1.0).all()
     ok = frame["success_rate"] > 0
     assert (frame.loc[ok, "time_to_target_median_ms"] > 0).all()
     assert (frame["final_cost_median"] >= frame["reference_cost"] - 1e-12).all()
     runs = pd.read_csv(out / "optimizers_runs.csv")
-    assert len(runs) == 2 * len(bo.METHODS)
+    assert len(runs) == 4 * len(bo.METHODS)
     summary = pd.read_csv(out / "optimizers_summary.csv")
     assert summary.loc[summary["method"] == "ipso", "ratio_to_ipso"].item() == 1.0
     ipso_ms = summary.loc[summary["method"] == "ipso", "time_to_target_median_ms"].item()

@@ -103,7 +103,11 @@ def test_committed_problems_rebuild_and_match_their_reference():
     for p in probs:
         assert p.reference is not None and p.reference["feasible"], p.name
         prob = p.build(paths[p.network])
-        J, G = prob.cost_one(np.array(p.reference["x"]))
+        # evaluated in a swarm of two, as the searches saw it: a candidate exactly on the
+        # lateral-sharing boundary of a gap constraint (|d - d_j| / thr = 1) can fall either
+        # side of it in the last bit, with the matrix product's rounding for K = 1 or K > 1
+        J2, G2 = prob.cost(np.repeat(np.array(p.reference["x"])[None, :], 2, axis=0))
+        J, G = float(J2[0]), G2[0]
         # the stored optimum is feasible and has the stored cost: the files fit the planner's
         # current cost (else: benchmarks/capture_problems.py --reference-only)
         assert np.all(G <= 1e-12), p.name
