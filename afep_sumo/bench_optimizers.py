@@ -597,7 +597,9 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
         for i in range(0, X.shape[0], chunk):
             track(name, X[i:i + chunk])
 
-    batched("grid", grid_points(lo, hi, grid))
+    # ``grid`` per variable in two dimensions; in more, as many points in all (201^2)
+    k_grid = grid if lo.size <= 2 else max(21, round(grid ** (2.0 / lo.size)))
+    batched("grid", grid_points(lo, hi, k_grid))
 
     def logged(name: str) -> CostFunction:
         def f(X: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -635,7 +637,7 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
         "feasible": best_x is not None,
         "sources": sources,
         "evaluations": n_eval,
-        "rule": f"best feasible J of: grid {'x'.join([str(grid)] * lo.size)}, DE pop "
+        "rule": f"best feasible J of: grid {'x'.join([str(k_grid)] * lo.size)}, DE pop "
                 f"{40 * lo.size} x 1000 gen, IPSO and PSO 100 x 300, {zoom_rounds} zoom grids "
                 f"{'x'.join(['41'] * lo.size)}, SLSQP polish",
     }

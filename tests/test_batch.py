@@ -463,8 +463,14 @@ def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
         real_write(path, frame)
 
     monkeypatch.setattr(reports, "write_csv_atomic", write)
-    with pytest.raises(KeyboardInterrupt):
-        book.write(force=True)
+    # Python's own Ctrl-C handler, whatever this process inherited (a suite started in the
+    # background inherits SIGINT ignored, and Python then installs none)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            book.write(force=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert calls == ["runs.csv", "aggregate.csv"]
     assert len(pd.read_csv(out / "runs.csv")) == 1 and len(pd.read_csv(out / "aggregate.csv")) == 1
     assert not list(out.glob("*.tmp"))
