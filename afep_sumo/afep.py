@@ -3,13 +3,17 @@
 Every step, on the scene the observer built:
 
 1. evaluate the fields U_a, U_b, U_c and the lane-change trigger (eq. 24);
-2. in *keep-lane* mode: follow the lane centre (after an abort, back to it along the fallback
-   plan's lateral quintic) and the leader (IDM with a safe time gap), and
+2. in *keep-lane* mode: follow the lane centre, keeping side clearance to a neighbour over the
+   line (after an emergency abort, back to it along the return quintic), and the leaders (IDM
+   with a safe time gap), and
    when the trigger fires, plan the lane change with IPSO (eqs. 15-23); a plan that finds no
    candidate within the limits and safety gaps is a fallback: stay in the lane, retry later;
-3. in *lane-change* mode: follow the plan; replan at ``replan_period_s`` and at once when the
-   situation changes (the target lane's leader or follower changes, or a leader brakes hard);
-   a replan that fails aborts the change back to the nearest lane centre;
+3. in *lane-change* mode: follow the plan; re-check it every ``replan_period_s`` against the
+   new predictions (:func:`~afep_sumo.core.planner.plan_conflicts`: nothing is rebuilt while it
+   holds) and replan when it no longer does, or at once when the situation changes (the target
+   lane's leader or follower changes, or a leader brakes hard); a replan that fails aborts the
+   change to the nearest lane centre, as a planned change within the limits when one exists,
+   else as an emergency return (an ``emergency`` event);
 4. inject the pose the plan gives for the *next* step with ``moveToXY`` and ``setSpeed``
    (SUMO applies remote poses after the other vehicles have moved in that step).
 

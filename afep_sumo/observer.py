@@ -1,10 +1,12 @@
 """From the simulator's observations to the planner's scene (paper eqs. 1-2 and 5-6).
 
-Each step the observer asks the simulator for the ego and the neighbours SUMO's own queries
-return (leader and follower in the ego's lane and in the lanes beside it: no scan of every
-vehicle), converts them to the paper's state X = [x, y, theta, v, a, kappa, psi_dot] and to the
-road frame (s, d and their rates), unwraps arc lengths across the ring's seam relative to the
-ego, and assembles a :class:`~afep_sumo.core.scene.Scene`.
+Each step the observer takes the neighbours SUMO's own queries return (leaders and followers in
+the ego's lane and in the lanes beside it) and every vehicle whose centre is within
+``NEAR_RADIUS_M`` of the ego's in the step's snapshot (SUMO lists only the vehicle that blocks a
+side, not one beside it), converts them to the paper's state X = [x, y, theta, v, a, kappa,
+psi_dot] and to the road frame (s, d and their rates), marks the ones changing lanes (SUMO's
+blinkers and lateral speed), unwraps arc lengths across the ring's seam relative to the ego,
+and assembles a :class:`~afep_sumo.core.scene.Scene`.
 
 SUMO reports the speed of the vehicles it drives in centreline units (all lanes of an edge share
 the edge's length), so those speeds are scaled to ground speed with the lane's radius. Curvature
