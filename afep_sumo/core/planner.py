@@ -74,6 +74,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -327,6 +328,40 @@ def _lateral_band(scene: Scene, a: Agent) -> tuple[float, float]:
     return lo, hi
 
 
+class _Prediction(NamedTuple):
+    """How the planner predicts one neighbour over a plan (see the module docstring)."""
+
+    dj: float  # middle of its lateral band [m]
+    thr: float  # laterally shared while |d_ego - dj| < thr [m]
+    fj: float  # arc-length factor 1 - kappa_0 dj on its path [-]
+    ahead: bool  # ahead of the ego at the plan start
+    vj: float  # s_dot [m/s]
+    vj_ground: float  # ground speed, clipped at 0 [m/s]
+    b_j: float  # predicted yield of a follower faster than the ego [m/s^2]
+    norm: float  # scale of its gap margin [m]
+
+
+def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerParams,
+             lateral_clearance_m: float) -> _Prediction:
+    """Neighbour ``a`` as the safety constraints see it: constant ``s_dot``, laterally anywhere
+    in its band, and, behind the ego and faster, yielding at up to
+    ``follower_yield_decel_mps2``, not below the ego's present speed ``v0`` within the
+    manoeuvre's expected duration ``t_yield``."""
+    p = params
+    ego = scene.ego
+    lo_j, hi_j = _lateral_band(scene, a)
+    dj = 0.5 * (lo_j + hi_j)
+    thr = 0.5 * (ego.state.width + a.state.width) + lateral_clearance_m + 0.5 * (hi_j - lo_j)
+    ahead = float(a.frenet.s) - float(ego.frenet.s) >= 0.0
+    vj = float(a.frenet.s_dot)
+    vj_ground = max(float(a.state.speed), 0.0)
+    b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
+    norm = max(p.safety_gap_m + p.safety_time_gap_s
+               * max(max(float(ego.state.speed), 0.0), vj_ground, 1.0), 1e-6)
+    return _Prediction(dj, thr, 1.0 - float(scene.ref_curvature) * dj, ahead, vj, vj_ground,
+                       b_j, norm)
+
+
 def _finite(name: str, *vals: float) -> None:
     for v in vals:
         if not math.isfinite(v):
@@ -523,27 +558,20 @@ class LaneChangeProblem:
         # Neighbours: predicted at constant s_dot, laterally anywhere in their band.
         kr0 = float(scene.ref_curvature)
         _finite("scene.ref_curvature", kr0)
-        half_w_e = 0.5 * ego.state.width
         half_l_e = 0.5 * ego.state.length
         v_cap = 1.2 * max(v0, v_hi)
-        v_e_ground = max(float(ego.state.speed), 0.0)
         d_band = (min(d0, d1), max(d0, d1))
         t_yield = expected_duration(abs(d1 - d0), v0, p)
         names: list[str] = []
         rows = []
         for j, a in enumerate(_neighbours(scene)):
             _finite("neighbour Frenet state", a.frenet.s, a.frenet.s_dot, a.state.speed)
-            lo_j, hi_j = _lateral_band(scene, a)
-            dj = 0.5 * (lo_j + hi_j)
-            thr = half_w_e + 0.5 * a.state.width + lateral_clearance_m + 0.5 * (hi_j - lo_j)
+            pr = _predict(scene, a, v0, t_yield, p, lateral_clearance_m)
+            dj, thr, fj, ahead, vj, vj_ground, b_j, norm = pr
             if dj < d_band[0] - thr - 1.0 or dj > d_band[1] + thr + 1.0:
                 continue  # laterally out of reach of the manoeuvre
-            fj = 1.0 - kr0 * dj
             ds0 = float(a.frenet.s) - self.s0
-            ahead = ds0 >= 0.0
             hl = half_l_e + 0.5 * a.state.length
-            vj = float(a.frenet.s_dot)
-            vj_ground = max(float(a.state.speed), 0.0)
             gap0 = abs(ds0) * fj - hl
             if ahead:
                 worst = gap0 - max(0.0, v_cap - vj) * fj * t_max
@@ -554,12 +582,6 @@ class LaneChangeProblem:
             if worst > need:
                 continue  # cannot come near within the longest manoeuvre
             sgn = 1.0 if ahead else -1.0
-            norm = max(p.safety_gap_m + p.safety_time_gap_s * max(v_e_ground, vj_ground, 1.0), 1e-6)
-            # a follower faster than the ego yields: it is predicted to brake at up to
-            # follower_yield_decel_mps2, not below the ego's present speed within the
-            # manoeuvre's expected duration t_yield
-            b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2,
-                                        max(vj - v0, 0.0) / t_yield)
             rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
                          p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
                          p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground,
@@ -846,29 +868,20 @@ def plan_conflicts(plan: Plan, scene: Scene, params: PlannerParams, *,
     tau = tr.t[keep] - scene.time
     s_e, d_e, v_e = tr.s[keep], tr.d[keep], tr.speed[keep]
     ego = scene.ego
-    kr0 = float(scene.ref_curvature)
     v0 = float(ego.frenet.s_dot)
-    v_e0 = max(float(ego.state.speed), 0.0)
     shift = abs(float(scene.road.lane_offsets[plan.target_lane]) - float(ego.frenet.d))
     t_yield = expected_duration(max(shift, 1.0), v0, p)
     bad = []
     for a in _neighbours(scene):
-        lo_j, hi_j = _lateral_band(scene, a)
-        dj = 0.5 * (lo_j + hi_j)
-        thr = 0.5 * (ego.state.width + a.state.width) + lateral_clearance_m + 0.5 * (hi_j - lo_j)
+        dj, thr, fj, ahead, vj, vj_ground, b_j, norm = _predict(scene, a, v0, t_yield, p,
+                                                                lateral_clearance_m)
         shared = np.abs(d_e - dj) < thr
         if not shared.any():
             continue
-        fj = 1.0 - kr0 * dj
-        ahead = a.frenet.s >= ego.frenet.s
-        vj = float(a.frenet.s_dot)
-        vj_ground = max(float(a.state.speed), 0.0)
-        b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
         s_j = a.frenet.s + vj * tau - 0.5 * b_j * tau * tau
         gap = (s_j - s_e if ahead else s_e - s_j) * fj - 0.5 * (ego.state.length
                                                                 + a.state.length)
         need = p.safety_gap_m + p.safety_time_gap_s * (v_e if ahead else vj_ground)
-        norm = p.safety_gap_m + p.safety_time_gap_s * max(v_e0, vj_ground, 1.0)
         if np.any(shared & (gap < need - DENSE_GAP_TOLERANCE * norm)):
             bad.append(a.vid or "?")
     return tuple(bad)
