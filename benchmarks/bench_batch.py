@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 REPO = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "afep_sumo.cli"]
+CLI = [sys.executable, "-m", "afep_sumo.app.cli"]
 
 
 def batch(out: Path, scenario: Path, seeds: str, jobs: int,

@@ -39,7 +39,7 @@ def _sizes(run_dir: Path) -> tuple[int, int]:
 
 def measure(seeds: int, outputs: str | None, work: Path) -> dict:
     out = work / (outputs or "default").replace(",", "_")
-    cmd = [sys.executable, "-m", "afep_sumo.cli", "batch",
+    cmd = [sys.executable, "-m", "afep_sumo.app.cli", "batch",
            str(REPO / "scenarios" / "random_traffic.toml"), "--seeds", f"0:{seeds}",
            "--controller", "afep,sumo", "--out", str(out), "--quiet"]
     if outputs:

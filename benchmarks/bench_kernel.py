@@ -151,7 +151,7 @@ if {warm}:
     from afep_sumo.core import ipso_kernel as K
     K.warm_up()
 t1 = time.perf_counter()
-from afep_sumo.cli import main
+from afep_sumo.app.cli import main
 rc = main(["run", "scenarios/case1.toml", "--out", {out!r}])
 print(json.dumps({{"warm_up_s": t1 - t0, "run_s": time.perf_counter() - t1, "rc": rc}}))
 """
@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> dict:
     res["case1_early_stop_iterations_median"] = float(np.median(its))
 
     # --- every captured problem: the plan 30 x 50, medians per problem and pooled
-    from afep_sumo.problems import load_problems, reference_path_for
+    from afep_sumo.app.problems import load_problems, reference_path_for
 
     paths: dict = {}
     per: dict = {}

@@ -27,7 +27,7 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from afep_sumo.cli import main  # noqa: E402
+from afep_sumo.app.cli import main  # noqa: E402
 
 CASE1 = REPO / "scenarios" / "case1.toml"
 

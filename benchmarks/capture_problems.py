@@ -3,8 +3,8 @@
 Runs the paper's Cases 1-3 and randomised traffic (``scenarios/random_traffic.toml`` when it
 exists, else ``scenarios/traffic.toml`` with different seeds) with the AFEP controller, records
 every plan through the controller's ``on_plan`` hook, selects problems by a fixed rule, finds
-each one's best known optimum (:func:`afep_sumo.bench_optimizers.reference_optimum`) and writes
-one JSON file per problem (:mod:`afep_sumo.problems`) into ``--out``.
+each one's best known optimum (:func:`afep_sumo.app.bench_optimizers.reference_optimum`) and writes
+one JSON file per problem (:mod:`afep_sumo.app.problems`) into ``--out``.
 
 Selection (deterministic):
 
@@ -38,14 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from afep_sumo.bench_optimizers import reference_optimum
-from afep_sumo.config import load_scenario
+from afep_sumo.app.bench_optimizers import reference_optimum
+from afep_sumo.app.problems import CapturedProblem, load_problems, reference_path_for, save_problem
+from afep_sumo.app.runner import load_road_for, run
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import Plan
 from afep_sumo.core.scene import Scene
-from afep_sumo.problems import CapturedProblem, load_problems, reference_path_for, save_problem
-from afep_sumo.randomize import sample_scenario
-from afep_sumo.runner import load_road_for, run
+from afep_sumo.scenario.config import load_scenario
+from afep_sumo.scenario.randomize import sample_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 LOG = ROOT / "benchmarks" / "results" / "capture_problems.json"

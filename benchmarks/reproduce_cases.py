@@ -21,8 +21,8 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from afep_sumo.cli import main  # noqa: E402
-from afep_sumo.reports import write_csv_atomic  # noqa: E402
+from afep_sumo.app.cli import main  # noqa: E402
+from afep_sumo.report.files import write_csv_atomic  # noqa: E402
 
 SCENARIOS = ("case1", "case2", "case3", "traffic")
 COLUMNS = ("scenario", "controller", "lane_change_start_s", "lane_change_end_s",

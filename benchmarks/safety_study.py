@@ -40,8 +40,8 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from afep_sumo.batch import wilson_interval  # noqa: E402
-from afep_sumo.reports import write_csv_atomic  # noqa: E402
+from afep_sumo.report.files import write_csv_atomic  # noqa: E402
+from afep_sumo.report.stats import wilson_interval  # noqa: E402
 
 RANDOM_TRAFFIC = "random_traffic"
 #: The batch directories under --out.
@@ -89,7 +89,7 @@ def run_batches(out: Path, seeds_per_family: int, random_traffic_seeds: int, job
     bad-input exit (2) or an interrupted batch stops the study.
     """
     exe = [sys.executable, "-c",
-           "import sys; from afep_sumo.cli import main; sys.exit(main(sys.argv[1:]))"]
+           "import sys; from afep_sumo.app.cli import main; sys.exit(main(sys.argv[1:]))"]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
     worst = 0

@@ -46,7 +46,7 @@ def _is_sumo_command(args: Any) -> bool:
     words = [str(a) for a in args] if isinstance(args, list | tuple) else str(args).split()
     if not words:
         return False
-    return PurePath(words[0]).name in _SUMO_PROGRAMS or any("afep_sumo.cli" in w for w in words)
+    return PurePath(words[0]).name in _SUMO_PROGRAMS or any("afep_sumo.app.cli" in w for w in words)
 
 
 class _WatchedPopen(subprocess.Popen):  # type: ignore[type-arg]
@@ -73,7 +73,7 @@ def pytest_configure(config: pytest.Config) -> None:
         except ImportError:
             continue
         module.start = _watched(module.start)
-    from afep_sumo import batch
+    from afep_sumo.app import batch
 
     batch.LocalExecutor.run = _watched(batch.LocalExecutor.run)  # type: ignore[method-assign]
     batch.DaskExecutor.run = _watched(batch.DaskExecutor.run)  # type: ignore[method-assign]

@@ -43,7 +43,7 @@ GUARDS: dict[str, tuple[str, ...]] = {
     "afep_sumo/core/frenet.py": ("tests/core/test_frenet.py",),
     "afep_sumo/core/fields.py": ("tests/core/test_fields.py", "tests/core/test_trigger.py"),
     "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py"),
-    "afep_sumo/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
+    "afep_sumo/report/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
 }
 
 
@@ -96,11 +96,11 @@ PLANTED: tuple[Change, ...] = (
     Change("trigger takes the highest U_a", "afep_sumo/core/trigger.py",
            "best = min(firing, key=lambda a: lane_preference_key(a.lane, a.u_a))",
            "best = max(firing, key=lambda a: lane_preference_key(a.lane, a.u_a))"),
-    Change("own collision count switched off", "afep_sumo/metrics.py",
+    Change("own collision count switched off", "afep_sumo/report/metrics.py",
            "n_contacts = contact_onsets(overlap)", "n_contacts = 0"),
-    Change("SUMO collisions not de-duplicated", "afep_sumo/metrics.py",
+    Change("SUMO collisions not de-duplicated", "afep_sumo/report/metrics.py",
            "c.time - last_seen[pair] > 1.5 * dt", "c.time - last_seen[pair] > -1.0"),
-    Change("SUMO collisions of the ego ignored", "afep_sumo/metrics.py",
+    Change("SUMO collisions of the ego ignored", "afep_sumo/report/metrics.py",
            "if ego_id not in (c.collider, c.victim):", "if True:"),
 )
 

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.config import load_scenario
-from afep_sumo.runner import load_road_for
+from afep_sumo.app.cli import main
+from afep_sumo.app.runner import load_road_for
+from afep_sumo.scenario.config import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SCEN = REPO / "scenarios"

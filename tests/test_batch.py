@@ -14,12 +14,13 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
-from afep_sumo import batch
-from afep_sumo.batch import aggregate, aggregate_columns, run_columns, wilson_interval
-from afep_sumo.cli import main
-from afep_sumo.config import load_scenario
-from afep_sumo.randomize import sample_scenario
-from afep_sumo.reports import SUMMARY_COLUMNS, trace_path
+from afep_sumo.app import batch
+from afep_sumo.app.batch import aggregate, aggregate_columns, run_columns
+from afep_sumo.app.cli import main
+from afep_sumo.report.files import SUMMARY_COLUMNS, trace_path
+from afep_sumo.report.stats import wilson_interval
+from afep_sumo.scenario.config import load_scenario
+from afep_sumo.scenario.randomize import sample_scenario
 from afep_sumo.sim.road import load_road
 
 REPO = Path(__file__).resolve().parents[1]
@@ -177,7 +178,7 @@ def test_interrupt_keeps_finished_runs_and_resume_finishes(tmp_path: Path) -> No
     env = dict(os.environ, AFEP_SUMO_BATCH_HOOK=",".join(f"{s}:sleep=30" for s in range(1, 6)))
     # SIGINT at its default in the child: a suite started in the background (`make test &`,
     # nohup) has it ignored, and the child would inherit that and never be interrupted
-    proc = subprocess.Popen([sys.executable, "-m", "afep_sumo.cli", *args], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "afep_sumo.app.cli", *args], env=env,
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = out / "runs" / "case1" / "sumo" / "seed_0" / "batch.json"
@@ -321,7 +322,7 @@ def test_progress_eta_settles_on_a_smoothed_rate() -> None:
     does not swing with each burst (the elapsed time per run said 2 s at run 31)."""
     from io import StringIO
 
-    from afep_sumo.batch import Progress
+    from afep_sumo.app.batch import Progress
 
     now = [0.0]
     progress = Progress(200, stream=StringIO(), clock=lambda: now[0])
@@ -369,7 +370,7 @@ def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     # The runner's reports and the batch's batch.json appear in one rename: when the runner
     # has finished, the run directory is still not there; afterwards it is, complete.
-    import afep_sumo.runner as runner
+    import afep_sumo.app.runner as runner
 
     task = _task(tmp_path)
     run_dir = Path(task.run_dir)
@@ -381,7 +382,7 @@ def test_a_run_directory_appears_with_its_batch_json(tmp_path: Path,
         seen.append(run_dir.exists())
         return result
 
-    monkeypatch.setattr(runner, "run", run)
+    monkeypatch.setattr(batch, "run", run)
     result = batch.execute(task)
     assert result["status"] == "ok", result
     assert seen == [False]
@@ -395,7 +396,7 @@ def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     # SIGTERM (the batch stopping its workers) between the runner's end and batch.json: the
     # worker unwinds with SystemExit; no run directory without batch.json may remain.
-    import afep_sumo.runner as runner
+    import afep_sumo.app.runner as runner
 
     task = _task(tmp_path)
     real_run = runner.run
@@ -404,7 +405,7 @@ def test_a_run_stopped_after_the_runner_leaves_nothing(tmp_path: Path,
         real_run(*args, **kwargs)
         raise SystemExit(143)
 
-    monkeypatch.setattr(runner, "run", run)
+    monkeypatch.setattr(batch, "run", run)
     with pytest.raises(SystemExit):
         batch.execute(task)
     assert list(Path(task.run_dir).parent.iterdir()) == []
@@ -415,7 +416,7 @@ def test_sigterm_while_publishing_waits_for_the_rename(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     # A SIGTERM that arrives while the finished run is being renamed into place takes effect
     # after the rename: the directory is complete, and the worker then stops.
-    import afep_sumo.reports as reports
+    import afep_sumo.report.files as reports
 
     task = _task(tmp_path)
     real_publish = reports.publish_dir
@@ -429,7 +430,7 @@ def test_sigterm_while_publishing_waits_for_the_rename(tmp_path: Path,
     def on_sigterm(signum, frame):
         raise SystemExit(128 + signum)
 
-    monkeypatch.setattr(reports, "publish_dir", publish)
+    monkeypatch.setattr(batch, "publish_dir", publish)
     old = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         with pytest.raises(SystemExit):
@@ -445,7 +446,7 @@ def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # Ctrl-C while runs.csv is being written: runs.csv and aggregate.csv are both written,
     # no temp file is left, and the KeyboardInterrupt comes right after.
-    import afep_sumo.reports as reports
+    import afep_sumo.report.files as reports
 
     task = _task(tmp_path)
     out = tmp_path / "out"
@@ -462,7 +463,7 @@ def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
             time.sleep(0.05)
         real_write(path, frame)
 
-    monkeypatch.setattr(reports, "write_csv_atomic", write)
+    monkeypatch.setattr(batch, "write_csv_atomic", write)
     # Python's own Ctrl-C handler, whatever this process inherited (a suite started in the
     # background inherits SIGINT ignored, and Python then installs none)
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)

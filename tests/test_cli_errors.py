@@ -22,8 +22,8 @@ import pandas as pd
 import pytest
 
 from afep_sumo import __version__
-from afep_sumo.cli import main
-from afep_sumo.reports import _host, remove_stale_staging, staging_dir
+from afep_sumo.app.cli import main
+from afep_sumo.report.files import _host, remove_stale_staging, staging_dir
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
@@ -59,7 +59,7 @@ def test_bench_optimizers_help_explains_every_option(capsys: pytest.CaptureFixtu
 
 
 def test_bench_optimizers_prints_no_inf() -> None:
-    from afep_sumo.bench_optimizers import _ms, _ratio
+    from afep_sumo.app.bench_optimizers import _ms, _ratio
 
     assert _ms(float("inf")) == "target not reached" and _ms(1.234) == "1.23 ms"
     assert "inf" not in _ratio(float("inf")) and "nan" not in _ratio(float("nan"))
@@ -173,7 +173,7 @@ def test_disk_full_during_a_run_is_one_line_exit_1(tmp_path: Path,
 
 def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     full_env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.Popen([sys.executable, "-m", "afep_sumo.cli", *args], env=full_env,
+    return subprocess.Popen([sys.executable, "-m", "afep_sumo.app.cli", *args], env=full_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -262,7 +262,7 @@ def test_relative_out_is_made_absolute_before_work_ships(tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse
 
-    from afep_sumo import batch
+    from afep_sumo.app import batch
 
     monkeypatch.chdir(tmp_path)
     parser = argparse.ArgumentParser()
@@ -278,7 +278,7 @@ def test_relative_out_is_made_absolute_before_work_ships(tmp_path: Path,
 def test_event_names_one_set() -> None:
     """The controller's manoeuvre events and the observed lane switch have distinct names,
     and the controller uses no other synonym."""
-    from afep_sumo.metrics import MANOEUVRE_END, MANOEUVRE_START
+    from afep_sumo.report.metrics import MANOEUVRE_END, MANOEUVRE_START
     from tests.test_controller import _loop
 
     assert {MANOEUVRE_START, MANOEUVRE_END}.isdisjoint({"lane_change_start", "lane_change_end"})

@@ -15,10 +15,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import afep_sumo.runner as runner
-from afep_sumo.config import load_scenario
-from afep_sumo.controllers import Controller
-from afep_sumo.metrics import build_reports
+import afep_sumo.app.runner as runner
+from afep_sumo.control.controller import Controller
+from afep_sumo.report.metrics import build_reports
+from afep_sumo.scenario.config import load_scenario
 from afep_sumo.sim.adapter import Collision
 
 pytestmark = pytest.mark.sumo

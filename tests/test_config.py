@@ -8,10 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.config import dump_toml, load_scenario
+from afep_sumo.app.cli import main
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.errors import ConfigError
+from afep_sumo.scenario.config import load_scenario
+from afep_sumo.scenario.model import dump_toml
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((REPO / "scenarios").glob("*.toml"))

@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from afep_sumo.afep import AfepController
-from afep_sumo.controllers import SumoController
+from afep_sumo.control.afep import AfepController
+from afep_sumo.control.controller import SumoController
+from afep_sumo.control.loop import AutomatedVehicle, run_loop
+from afep_sumo.control.observer import Observer
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import RoadInfo
-from afep_sumo.observer import Observer
 from tests.fake_sim import FakeRing
 
 R_OUT, R_IN = 68.5, 65.5
@@ -22,21 +23,28 @@ ROAD = RoadInfo(length=PATH.length, closed=True, r1=R_OUT, lane_offsets=(0.0, 3.
                 lane_width=3.0, goal_s=PATH.length)
 
 
+class _Recording(AfepController):
+    """The AFEP controller, keeping every scene it was given."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.scenes: list = []
+
+    def step(self, scene, sim) -> None:
+        self.scenes.append(scene)
+        super().step(scene, sim)
+
+
 def _loop(vehicles: dict[str, tuple[int, float, float]], seconds: float,
           params: PlannerParams | None = None) -> tuple[FakeRing, AfepController, list]:
+    """The product's own loop (:func:`run_loop`) on the fake ring."""
     sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
     params = params or PlannerParams()
-    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    ctl = _Recording(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
     obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
-    scenes = []
-    scene = obs.scene(sim)
-    ctl.setup(sim, scene)
-    for _ in range(int(round(seconds / DT))):
-        scene = obs.scene(sim)
-        scenes.append(scene)
-        ctl.step(scene, sim)
-        sim.step()
-    return sim, ctl, scenes
+    record = run_loop(sim, [AutomatedVehicle(obs, ctl)], int(round(seconds / DT)))
+    assert record.snapshots.shape == (int(round(seconds / DT)) + 1, len(vehicles), 6)
+    return sim, ctl, ctl.scenes
 
 
 def _gap_to(sim: FakeRing, ego: tuple[float, float], other: str, radius: float) -> float:

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from afep_sumo.afep import LATERAL_CLEARANCE_M, AfepController
+from afep_sumo.control.afep import LATERAL_CLEARANCE_M, AfepController
+from afep_sumo.control.observer import Observer
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.observer import Observer
 from tests.fake_sim import FakeRing
 from tests.test_controller import DT, PATH, R_IN, R_OUT, ROAD
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import afep_sumo.runner as runner
-from afep_sumo.cli import main
-from afep_sumo.controllers import SumoController
+import afep_sumo.app.runner as runner
+from afep_sumo.app.cli import main
+from afep_sumo.control.controller import SumoController
 from afep_sumo.errors import SimulationError
 from afep_sumo.sim.sumo import SumoSimulator
 
@@ -75,7 +75,7 @@ def test_controller_exception_part_way(tmp_path, monkeypatch, capsys) -> None:
 
 @pytest.mark.sumo
 def test_controller_exception_is_a_simulation_error(tmp_path, monkeypatch) -> None:
-    from afep_sumo.config import load_scenario
+    from afep_sumo.scenario.config import load_scenario
 
     def boom(sim):
         raise RuntimeError("boom")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from afep_sumo.cli import main
+from afep_sumo.app.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"

@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from afep_sumo.config import load_scenario
-from afep_sumo.observer import Observer
-from afep_sumo.randomize import sample_scenario
-from afep_sumo.runner import load_road_for, run
+from afep_sumo.app.runner import load_road_for, run
+from afep_sumo.control.observer import Observer
+from afep_sumo.scenario.config import load_scenario
+from afep_sumo.scenario.randomize import sample_scenario
 from afep_sumo.sim.road import load_road
 from afep_sumo.sim.sumo import SumoSimulator
 

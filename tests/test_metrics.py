@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afep_sumo.config import load_scenario
-from afep_sumo.controllers import ControllerLog
-from afep_sumo.metrics import RunRecord, build_reports, lane_changes, ssm_min_ttc
-from afep_sumo.runner import load_road_for
+from afep_sumo.app.runner import load_road_for
+from afep_sumo.control.controller import ControllerLog
+from afep_sumo.report.metrics import RunRecord, build_reports, lane_changes, ssm_min_ttc
+from afep_sumo.scenario.config import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
@@ -276,7 +276,7 @@ def test_an_ego_alone(tmp_path: Path) -> None:
 
 
 def test_records_are_frozen(tmp_path: Path) -> None:
-    from afep_sumo.metrics import kinematics
+    from afep_sumo.report.metrics import kinematics
 
     rec = _record(tmp_path)
     for obj, name in ((rec, "times"), (kinematics(rec), "speed")):

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from afep_sumo import bench_optimizers as bo
+from afep_sumo.app import bench_optimizers as bo
 from afep_sumo.core.params import PlannerParams
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "benchmarks" / "problems"

@@ -8,9 +8,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.config import BATCH_OUTPUTS, RUN_OUTPUTS, OutputOptions, parse_outputs
+from afep_sumo.app.cli import main
 from afep_sumo.errors import ConfigError
+from afep_sumo.scenario.config import parse_outputs
+from afep_sumo.sim.setup import BATCH_OUTPUTS, RUN_OUTPUTS, OutputOptions
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"

@@ -26,7 +26,7 @@ def test_every_subpackage_is_listed() -> None:
 
 
 def test_nets_found_in_the_source_tree() -> None:
-    from afep_sumo.config import NETS_DIR
+    from afep_sumo.sim.nets import NETS_DIR
 
     assert (NETS_DIR / "ring.net.xml").is_file() and (NETS_DIR / "ring_wide.net.xml").is_file()
 

@@ -16,10 +16,10 @@ pytest.importorskip("matplotlib")
 from matplotlib.container import BarContainer  # noqa: E402
 from matplotlib.image import imread  # noqa: E402
 
-from afep_sumo import plots  # noqa: E402
-from afep_sumo.cli import main  # noqa: E402
+from afep_sumo.app import plots  # noqa: E402
+from afep_sumo.app.cli import main  # noqa: E402
+from afep_sumo.app.runner import load_road_for  # noqa: E402
 from afep_sumo.core.fields import attraction_for_lane, front_repulsion  # noqa: E402
-from afep_sumo.runner import load_road_for  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"

@@ -13,9 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
-from afep_sumo.problems import (
+from afep_sumo.app.problems import (
     CapturedProblem,
     load_problem,
     load_problems,
@@ -24,6 +22,8 @@ from afep_sumo.problems import (
     reference_path_for,
     save_problem,
 )
+from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "benchmarks" / "problems"
 

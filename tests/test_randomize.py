@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from afep_sumo.cli import main
-from afep_sumo.config import check_against_road, load_scenario, parse_scenario
+from afep_sumo.app.cli import main
 from afep_sumo.errors import ConfigError
-from afep_sumo.randomize import Dist, PlacementError, parse_dist, sample_scenario, stream
+from afep_sumo.scenario.config import check_against_road, load_scenario, parse_scenario
+from afep_sumo.scenario.randomize import Dist, PlacementError, parse_dist, sample_scenario, stream
 from afep_sumo.sim.road import load_road
 
 REPO = Path(__file__).resolve().parents[1]

@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.network import find_sumo_binary
+from afep_sumo.app.cli import main
+from afep_sumo.sim.network import find_sumo_binary
 from afep_sumo.sim.replay import max_deviation, read_fcd_positions
 
 REPO = Path(__file__).resolve().parents[1]

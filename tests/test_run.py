@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.config import load_scenario
-from afep_sumo.metrics import TRACE_COLUMNS
-from afep_sumo.reports import EVENT_COLUMNS, SUMMARY_COLUMNS
+from afep_sumo.app.cli import main
+from afep_sumo.report.files import EVENT_COLUMNS, SUMMARY_COLUMNS
+from afep_sumo.report.metrics import TRACE_COLUMNS
+from afep_sumo.scenario.config import load_scenario
 from afep_sumo.sim.road import load_road
 
 REPO = Path(__file__).resolve().parents[1]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from afep_sumo.batch import wilson_interval
+from afep_sumo.report.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from afep_sumo.cli import main
-from afep_sumo.config import OUTPUT_KEYS, SIMULATION_KEYS, VEHICLE_KEYS
+from afep_sumo.app.cli import main
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.schema import json_schema, markdown_reference, planner_keys
+from afep_sumo.scenario.config import OUTPUT_KEYS, SIMULATION_KEYS, VEHICLE_KEYS
+from afep_sumo.scenario.schema import json_schema, markdown_reference, planner_keys
 
 REPO = Path(__file__).resolve().parents[1]
 REGENERATE = "afep-sumo schema --format markdown --out docs/scenarios.md"

@@ -698,7 +698,7 @@ def _compiled() -> _Compiled | None:
     warning) when numba is missing or broken."""
     t0 = time.perf_counter()
     try:
-        import numba
+        import numba  # deferred: optional extra [fast], seconds to import
 
         cache_dir = _jit_all(numba)
         comp = _Compiled(globals()["_cost_entry"], globals()["_ipso_loop"],

@@ -22,20 +22,32 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import sumolib
 
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.road import Road
+from afep_sumo.core.scene import RoadInfo
+
 __all__ = [
+    "REFERENCE_SMOOTHING_M",
     "LaneSegment",
+    "RingRoad",
     "RoadGeometry",
     "angle_to_edge_pos",
     "edge_offsets",
     "edge_pos_to_angle",
+    "load_ring_road",
     "load_road",
     "ring_route",
 ]
+
+#: The reference path is fitted to SUMO's lane shape with this RMS tolerance [m]: the lane shape
+#: is exact to the net file's 1e-6 m, but its junction stubs carry tiny kinks that an
+#: interpolating spline turns into curvature spikes of a few per cent.
+REFERENCE_SMOOTHING_M = 1e-5
 
 _DUP_TOL_M = 1e-6  # points closer than this are duplicates [m]
 _NODE_TOL_DEG = 1e-3  # angles this close before a node map to the next edge (1.2 mm) [deg]
@@ -243,7 +255,7 @@ def load_road(net_path: str | os.PathLike[str]) -> RoadGeometry:
     Parameters
     ----------
     net_path : path-like
-        A ``.net.xml`` built by :mod:`afep_sumo.network` (or any closed ring of normal edges
+        A ``.net.xml`` built by :mod:`afep_sumo.sim.network` (or any closed ring of normal edges
         with equal lane counts, plus optional dead-end ramps).
 
     Returns
@@ -474,3 +486,54 @@ def ring_route(geom: RoadGeometry, laps: int, start_edge: str | None = None) -> 
         i = edges.index(start_edge)
         edges = edges[i:] + edges[:i]
     return edges * int(laps)
+
+
+# ---------------------------------------------------------------------------------------------
+# the ring as a Road
+
+
+@dataclass(frozen=True)
+class RingRoad(Road):
+    """The paper's ring as a :class:`~afep_sumo.core.road.Road`: SUMO's geometry (for insertion
+    and routes), the reference path fitted to lane 0's shape and the planner's view.
+
+    Load it with :func:`load_ring_road`; the goal is set by :meth:`with_goal` (the road itself
+    does not depend on a planner parameter, so a batch caches one per network).
+    """
+
+    geometry: RoadGeometry
+    reference_path: ReferencePath
+    road_info: RoadInfo
+
+    @property
+    def path(self) -> ReferencePath:
+        return self.reference_path
+
+    @property
+    def info(self) -> RoadInfo:
+        return self.road_info
+
+    @property
+    def lane_radii_m(self) -> tuple[float, ...]:
+        """Mean radius of each lane centre about the ring's centre [m] (by SUMO index)."""
+        return tuple(float(r) for r in self.geometry.lane_radii_m)
+
+    def with_goal(self, goal_angle_deg: float) -> RingRoad:
+        """The goal at polar angle ``goal_angle_deg``: arc length R1 * theta_goal [m]."""
+        info = self.road_info
+        goal_s = min(info.r1 * math.radians(goal_angle_deg), info.length)
+        return replace(self, road_info=replace(info, goal_s=goal_s))
+
+
+def load_ring_road(net_path: str | os.PathLike[str]) -> RingRoad:
+    """The ring of ``net_path`` as a :class:`RingRoad`, its goal at the end of a lap."""
+    geometry = load_road(net_path)
+    path = ReferencePath(geometry.reference, closed=True, smoothing=REFERENCE_SMOOTHING_M)
+    r1 = path.length / (2.0 * math.pi)
+    info = RoadInfo(
+        length=path.length, closed=True, r1=r1,
+        lane_offsets=tuple(float(d) for d in geometry.lane_offsets_m),
+        lane_width=float(geometry.lane_width_m),
+        goal_s=path.length,
+    )
+    return RingRoad(geometry=geometry, reference_path=path, road_info=info)

@@ -16,12 +16,12 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from afep_sumo.config import RUN_OUTPUTS, OutputOptions, Scenario, VehicleSpec, VehicleType
 from afep_sumo.errors import SimulationError
-from afep_sumo.network import find_sumo_binary
 from afep_sumo.sim import replay
 from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
+from afep_sumo.sim.network import find_sumo_binary
 from afep_sumo.sim.road import RoadGeometry, angle_to_edge_pos, ring_route
+from afep_sumo.sim.setup import RUN_OUTPUTS, OutputOptions, SimSetup, VehicleSpec, VehicleType
 
 #: Colours of the paper's figures: SV red, PV blue, IV purple, RV green; other HDVs grey.
 ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,160,0",
@@ -34,7 +34,7 @@ HEADING_JUMP_RAD = math.radians(5.0)
 
 
 def sumo_version() -> str:
-    import libsumo
+    import libsumo  # deferred: SUMO opened by a run only
 
     return str(libsumo.getVersion()[1]) if hasattr(libsumo, "getVersion") else "unknown"
 
@@ -48,8 +48,9 @@ class SumoSimulator(Simulator):
 
     Parameters
     ----------
-    scenario : Scenario
-        The checked scenario; its vehicles are inserted at time 0.
+    setup : SimSetup
+        What SUMO is given (a checked scenario's ``sim_setup()``); its vehicles are inserted
+        at time 0.
     road : RoadGeometry
         The network's geometry (for insertion positions and routes).
     outputs : Path
@@ -64,10 +65,10 @@ class SumoSimulator(Simulator):
         Which of SUMO's outputs to write, compressed or not (default: ``RUN_OUTPUTS``).
     """
 
-    def __init__(self, scenario: Scenario, road: RoadGeometry, outputs: Path, seed: int, *,
+    def __init__(self, setup: SimSetup, road: RoadGeometry, outputs: Path, seed: int, *,
                  ego_controlled: bool, gui: bool = False,
                  output: OutputOptions | None = None) -> None:
-        self.scenario = scenario
+        self.setup = setup
         self.road = road
         self.outputs = Path(outputs)
         self.seed = seed
@@ -78,7 +79,7 @@ class SumoSimulator(Simulator):
         self._dims: dict[str, tuple[float, float]] = {}
         self._ids: tuple[str, ...] = ()
         self._time = 0.0
-        self._specs = {v.id: v for v in scenario.vehicles}
+        self._specs = {v.id: v for v in setup.vehicles}
         self._lengths = np.zeros(0)
         self._prev_heading: np.ndarray | None = None
         self._prev_raw: np.ndarray | None = None
@@ -92,7 +93,7 @@ class SumoSimulator(Simulator):
         o = self.output
         gz = bool(o.compress)
         return {
-            "net": Path(self.scenario.network).name + (".gz" if gz else ""),
+            "net": Path(self.setup.network).name + (".gz" if gz else ""),
             "collisions": replay.output_name("collisions.xml", gz),
             "fcd": replay.output_name("fcd.xml", gz) if o.fcd else "",
             "ego_fcd": "ego.fcd.xml" if self.ego_controlled and not o.fcd else "",
@@ -102,9 +103,9 @@ class SumoSimulator(Simulator):
 
     def _options(self, *, live: bool) -> list[tuple[str, str]]:
         """SUMO's options of the live run or of the replay, paths relative to :attr:`outputs`."""
-        sim = self.scenario.simulation
+        sim = self.setup.simulation
         f = self.files()
-        ego = self.scenario.ego.id
+        ego = self.setup.ego.id
         prefix = "" if live else "replay."
         routes = replay.ROUTES + (f",{replay.EGO_ROUTES}" if live and self.ego_controlled else "")
         opts = [
@@ -166,7 +167,7 @@ class SumoSimulator(Simulator):
     def _write_inputs(self) -> None:
         out = self.outputs
         out.mkdir(parents=True, exist_ok=True)
-        replay.copy_net(self.scenario.network, out, bool(self.output.compress))
+        replay.copy_net(self.setup.network, out, bool(self.output.compress))
         vtypes, routes, ego = self._routes_xml()
         (out / replay.VTYPES).write_text(vtypes, encoding="utf-8")
         (out / replay.ROUTES).write_text(routes, encoding="utf-8")
@@ -188,7 +189,7 @@ class SumoSimulator(Simulator):
         source = self.outputs / (f["fcd"] or f["ego_fcd"])
         if not source.is_file():
             return
-        ego = self.scenario.ego
+        ego = self.setup.ego
         replay.extract_vehicle_fcd(source, ego.id, self.outputs / f["ego_replay"],
                                    vtype=self._type_id(ego))
         if f["ego_fcd"]:
@@ -216,18 +217,18 @@ class SumoSimulator(Simulator):
             raise SimulationError(f"SUMO could not insert the vehicles: {exc}") from exc
         self._time = self._state_time()
         ids = tuple(t.vehicle.getIDList())
-        missing = [v.id for v in self.scenario.vehicles if v.id not in ids]
+        missing = [v.id for v in self.setup.vehicles if v.id not in ids]
         if missing:
             raise SimulationError(f"SUMO did not insert {', '.join(missing)}")
-        order = {v.id: i for i, v in enumerate(self.scenario.vehicles)}
+        order = {v.id: i for i, v in enumerate(self.setup.vehicles)}
         self._ids = tuple(sorted(ids, key=lambda v: order.get(v, len(order))))
-        self._lengths = np.array([self.scenario.vtype_of(self._specs[i]).length_m
+        self._lengths = np.array([self.setup.vtype_of(self._specs[i]).length_m
                                   for i in self._ids])
-        ego = self.scenario.ego.id
+        ego = self.setup.ego.id
         self._sumo_driven = np.array([not (self.ego_controlled and i == ego)
                                       for i in self._ids])
-        for v in self.scenario.vehicles:
-            vt = self.scenario.vtype_of(v)
+        for v in self.setup.vehicles:
+            vt = self.setup.vtype_of(v)
             self._dims[v.id] = (vt.length_m, vt.width_m)
             # the vehicle's own vType carries its maximum speed (so that the replay needs no
             # TraCI); it differs only when the start speed exceeds it, and SUMO needs that
@@ -235,7 +236,7 @@ class SumoSimulator(Simulator):
             wanted, typed = self._max_speeds(v)
             if abs(wanted - typed) > 1e-9:
                 t.vehicle.setMaxSpeed(v.id, wanted)
-            if v.role != "ego" and not self.scenario.hdv.lane_change:
+            if v.role != "ego" and not self.setup.hdv.lane_change:
                 t.vehicle.setLaneChangeMode(v.id, 0)
 
     def close(self) -> None:
@@ -352,7 +353,7 @@ class SumoSimulator(Simulator):
         """Time of the state the vehicles are in: SUMO's clock has already moved on by one step
         (the state after the step at time t is labelled t in SUMO's own outputs)."""
         t = self._api()
-        return round(t.simulation.getTime() - self.scenario.simulation.step_length_s, 9)
+        return round(t.simulation.getTime() - self.setup.simulation.step_length_s, 9)
 
     def _api(self) -> ModuleType:
         if self._traci is None:
@@ -367,9 +368,9 @@ class SumoSimulator(Simulator):
     def _desired_speed(self, v: VehicleSpec) -> float:
         if v.desired_speed_mps > 0.0:
             return v.desired_speed_mps
-        if self.scenario.hdv.keep_initial_speed:
+        if self.setup.hdv.keep_initial_speed:
             return v.speed_mps
-        return self.scenario.vtype_of(v).max_speed_mps
+        return self.setup.vtype_of(v).max_speed_mps
 
     def _type_id(self, v: VehicleSpec) -> str:
         return f"{'ego' if v.role == 'ego' else 'hdv'}_{v.vtype}@{v.id}"
@@ -380,8 +381,8 @@ class SumoSimulator(Simulator):
         if v.role == "ego":
             # SUMO's own model drives the baseline ego at the planner's desired speed; a
             # controlled ego may go as fast as its plans allow
-            planner = self.scenario.planner
-            desired = planner.max_speed_mps if self.ego_controlled else planner.desired_speed_mps
+            desired = (self.setup.ego_max_speed_mps if self.ego_controlled
+                       else self.setup.ego_desired_speed_mps)
         else:
             desired = self._desired_speed(v)
         wanted = max(desired * units, 0.01)
@@ -390,7 +391,7 @@ class SumoSimulator(Simulator):
     def _routes_xml(self) -> tuple[str, str, str]:
         """SUMO's inputs: (the vType additional file, the routes with the SUMO-driven
         vehicles, the controlled ego's route file)."""
-        s = self.scenario
+        s = self.setup
         top_speed = max(t.max_speed_mps for t in s.vtypes.values())
         laps = math.ceil(s.simulation.duration_s * top_speed / self.road.reference_length_m) + 2
         cf = " ".join(f"{k}={quoteattr(repr(val))}" for k, val in s.hdv.car_following)

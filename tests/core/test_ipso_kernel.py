@@ -83,7 +83,7 @@ def synthetic() -> dict[str, LaneChangeProblem]:
 
 @pytest.fixture(scope="module")
 def captured() -> dict[str, LaneChangeProblem]:
-    from afep_sumo.problems import load_problems, reference_path_for
+    from afep_sumo.app.problems import load_problems, reference_path_for
 
     paths: dict[str, ReferencePath] = {}
     out = {}
@@ -439,7 +439,7 @@ def test_kernel_info_and_warm_up():
 def test_the_optimiser_comparison_counts_the_compiled_swarm_like_the_recorder(captured):
     """bench-optimizers on the compiled kernel: the fused IPSO run reports the points to the
     target and in total that the instrumented numpy run counts, seed for seed."""
-    from afep_sumo import bench_optimizers as bo
+    from afep_sumo.app import bench_optimizers as bo
 
     name = "case1"
     prob = captured[name]
@@ -464,7 +464,7 @@ def test_the_optimiser_comparison_counts_the_compiled_swarm_like_the_recorder(ca
 
 
 def test_the_generated_section_replaces_only_its_own_text(tmp_path):
-    from afep_sumo import bench_optimizers as bo
+    from afep_sumo.app import bench_optimizers as bo
 
     doc = tmp_path / "optimizers.md"
     doc.write_text("# Title\n\nhand-written\n")

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sumolib.geomhelper import polyLength, positionAtShapeOffset
 
-from afep_sumo.network import (
+from afep_sumo.sim.network import (
     RING,
     RING_WIDE,
     NetconvertError,
@@ -81,9 +81,9 @@ def _ring_lanes(net: sumolib.net.Net, lane_index: int) -> list[sumolib.net.lane.
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_regenerated_nets_are_byte_identical_to_committed(built, name):
     committed = COMMITTED / f"{name}.net.xml"
-    assert committed.is_file(), f"{committed} missing: run python -m afep_sumo.network"
+    assert committed.is_file(), f"{committed} missing: run python -m afep_sumo.sim.network"
     assert built[name].read_bytes() == committed.read_bytes(), (
-        f"{committed} is stale: regenerate with python -m afep_sumo.network")
+        f"{committed} is stale: regenerate with python -m afep_sumo.sim.network")
 
 
 @pytest.mark.sumo
@@ -111,7 +111,7 @@ def test_plain_xml_geometry():
 
 @pytest.mark.sumo
 def test_netconvert_failure_raises_with_stderr(tmp_path, monkeypatch):
-    from afep_sumo import network
+    from afep_sumo.sim import network
 
     bad = ("<nodes>\n</nodes>\n",
            "<edges>\n    <edge id=\"x\" from=\"nope\" to=\"nada\"/>\n</edges>\n",

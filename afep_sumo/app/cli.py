@@ -21,7 +21,17 @@ from pathlib import Path
 from typing import NoReturn
 
 from afep_sumo import __version__
+from afep_sumo.app import batch, bench_optimizers, plots
+from afep_sumo.app.runner import run
+from afep_sumo.control.registry import CONTROLLER_NAMES
 from afep_sumo.errors import ConfigError, SimulationError, Terminated
+from afep_sumo.report.files import check_writable_dir, write_text_atomic
+from afep_sumo.scenario.config import check_against_road, load_scenario, parse_outputs
+from afep_sumo.scenario.randomize import PlacementError, sample_scenario
+from afep_sumo.scenario.schema import json_schema_text, markdown_reference
+from afep_sumo.sim.nets import NETS_DIR
+from afep_sumo.sim.network import NetconvertError, build_all
+from afep_sumo.sim.road import load_ring_road
 
 #: Summary columns shown by ``run`` on the terminal, with their labels.
 SHOWN = (
@@ -58,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", type=Path, help="scenario TOML file")
     r.add_argument("--out", type=Path, help="run directory (default results/<scenario>)")
     r.add_argument("--seed", type=int, help="override the scenario's seed")
-    r.add_argument("--controller", choices=("afep", "sumo"), default="afep",
+    r.add_argument("--controller", choices=CONTROLLER_NAMES, default=CONTROLLER_NAMES[0],
                    help="who drives the ego: the AFEP planner (default) or SUMO's own models")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. simulation.duration_s=5 (repeatable)")
@@ -79,7 +89,6 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build-net", help="regenerate the SUMO networks in sumo_nets/")
     b.add_argument("--out", type=Path, default=None, help="output directory (default sumo_nets/)")
 
-    from afep_sumo import batch, bench_optimizers, plots
 
     batch.add_arguments(sub.add_parser(
         "batch", help="run every scenario x seed x controller, in parallel, into one table"))
@@ -127,14 +136,11 @@ def _dispatch(args: argparse.Namespace, argv: list[str] | None) -> int:
     if args.command == "schema":
         return _schema(args)
     if args.command == "batch":
-        from afep_sumo.batch import command
-        return command(args)
+        return batch.command(args)
     if args.command == "bench-optimizers":
-        from afep_sumo.bench_optimizers import command
-        return command(args)
+        return bench_optimizers.command(args)
     if args.command == "plot":
-        from afep_sumo.plots import command
-        return command(args)
+        return plots.command(args)
     raise AssertionError(args.command)
 
 
@@ -162,34 +168,10 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def check_writable_dir(option: str, out: Path) -> None:
-    """Refuse (ConfigError, exit 2) an output directory that cannot be created or written.
-
-    Creates nothing that stays: the directories it had to make to try are removed again.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(option, str(out), "exists and is not a directory")
-    probe = out if out.is_dir() else next((p for p in out.parents if p.exists()), Path("."))
-    if not probe.is_dir():
-        raise ConfigError(option, str(out), f"{probe} is not a directory")
-    try:  # a real write: os.access says "denied" for a read-only mount, "allowed" for root
-        import tempfile
-
-        fd, name = tempfile.mkstemp(prefix=".afep-sumo-probe.", dir=probe)
-        os.close(fd)
-        os.unlink(name)
-    except OSError as exc:
-        raise ConfigError(option, str(out), f"cannot write in {probe}: "
-                          f"{exc.strerror or exc}") from None
-
-
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
-    from afep_sumo.config import load_scenario
 
     if args.seed is not None and not 0 <= args.seed < 2**31:
         raise ConfigError("--seed", "", f"must be in [0, 2^31), got {args.seed}")
-    from afep_sumo.config import parse_outputs
 
     outputs = parse_outputs(args.outputs) if args.outputs is not None else None
     scenario = load_scenario(args.scenario, args.overrides)
@@ -199,11 +181,8 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         scenario = scenario.with_seed(args.seed)
     if scenario.random and not args.dump_config:
         # a Monte Carlo scenario: this run is the draw of its seed (as in a batch)
-        from afep_sumo.config import check_against_road
-        from afep_sumo.randomize import PlacementError, sample_scenario
-        from afep_sumo.sim.road import load_road
 
-        radii = tuple(load_road(scenario.network).lane_radii_m)
+        radii = load_ring_road(scenario.network).lane_radii_m
         check_against_road(scenario, radii)  # the [random] table's ranges too
         try:
             scenario = sample_scenario(scenario, scenario.simulation.seed, radii)
@@ -218,7 +197,6 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     out = args.out if args.out is not None else Path("results") / scenario.name
     check_writable_dir("--out", out)
 
-    from afep_sumo.runner import run
 
     command = ["afep-sumo", *(argv if argv is not None else sys.argv[1:])]
     result = run(scenario, out, controller=args.controller, gui=args.gui, command=command,
@@ -246,13 +224,11 @@ def format_summary(summary: dict, title: str) -> str:
 
 
 def _schema(args: argparse.Namespace) -> int:
-    from afep_sumo.schema import json_schema_text, markdown_reference
 
     text = json_schema_text() if args.format == "json" else markdown_reference()
     if args.out is None:
         sys.stdout.write(text)
         return 0
-    from afep_sumo.reports import write_text_atomic
 
     check_writable_dir("--out", Path(args.out).parent)
     write_text_atomic(Path(args.out), text)
@@ -261,8 +237,6 @@ def _schema(args: argparse.Namespace) -> int:
 
 
 def _build_net(args: argparse.Namespace) -> int:
-    from afep_sumo.config import NETS_DIR
-    from afep_sumo.network import NetconvertError, build_all
 
     try:
         paths = build_all(args.out if args.out is not None else NETS_DIR)

@@ -1,15 +1,21 @@
-"""Controllers of the ego vehicle: what the loop calls between observing and stepping.
+"""Controllers of an automated vehicle: what the loop calls between observing and stepping.
 
-``sumo`` leaves the ego to SUMO's own car-following and lane-change models (the baseline) and
-only logs what the AFEP trigger would say; ``afep`` (:mod:`afep_sumo.afep`) drives it.
+One controller object per automated vehicle. ``sumo`` (:class:`SumoController`) leaves the
+vehicle to SUMO's own car-following and lane-change models (the baseline) and only logs what
+the AFEP trigger would say; ``afep`` (:mod:`afep_sumo.control.afep`) drives it. The names are
+registered in :mod:`afep_sumo.control.registry`.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
+import numpy as np
+
+from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.lanes import paper_lane
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Scene
 from afep_sumo.core.trigger import evaluate_trigger
@@ -38,11 +44,27 @@ class ControllerLog:
 
 
 class Controller(ABC):
-    name: str = ""
+    """One automated vehicle's controller.
+
+    Subclasses set :attr:`name` (the ``--controller`` word) and :attr:`drives_vehicle` (True
+    when the product drives the vehicle through the simulator, False when SUMO's own models
+    drive it). They are built by :func:`afep_sumo.control.registry.make_controller` with the
+    keyword arguments of :meth:`create`.
+    """
+
+    name: ClassVar[str] = ""
+    drives_vehicle: ClassVar[bool] = False
 
     def __init__(self, params: PlannerParams) -> None:
         self.params = params
         self.log = ControllerLog()
+
+    @classmethod
+    def create(cls, params: PlannerParams, *, path: ReferencePath, rng: np.random.Generator,
+               dt: float) -> Controller:
+        """The controller of one vehicle: planner parameters, the road's reference path, the
+        run's random generator and the step length [s] (default: ``cls(params)``)."""
+        return cls(params)
 
     def setup(self, sim: Simulator, scene: Scene) -> None:  # noqa: B027 (optional hook)
         """Called once after insertion, before the first step (default: nothing)."""
@@ -59,7 +81,7 @@ class Controller(ABC):
             "cond_c": int(decision.cond_c), "cond_a": int(decision.cond_a),
             "trigger": int(decision.fire),
             "candidate_lane": ("" if decision.candidate_lane is None
-                               else decision.candidate_lane + 1),
+                               else paper_lane(decision.candidate_lane)),
         }
 
 
@@ -73,13 +95,3 @@ class SumoController(Controller):
         row = self.trigger_columns(decision)
         row["mode"] = "sumo"
         self.log.steps.append(row)
-
-
-def make_controller(name: str, params: PlannerParams, **kwargs: Any) -> Controller:
-    if name == "sumo":
-        return SumoController(params)
-    if name == "afep":
-        from afep_sumo.afep import AfepController
-
-        return AfepController(params, **kwargs)
-    raise ValueError(f"unknown controller {name!r} (afep or sumo)")

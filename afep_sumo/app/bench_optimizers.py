@@ -3,7 +3,7 @@
 The paper's Fig. 6 compares the convergence time of IPSO (eqs. 19-23) with standard PSO, a
 genetic algorithm and MATLAB's active-set method. This module repeats that comparison on the
 planner's own lane-change problems captured from closed-loop runs
-(``benchmarks/problems/*.json``, :mod:`afep_sumo.problems`), with one protocol for all methods
+(``benchmarks/problems/*.json``, :mod:`afep_sumo.app.problems`), with one protocol for all methods
 (``docs/optimizers.md`` has the reasoning and the results):
 
 - **Same problem.** Every method minimises the same cost (objective ``J``, constraints
@@ -98,9 +98,20 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import Bounds, differential_evolution, minimize
 
+from afep_sumo.app.plots import plot_bench
+from afep_sumo.app.problems import load_problems, reference_path_for
 from afep_sumo.core.ipso import CLERC, CostFunction, PSOConstants, optimise
+from afep_sumo.core.ipso_kernel import compiled_cost, kernel_info, optimise_problem, resolve_kernel
 from afep_sumo.core.params import PlannerParams
+from afep_sumo.report.files import (
+    check_writable_dir,
+    rows_frame,
+    write_csv_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 __all__ = [
     "METHODS",
@@ -122,7 +133,7 @@ FloatArray = NDArray[np.float64]
 
 METHODS: tuple[str, ...] = ("ipso", "pso", "ga", "active_set", "differential_evolution",
                              "ipso_tuned", "pso_tuned")
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PROBLEMS = ROOT / "benchmarks" / "problems"
 DEFAULT_OUT = Path("results") / "bench_optimizers"
 _BIG = 1e300  # stands for +inf inside quantiles
@@ -329,7 +340,6 @@ def _fused_swarm(method: str, p: BenchProblem, rng: np.random.Generator,
     feasible point with ``J <= target`` (time and points to target; its extra cost over the
     protocol is the return from the kernel, a few microseconds) and the complete run (total
     time, points, final cost). Both runs follow the same swarm up to the target."""
-    from afep_sumo.core.ipso_kernel import optimise_problem
 
     params, adaptive, constants = _swarm_setup(method, p, cfg)
     target = p.target_cost(cfg.tol_rel)
@@ -372,7 +382,7 @@ def _pso_tuned(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
 
 
 def _deap_types() -> tuple[type, type]:
-    from deap import base
+    from deap import base  # deferred: optional extra [ga]
 
     class Fitness(base.Fitness):
         weights = (-1.0,)
@@ -387,7 +397,7 @@ def _deap_types() -> tuple[type, type]:
 
 def _ga(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
         cfg: BenchConfig) -> None:
-    from deap import algorithms, base, tools
+    from deap import algorithms, base, tools  # deferred: optional extra [ga]
 
     _, Individual = _deap_types()
     lo, hi = p.lower.tolist(), p.upper.tolist()
@@ -486,7 +496,6 @@ class _PointCache:
 
 def _active_set(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
                 cfg: BenchConfig) -> None:
-    from scipy.optimize import Bounds, minimize
 
     pc = _PointCache(cost, p.lower, p.upper)
     bounds = Bounds(p.lower, p.upper)
@@ -499,7 +508,6 @@ def _active_set(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
 
 def _de(cost: CostFunction, p: BenchProblem, rng: np.random.Generator,
         cfg: BenchConfig) -> None:
-    from scipy.optimize import differential_evolution
 
     def f(xt: FloatArray) -> FloatArray:
         J, G = cost(np.ascontiguousarray(xt.T))
@@ -607,7 +615,6 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
             return problem.cost(X)
         return f
 
-    from scipy.optimize import Bounds, differential_evolution, minimize
 
     def de_f(xt: FloatArray) -> FloatArray:
         X = np.ascontiguousarray(xt.T)
@@ -856,8 +863,6 @@ def load_bench_problems(directory: Path, limit: int | None = None,
     by :func:`reference_optimum` with a 41-point grid per variable (the source is recorded in
     :attr:`BenchProblem.reference_source`); a problem without a feasible point is dropped.
     """
-    from afep_sumo.core.ipso_kernel import compiled_cost, resolve_kernel
-    from afep_sumo.problems import load_problems, reference_path_for
 
     use = resolve_kernel(kernel)
     paths: dict[str, Any] = {}
@@ -964,9 +969,7 @@ def update_docs(path: Path, section: str) -> None:
         text = head + section.rstrip("\n") + tail
     else:
         text = text.rstrip("\n") + "\n\n" + section
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    write_text_atomic(path, text)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -1009,7 +1012,6 @@ def _ratio(value: float) -> str:
 
 def command(args: argparse.Namespace) -> int:
     """Run the subcommand; return the exit code (0 ok, 1 failed, 2 bad input)."""
-    from afep_sumo.reports import rows_frame, write_csv_atomic, write_json_atomic
 
     methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
@@ -1034,7 +1036,6 @@ def command(args: argparse.Namespace) -> int:
         return 2
     cfg = BenchConfig(tol_rel=float(args.tol))
     out = Path(args.out)
-    from afep_sumo.cli import check_writable_dir
 
     check_writable_dir("--out", out)
     load_before = list(os.getloadavg())
@@ -1060,7 +1061,6 @@ def command(args: argparse.Namespace) -> int:
           "evals_to_target": r.outcome.evals_to_target, "evals_total": r.outcome.evals_total,
           "calls": r.outcome.calls, "time_total_ms": r.outcome.time_total_s * 1e3,
           "final_cost": r.outcome.final_cost} for r in rows), RUN_COLUMNS))
-    from afep_sumo.core.ipso_kernel import kernel_info
 
     meta = {
         "command": list(sys.argv), "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -1092,8 +1092,6 @@ def command(args: argparse.Namespace) -> int:
             print("afep-sumo: matplotlib not installed, no optimizers.png",
                   file=sys.stderr)
         else:
-            from afep_sumo.plots import plot_bench
-
             plot_bench(out)
     print(out / "optimizers.csv")
     return 0

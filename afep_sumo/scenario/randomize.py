@@ -66,8 +66,9 @@ from typing import Any
 
 import numpy as np
 
-from afep_sumo.config import CAR_FOLLOWING_PARAMS, Scenario, VehicleSpec, VehicleType
 from afep_sumo.errors import ConfigError
+from afep_sumo.scenario.model import CAR_FOLLOWING_PARAMS, Scenario
+from afep_sumo.sim.setup import VehicleSpec, VehicleType
 
 #: Stream tag of scenario sampling (the planner uses ``default_rng(seed)`` directly).
 STREAM_TAG = 1

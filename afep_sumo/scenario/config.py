@@ -9,153 +9,36 @@ Every problem raises :class:`~afep_sumo.errors.ConfigError` naming the file, the
 are refused with their path and the nearest known key ("did you mean"). A problem with a value
 given by ``--set`` is blamed on ``--set``, not on the file. The format reference
 (``docs/scenarios.md``, ``afep-sumo schema``) is generated from this module by
-:mod:`afep_sumo.schema`.
+:mod:`afep_sumo.scenario.schema`.
 """
 
 from __future__ import annotations
 
 import difflib
-import hashlib
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.errors import ConfigError
-
-_PACKAGE_DIR = Path(__file__).resolve().parent
-
-
-def _nets_dir() -> Path:
-    """The shipped networks: ``afep_sumo/nets/`` in an installed wheel (package data), else the
-    repository's ``sumo_nets/`` (a source tree or an editable install)."""
-    installed = _PACKAGE_DIR / "nets"
-    if (installed / "ring.net.xml").is_file():
-        return installed
-    return _PACKAGE_DIR.parent / "sumo_nets"
-
-
-#: Where ``network = "ring"`` is looked up: the networks shipped with the package.
-NETS_DIR = _nets_dir()
-
-ROLES = ("ego", "PV", "IV", "RV", "HDV")
-#: The tables of a scenario file.
-TOP_LEVEL = ("scenario", "simulation", "hdv", "vtypes", "vehicles", "planner", "output",
-             "random")
-CAR_FOLLOWING_MODELS = ("Krauss", "KraussOrig1", "KraussPS", "IDM", "EIDM", "ACC")
-#: SUMO vType attributes accepted under ``[hdv.car_following]``, with their allowed range.
-CAR_FOLLOWING_PARAMS: dict[str, tuple[float, float]] = {
-    "sigma": (0.0, 1.0),
-    "tau": (0.01, 10.0),
-    "accel": (0.01, 20.0),
-    "decel": (0.01, 20.0),
-    "emergencyDecel": (0.01, 30.0),
-    "delta": (0.1, 10.0),
-    "stepping": (1.0, 100.0),
-    "speedDev": (0.0, 1.0),
-    "lcStrategic": (0.0, 100.0),
-    "lcCooperative": (0.0, 1.0),
-    "lcSpeedGain": (0.0, 100.0),
-    "lcKeepRight": (0.0, 100.0),
-    "lcAssertive": (0.0, 100.0),
-}
-
-
-@dataclass(frozen=True)
-class VehicleType:
-    """A vehicle type: footprint and SUMO limits."""
-
-    name: str
-    length_m: float = 5.0
-    width_m: float = 1.8
-    max_speed_mps: float = 13.89
-    min_gap_m: float = 2.5
-
-
-@dataclass(frozen=True)
-class VehicleSpec:
-    """One vehicle at the start: the paper's tuple (lane, angle, speed) plus role and type.
-
-    ``lane`` is the paper's lane number (SUMO lane index + 1). ``angle_deg`` is the polar angle
-    of the vehicle's centre about the ring's centre, from the ray to Exit 2, positive in the
-    driving direction. ``desired_speed_mps`` (HDVs) is the speed it keeps when unobstructed;
-    0 means "its start speed" when ``[hdv].keep_initial_speed`` is true.
-    """
-
-    id: str
-    role: str
-    lane: int
-    angle_deg: float
-    speed_mps: float
-    vtype: str = "passenger"
-    desired_speed_mps: float = 0.0
-
-    @property
-    def lane_index(self) -> int:
-        return self.lane - 1
-
-
-@dataclass(frozen=True)
-class HdvBehaviour:
-    """How SUMO drives the human-driven vehicles."""
-
-    car_following_model: str = "Krauss"
-    car_following: tuple[tuple[str, float], ...] = (("sigma", 0.0), ("tau", 1.0))
-    lane_change: bool = False
-    keep_initial_speed: bool = True
-
-
-@dataclass(frozen=True)
-class Simulation:
-    step_length_s: float = 0.1
-    duration_s: float = 60.0
-    seed: int = 0
-    lateral_resolution_m: float = 0.5
-    collision_mingap_factor: float = 0.0
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A fully checked scenario. ``source`` is the file it came from (for messages)."""
-
-    name: str
-    source: str
-    network: Path
-    network_name: str
-    description: str
-    simulation: Simulation
-    hdv: HdvBehaviour
-    vtypes: dict[str, VehicleType]
-    vehicles: tuple[VehicleSpec, ...]
-    planner: PlannerParams
-    random: dict[str, Any] = field(default_factory=dict)
-    output: OutputOptions = field(default_factory=lambda: OutputOptions())
-
-    @property
-    def ego(self) -> VehicleSpec:
-        return next(v for v in self.vehicles if v.role == "ego")
-
-    def vtype_of(self, vehicle: VehicleSpec) -> VehicleType:
-        return self.vtypes[vehicle.vtype]
-
-    def with_seed(self, seed: int) -> Scenario:
-        return replace(self, simulation=replace(self.simulation, seed=seed))
-
-    def to_toml(self) -> str:
-        return dump_toml(scenario_to_dict(self))
-
-    def digest(self) -> str:
-        """sha256 of the effective scenario (its TOML dump without ``[output]``, which changes
-        which files are written, not what they say): the scenario hash of reports."""
-        data = scenario_to_dict(self)
-        data.pop("output", None)
-        return hashlib.sha256(dump_toml(data).encode()).hexdigest()
-
-    def with_output(self, output: OutputOptions) -> Scenario:
-        return replace(self, output=self.output.merged(output))
-
+from afep_sumo.scenario.model import (
+    CAR_FOLLOWING_MODELS,
+    CAR_FOLLOWING_PARAMS,
+    ROLES,
+    TOP_LEVEL,
+    Scenario,
+)
+from afep_sumo.scenario.randomize import build_spec, parse_random
+from afep_sumo.sim.nets import NETS_DIR, find_network
+from afep_sumo.sim.setup import (
+    HdvBehaviour,
+    OutputOptions,
+    Simulation,
+    VehicleSpec,
+    VehicleType,
+)
 
 # ---------------------------------------------------------------------------------------------
 # reading
@@ -309,7 +192,8 @@ class Key:
     """One key of a scenario table: its type, default, range and meaning (the one place that
     both checks a file and documents the format, ``docs/scenarios.md``).
 
-    ``unit`` None: read from the name's suffix (``_m``, ``_mps``, ...; :mod:`afep_sumo.schema`).
+    ``unit`` None: read from the name's suffix (``_m``, ``_mps``, ...;
+    :mod:`afep_sumo.scenario.schema`).
     """
 
     name: str
@@ -411,30 +295,6 @@ def _take(r: _Reader, key: Key, default: Any = None, *, hi: float | None = None)
     return r.string(key.name, default, key.choices)
 
 
-@dataclass(frozen=True)
-class OutputOptions:
-    """Which files a run writes (``[output]``, ``--outputs``); None: the command's default."""
-
-    trace: bool | None = None
-    fcd: bool | None = None
-    ssm: bool | None = None
-    compress: bool | None = None
-
-    def resolved(self, *, batch: bool) -> OutputOptions:
-        defaults = BATCH_OUTPUTS if batch else RUN_OUTPUTS
-        return OutputOptions(**{f.name: getattr(defaults, f.name) if getattr(self, f.name) is None
-                                else getattr(self, f.name) for f in fields(OutputOptions)})
-
-    def merged(self, other: OutputOptions) -> OutputOptions:
-        """``other``'s values where set, else these."""
-        return OutputOptions(**{f.name: getattr(other, f.name) if getattr(other, f.name)
-                                is not None else getattr(self, f.name)
-                                for f in fields(OutputOptions)})
-
-
-#: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]).
-RUN_OUTPUTS = OutputOptions(trace=True, fcd=True, ssm=True, compress=False)
-BATCH_OUTPUTS = OutputOptions(trace=False, fcd=False, ssm=True, compress=True)
 OUTPUT_WORDS = ("trace", "fcd", "ssm", "gz")
 
 
@@ -466,7 +326,7 @@ def parse_scenario(
                          f"must be a non-empty name without spaces or slashes, got {name!r}")
     description = _take(meta, SCENARIO_KEYS["description"])
     network_name = _take(meta, SCENARIO_KEYS["network"])
-    network = _resolve_network(network_name, base_dir)
+    network = find_network(network_name, base_dir)
     if network is None:
         raise meta.error("network", f"no network {network_name!r} (looked in {NETS_DIR} and "
                                     f"relative to the scenario file)")
@@ -551,7 +411,6 @@ def parse_scenario(
     outr = top.sub("output")
     output = OutputOptions(**{k: outr.boolean(k, None) for k in OUTPUT_KEYS})  # type: ignore[arg-type]
     outr.done()
-    from afep_sumo.randomize import parse_random  # here: randomize imports this module
 
     random = parse_random(top.table.pop("random", {}), source=source,
                           vehicles=tuple(vehicles), vtypes=vtypes)
@@ -632,14 +491,6 @@ def _parse_planner(r: _Reader) -> PlannerParams:
     return PlannerParams(**values)
 
 
-def _resolve_network(name: str, base_dir: Path) -> Path | None:
-    candidates = [NETS_DIR / f"{name}.net.xml", base_dir / name, Path(name)]
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate.resolve()
-    return None
-
-
 def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:
     """Checks that need the road: lanes that exist, vehicles that do not overlap at the start.
 
@@ -686,7 +537,6 @@ def _check_random_speeds(scenario: Scenario, lane_radii: tuple[float, ...]) -> N
     """A ``[random]`` speed that SUMO would refuse on some lane is bad input at load time
     (else a batch would record the seeds that draw it as failed): speeds are checked in SUMO's
     centreline units on the lane where they are largest."""
-    from afep_sumo.randomize import build_spec
 
     spec = build_spec(scenario.random, source=scenario.source, vehicles=scenario.vehicles,
                       vtypes=scenario.vtypes)
@@ -716,85 +566,3 @@ def centreline_units(lane_radii: tuple[float, ...], lane_index: int) -> float:
     """SUMO speed per ground speed on lane ``lane_index`` of a ring: lane positions and speeds
     are in units of the edge centreline (the middle of the road), R_centre / R_lane."""
     return 0.5 * (lane_radii[0] + lane_radii[-1]) / lane_radii[lane_index]
-
-
-# ---------------------------------------------------------------------------------------------
-# writing
-
-
-def scenario_to_dict(s: Scenario) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "scenario": {"name": s.name, "description": s.description, "network": s.network_name},
-        "simulation": {f.name: getattr(s.simulation, f.name) for f in fields(Simulation)},
-        "hdv": {
-            "car_following_model": s.hdv.car_following_model,
-            "lane_change": s.hdv.lane_change,
-            "keep_initial_speed": s.hdv.keep_initial_speed,
-            "car_following": dict(s.hdv.car_following),
-        },
-        "vtypes": {n: {f.name: getattr(t, f.name) for f in fields(VehicleType) if f.name != "name"}
-                   for n, t in sorted(s.vtypes.items())},
-        "planner": {f.name: getattr(s.planner, f.name) for f in fields(PlannerParams)},
-        "vehicles": [{f.name: getattr(v, f.name) for f in fields(VehicleSpec)} for v in s.vehicles],
-    }
-    output = {f.name: getattr(s.output, f.name) for f in fields(OutputOptions)
-              if getattr(s.output, f.name) is not None}
-    if output:
-        out["output"] = output
-    if s.random:
-        out["random"] = s.random
-    return out
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
-        return "{ " + items + " }"
-    raise TypeError(f"cannot write {type(value).__name__} as TOML")
-
-
-def _toml_key(key: str) -> str:
-    return key if key.replace("_", "").replace("-", "").isalnum() else _toml_value(key)
-
-
-def dump_toml(data: dict[str, Any]) -> str:
-    """Write nested dicts (tables) and lists of dicts (arrays of tables) as TOML."""
-    lines: list[str] = []
-
-    def table(prefix: str, body: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in body.items()
-                   if not isinstance(v, dict) and not _is_table_array(v)}
-        if prefix and (scalars or not body):
-            lines.append(f"[{prefix}]")
-        for k, v in scalars.items():
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-        if scalars:
-            lines.append("")
-        for k, v in body.items():
-            name = f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k)
-            if isinstance(v, dict):
-                table(name, v)
-            elif _is_table_array(v):
-                for item in v:
-                    lines.append(f"[[{name}]]")
-                    for ik, iv in item.items():
-                        lines.append(f"{_toml_key(ik)} = {_toml_value(iv)}")
-                    lines.append("")
-
-    table("", data)
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def _is_table_array(value: Any) -> bool:
-    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from afep_sumo.controllers import Controller
+from afep_sumo.control.controller import Controller
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
@@ -70,6 +70,12 @@ class AfepController(Controller):
     """Drives the ego with the AFEP planner. See the module docstring for the loop."""
 
     name = "afep"
+    drives_vehicle = True
+
+    @classmethod
+    def create(cls, params: PlannerParams, *, path: ReferencePath, rng: np.random.Generator,
+               dt: float) -> AfepController:
+        return cls(params, path=path, rng=rng, dt=dt)
 
     def __init__(self, params: PlannerParams, *, path: ReferencePath,
                  rng: np.random.Generator, dt: float) -> None:

@@ -2,7 +2,7 @@
 
 Input: the per-step snapshot of every vehicle (:class:`RunRecord`). Output: the trace (one row
 per vehicle per step, in the road frame too), the events and the one-row summary whose columns
-are :data:`afep_sumo.reports.SUMMARY_COLUMNS`.
+are :data:`afep_sumo.report.files.SUMMARY_COLUMNS`.
 
 Definitions (also in ``docs/metrics.md``):
 - ``collisions``: contact events of the ego found by the product's own check (oriented
@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from afep_sumo.config import Scenario
-from afep_sumo.controllers import EGO_COLUMNS, ControllerLog
+from afep_sumo.control.controller import EGO_COLUMNS, ControllerLog
 from afep_sumo.core.dynamics import global_trajectory_dynamics, limits
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.safety import bumper_gap_and_ttc, contact_onsets, rectangles_overlap
 from afep_sumo.core.scene import RoadInfo
-from afep_sumo.reports import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, rows_frame
+from afep_sumo.report.files import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, rows_frame
+from afep_sumo.scenario.config import Scenario
 from afep_sumo.sim.adapter import Collision
 
 LANE_TOLERANCE_M = 0.1

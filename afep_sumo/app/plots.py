@@ -27,9 +27,8 @@ optional ``plot`` extra; it is imported only inside the plotting functions.
 from __future__ import annotations
 
 import argparse
+import io
 import math
-import os
-import secrets
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,17 +38,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from afep_sumo.config import Scenario, load_scenario
+from afep_sumo.app.runner import load_road_for
+from afep_sumo.atomic import write_bytes_atomic
+from afep_sumo.core.dynamics import limits
+from afep_sumo.core.fields import field_maps
 from afep_sumo.core.frenet import unwrap_s
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
 from afep_sumo.errors import ConfigError
-from afep_sumo.reports import trace_path
+from afep_sumo.report.files import check_writable_dir, trace_path
+from afep_sumo.report.stats import wilson_interval
+from afep_sumo.scenario.config import Scenario, load_scenario
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-    from afep_sumo.runner import Road
+    from afep_sumo.core.road import Road
 
 DPI = 100
 #: Figure sizes in inches; at :data:`DPI` the PNG is exactly (100 w) x (100 h) pixels.
@@ -66,7 +70,8 @@ FIGURE_SIZES: dict[str, tuple[float, float]] = {
 ROLE_COLOURS: dict[str, str] = {"ego": "red", "PV": "blue", "IV": "purple", "RV": "green",
                                 "HDV": "grey"}
 ROLE_LABELS: dict[str, str] = {"ego": "SV", "PV": "PV", "IV": "IV", "RV": "RV", "HDV": "HDV"}
-#: Range of the observer's neighbour queries [m] (``afep_sumo.observer.Observer``'s default).
+#: Range of the observer's neighbour queries [m] (the default of
+#: ``afep_sumo.control.observer.Observer``).
 SENSING_RANGE_M = 100.0
 #: Times of the Case 3 snapshots, as in the paper's Fig. 5 [s].
 SNAPSHOT_TIMES_S: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0, 50.0)
@@ -76,7 +81,6 @@ DYNAMICS_MARGIN_S = 3.0
 FIELD_WINDOW_S_M = (-20.0, 40.0)
 #: Below this speed the yaw-rate limit mu g / v is drawn at this floor [m/s] (as the metrics).
 YAW_LIMIT_SPEED_FLOOR_MPS = 0.1
-Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
 BAD_DIR = "afep-sumo: {}: not a run, batch or bench-optimizers directory"
 NO_MATPLOTLIB = ("afep-sumo: plot: matplotlib is not installed; install the 'plot' extra "
@@ -109,7 +113,6 @@ def command(args: argparse.Namespace) -> int:
     except ImportError:
         print(NO_MATPLOTLIB, file=sys.stderr)
         return 2
-    from afep_sumo.cli import check_writable_dir
 
     check_writable_dir("plot", directory)  # the PNGs go into it
     if kind == "run":
@@ -222,12 +225,12 @@ def scene_from_trace(trace: pd.DataFrame, time_s: float, scenario: Scenario, roa
     Parameters
     ----------
     trace : DataFrame
-        trace.csv (:data:`afep_sumo.metrics.TRACE_COLUMNS`).
+        trace.csv (:data:`afep_sumo.report.metrics.TRACE_COLUMNS`).
     time_s : float
         A step time of the trace [s].
     scenario : Scenario
         The run's effective scenario (vehicle sizes).
-    road : afep_sumo.runner.Road
+    road : afep_sumo.core.road.Road
         Its ``path`` (reference path) and ``info`` (RoadInfo).
     sensing_range_m : float
         Neighbour range [m], > 0.
@@ -351,11 +354,12 @@ def _snap(ego: pd.DataFrame, t: float) -> float:
 
 def _figure(name: str) -> Figure:
     """A new Agg-backed figure of the fixed size for ``name`` (no pyplot state)."""
-    import matplotlib
+    import matplotlib  # deferred: optional extra [plot], heavy
 
     matplotlib.use("Agg")
+    # deferred: optional extra [plot], heavy
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: optional extra [plot], heavy
 
     fig = Figure(figsize=FIGURE_SIZES[name], dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
@@ -363,22 +367,11 @@ def _figure(name: str) -> Figure:
 
 
 def save_figure(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as a PNG of its fixed size, atomically (temp name, then os.replace)."""
-    path = Path(path)
-    # os.open with 0o666 honours the umask (mkstemp would leave the PNG readable by its owner only)
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI, metadata={"Software": None})
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``fig`` as a PNG of its fixed size, atomically (:mod:`afep_sumo.atomic`)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
+    write_bytes_atomic(Path(path), buffer.getvalue())
+    return Path(path)
 
 
 def _vehicle_label(vid: str, role: str) -> str:
@@ -467,7 +460,6 @@ def field_maps_at(run: RunData, road: Road, moment: Moment, *, n_s: int = 181,
     U_c uses the trace's ``candidate_lane`` at that step (else the best adjacent lane).
     Returns (scene, maps of :func:`~afep_sumo.core.fields.field_maps`, target lane index).
     """
-    from afep_sumo.core.fields import field_maps
 
     scene = scene_from_trace(run.trace, moment.time_s, run.scenario, road)
     edges = _lane_edges(road)
@@ -493,7 +485,7 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
     (``collections[0]``), ``fig.axes[2]`` the U_c curve (``lines[0]``: U_c along s at the
     ego's lateral offset); the colour bars follow.
     """
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # deferred: optional extra [plot], heavy
 
     scene, maps, target = field_maps_at(run, road, moment)
     fig = _figure("fields")
@@ -558,7 +550,7 @@ def plot_fields(run: RunData, road: Road, moment: Moment) -> Figure:
 
 def _colour_norm(values: np.ndarray) -> Any:
     """A log colour scale when the map spans more than two decades, else linear (None)."""
-    from matplotlib.colors import LogNorm
+    from matplotlib.colors import LogNorm  # deferred: optional extra [plot], heavy
 
     finite = values[np.isfinite(values)]
     vmax = float(finite.max()) if finite.size else 0.0
@@ -583,7 +575,6 @@ def dynamics_window(ego: pd.DataFrame, moment: Moment) -> tuple[float, float]:
 
 def _limits_for(params: PlannerParams) -> tuple[float, float, str]:
     """(steer limit [deg], mu g [m/s^2], steering column limited)."""
-    from afep_sumo.core.dynamics import limits
 
     lim = limits(params)
     column = "steer_manoeuvre_deg" if lim.steer_road else "steer_deg"
@@ -681,7 +672,7 @@ def _footprint(x: float, y: float, heading: float, length: float, width: float) 
 
 def plot_snapshots(run: RunData, road: Road, times: Sequence[float]) -> Figure:
     """The road around the SV at several times, vehicles as rectangles (as in Fig. 5)."""
-    from matplotlib.patches import Polygon
+    from matplotlib.patches import Polygon  # deferred: optional extra [plot], heavy
 
     fig = _figure("snapshots")
     axes = fig.subplots(1, len(times))
@@ -719,7 +710,6 @@ def plot_run(run_dir: Path, *, snapshots: bool | None = None) -> list[Path]:
 
     ``snapshots`` None draws ``snapshots.png`` for Case 3 only (scenario name ``case3``).
     """
-    from afep_sumo.runner import load_road_for
 
     run = load_run(run_dir)
     road = load_road_for(run.scenario)
@@ -746,22 +736,6 @@ DISTRIBUTIONS = (
     ("min_ttc_s", "minimum TTC [s]"),
     ("max_abs_lat_accel_mps2", "max |lateral acceleration| [m/s$^2$]"),
 )
-
-
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k / n.
-
-    Returns (nan, nan) for n = 0. ``z`` is the normal quantile (default 95 % two-sided).
-    """
-    if n < 0 or not 0 <= k <= max(n, 0):
-        raise ValueError(f"k must be in [0, n] and n >= 0, got k={k!r}, n={n!r}")
-    if n == 0:
-        return math.nan, math.nan
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def batch_rates(runs: pd.DataFrame) -> pd.DataFrame:
@@ -868,7 +842,7 @@ def plot_batch_distributions(runs: pd.DataFrame) -> Figure:
         ax.set_xlabel("scenario")
         ax.set_title(label.split(" [")[0], fontsize=10)
         ax.grid(alpha=0.3, axis="y")
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch  # deferred: optional extra [plot], heavy
 
     axes[0].legend(handles=[Patch(color=colours[c], label=c) for c in controllers],
                    title="controller", fontsize=8)

@@ -7,7 +7,6 @@ an interrupted run never leaves a half-written CSV. Floats use one fixed format.
 
 from __future__ import annotations
 
-import gzip
 import json
 import os
 import re
@@ -20,6 +19,11 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
+from afep_sumo.atomic import current_umask, with_path, write_text_atomic
+from afep_sumo.errors import ConfigError
+
+__all__ = ["with_path", "write_text_atomic"]  # re-exported: the report writers' names
 
 SCHEMA_VERSION = 1
 FLOAT_FORMAT = "%.7g"
@@ -47,41 +51,6 @@ EVENT_COLUMNS: tuple[str, ...] = (
     "status", "reason", "duration_s", "shortest_duration_s", "end_speed_mps", "ramp_delay",
     "on_bound",
 )
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically; gzipped when the name ends in ``.gz``
-    (with no time stamp, so that the same text gives the same bytes)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = text.encode("utf-8")
-    if path.suffix == ".gz":
-        data = gzip.compress(data, compresslevel=6, mtime=0)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a report is an ordinary file
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise with_path(exc, path) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def with_path(exc: OSError, path: Path | str) -> OSError:
-    """``exc`` naming ``path`` when it names no file (a failed write() names none)."""
-    if exc.filename is not None or exc.errno is None:
-        return exc
-    return type(exc)(exc.errno, exc.strerror or os.strerror(exc.errno), str(path))
 
 
 def csv_text(frame: pd.DataFrame) -> str:
@@ -178,7 +147,7 @@ def staging_dir(final: Path) -> Path:
     remove_stale_staging(final)
     staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_host()}-{os.getpid()}.",
                                     suffix=".staging", dir=final.parent))
-    staging.chmod(0o777 & ~_umask())
+    staging.chmod(0o777 & ~current_umask())
     return staging
 
 
@@ -198,3 +167,23 @@ def publish_dir(staging: Path, final: Path) -> None:
 
 def discard_dir(staging: Path) -> None:
     shutil.rmtree(staging, ignore_errors=True)
+
+
+def check_writable_dir(option: str, out: Path) -> None:
+    """Refuse (ConfigError, exit 2) an output directory that cannot be created or written.
+
+    Creates nothing that stays: the directories it had to make to try are removed again.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(option, str(out), "exists and is not a directory")
+    probe = out if out.is_dir() else next((p for p in out.parents if p.exists()), Path("."))
+    if not probe.is_dir():
+        raise ConfigError(option, str(out), f"{probe} is not a directory")
+    try:  # a real write: os.access says "denied" for a read-only mount, "allowed" for root
+        fd, name = tempfile.mkstemp(prefix=".afep-sumo-probe.", dir=probe)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise ConfigError(option, str(out), f"cannot write in {probe}: "
+                          f"{exc.strerror or exc}") from None

@@ -1,8 +1,8 @@
 """``afep-sumo batch``: every scenario x seed x controller, one SUMO per worker process, one table.
 
 Each run is a pure function of (scenario file, seed, controller): the worker samples the
-scenario's ``[random]`` table from the seed (:mod:`afep_sumo.randomize`), runs it with
-:func:`afep_sumo.runner.run` into a private directory beside
+scenario's ``[random]`` table from the seed (:mod:`afep_sumo.scenario.randomize`), runs it with
+:func:`afep_sumo.app.runner.run` into a private directory beside
 ``OUT/runs/<scenario>/<controller>/seed_<N>/``, adds a ``batch.json`` to the reports (the base
 scenario's hash, the seed, the controller and the summary), which is what ``--resume`` matches,
 and renames the whole directory into place: a run directory is visible complete, ``batch.json``
@@ -31,10 +31,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fcntl
 import json
+import logging
 import math
 import multiprocessing as mp
 import os
+import resource
 import shutil
 import signal
 import sys
@@ -48,9 +51,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
-from afep_sumo.config import Scenario, load_scenario
+from afep_sumo.app.runner import run
 from afep_sumo.errors import ConfigError, SimulationError
+from afep_sumo.report.files import (
+    SUMMARY_COLUMNS,
+    check_writable_dir,
+    discard_dir,
+    publish_dir,
+    rows_frame,
+    write_csv_atomic,
+    write_json_atomic,
+)
+from afep_sumo.report.stats import wilson_interval
+from afep_sumo.scenario.config import Scenario, check_against_road, load_scenario, parse_outputs
+from afep_sumo.scenario.randomize import sample_scenario
+from afep_sumo.sim.road import RingRoad, load_ring_road
 
 DEFAULT_OUT = Path("results") / "batch"
 CONTROLLERS = ("afep", "sumo")
@@ -72,12 +89,9 @@ RUN_COLUMNS_HEAD = ("scenario", "seed", "controller", "status", "error", "run_di
 #: aggregate.csv percentiles (5th, median, 95th) are given for these summary columns.
 AGGREGATE_METRICS = ("min_gap_m", "min_ttc_s", "max_abs_lat_accel_mps2", "max_abs_lat_jerk_mps3",
                      "mean_speed_mps", "plan_time_median_ms")
-#: Two-sided 95 % normal quantile, for the Wilson interval.
-Z95 = 1.959963984540054
 
 
 def run_columns() -> tuple[str, ...]:
-    from afep_sumo.reports import SUMMARY_COLUMNS
 
     return RUN_COLUMNS_HEAD + tuple(c for c in SUMMARY_COLUMNS if c not in RUN_COLUMNS_HEAD)
 
@@ -208,18 +222,14 @@ def plan(args: argparse.Namespace) -> list[Task]:
         except ImportError:
             raise ConfigError("--executor", "dask", "needs dask.distributed: "
                                                     "pip install 'afep-sumo[dask]'") from None
-    from afep_sumo.cli import check_writable_dir
 
     # absolute before any work ships: a dask worker's working directory is not the client's
     args.out = Path(os.path.abspath(args.out))
     check_writable_dir("--out", args.out)
     hook = parse_hook(os.environ.get(HOOK_ENV))
-    from afep_sumo.config import parse_outputs
 
     outputs = parse_outputs(args.outputs) if args.outputs is not None else None
 
-    from afep_sumo.config import check_against_road
-    from afep_sumo.sim.road import load_road
 
     scenarios: list[Scenario] = []
     seen: dict[str, Path] = {}
@@ -235,7 +245,7 @@ def plan(args: argparse.Namespace) -> list[Task]:
             raise ConfigError(str(path), "scenario.name", f"{scenario.name!r} is also the name of "
                                                           f"{seen[scenario.name]}: run "
                                                           "directories would clash")
-        check_against_road(scenario, tuple(load_road(scenario.network).lane_radii_m))
+        check_against_road(scenario, load_ring_road(scenario.network).lane_radii_m)
         seen[scenario.name] = resolved
         files[scenario.name] = path
         scenarios.append(scenario)
@@ -345,7 +355,6 @@ def _deferred(*signums: int) -> Any:
 
 @contextlib.contextmanager
 def _lock(out: Path) -> Any:
-    import fcntl
 
     with open(out / ".batch.lock", "w") as fh:
         try:
@@ -422,7 +431,6 @@ class Book:
         return {s: statuses.count(s) for s in STATUSES} | {"done": len(statuses)}
 
     def frame(self) -> Any:
-        from afep_sumo.reports import rows_frame
 
         rows = [self.rows[k] for k in sorted(self.rows)]
         return _numeric(rows_frame(rows, run_columns()))
@@ -436,7 +444,6 @@ class Book:
         now = time.monotonic()
         if not force and now - self._last_write < max(1.0, 20.0 * self._write_cost):
             return
-        from afep_sumo.reports import write_csv_atomic
 
         runs = self.frame()
         agg = aggregate(runs)
@@ -449,7 +456,6 @@ class Book:
 
 def _numeric(frame: Any) -> Any:
     """Columns whose values are all numbers (or empty) become numeric (empty -> NaN)."""
-    import pandas as pd
 
     for col in frame.columns:
         values = [v for v in frame[col].tolist() if v is not None and v == v and v != ""]
@@ -457,17 +463,6 @@ def _numeric(frame: Any) -> Any:
                           for v in values):
             frame[col] = pd.to_numeric(frame[col].replace("", np.nan))
     return frame
-
-
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n; (nan, nan) when n == 0."""
-    if n == 0:
-        return (math.nan, math.nan)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def aggregate(runs: Any) -> Any:
@@ -478,7 +473,6 @@ def aggregate(runs: Any) -> Any:
     without collision; a limit violation is ``limit_violations > 0``. Percentiles (linear
     interpolation) ignore empty values; empty when there is none.
     """
-    import pandas as pd
 
     rows = []
     for (scenario, controller), group in runs.groupby(["scenario", "controller"], sort=True):
@@ -611,16 +605,15 @@ def _hms(seconds: float) -> str:
 # one run, in a worker process
 
 
-_ROADS: dict[tuple[str, float], Any] = {}
+_ROADS: dict[str, RingRoad] = {}
 
 
-def _road(scenario: Scenario) -> Any:
-    """The road of a scenario's network, loaded once per worker process."""
-    from afep_sumo.runner import load_road_for
-
-    key = (str(scenario.network), scenario.planner.goal_angle_deg)
+def _road(scenario: Scenario) -> RingRoad:
+    """The road of a scenario's network, loaded once per worker process (the run sets the
+    scenario's goal on it)."""
+    key = str(scenario.network)
     if key not in _ROADS:
-        _ROADS[key] = load_road_for(scenario)
+        _ROADS[key] = load_ring_road(scenario.network)
     return _ROADS[key]
 
 
@@ -646,7 +639,6 @@ def _peak_rss_mb() -> float:
                 return int(line.split()[1]) / 1024.0
     except OSError:
         pass
-    import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -671,10 +663,6 @@ def execute(task: Task) -> dict[str, Any]:
 
     On success the run directory holds the runner's reports and ``batch.json``.
     """
-    from afep_sumo.config import check_against_road
-    from afep_sumo.randomize import sample_scenario
-    from afep_sumo.reports import discard_dir, publish_dir, write_json_atomic
-    from afep_sumo.runner import run
 
     t0 = time.perf_counter()
     t_start = time.time()
@@ -683,7 +671,7 @@ def execute(task: Task) -> dict[str, Any]:
     try:
         _apply_hook(task.hook, task.seed)
         road = _road(task.scenario)
-        radii = tuple(float(r) for r in road.geometry.lane_radii_m)
+        radii = road.lane_radii_m
         scenario = sample_scenario(task.scenario, task.seed, radii)
         check_against_road(scenario, radii)
         t_run0 = time.time()
@@ -725,7 +713,6 @@ def _worker_main(conn: Connection, log: str) -> None:
     os.dup2(fd, 2)
     os.close(fd)
     signal.signal(signal.SIGTERM, _on_sigterm)
-    import afep_sumo.runner  # noqa: F401  (start-up costs paid once, before "ready")
 
     conn.send(("ready", os.getpid()))
     while True:
@@ -797,7 +784,7 @@ class _Worker:
 def _context() -> Any:
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["afep_sumo.batch", "afep_sumo.runner", "libsumo"])
+        ctx.set_forkserver_preload(["afep_sumo.app.batch", "afep_sumo.app.runner", "libsumo"])
         return ctx
     return mp.get_context("spawn")
 
@@ -931,10 +918,9 @@ class DaskExecutor:
     """The same runs through dask.distributed (a loopback LocalCluster, or ``scheduler``)."""
 
     def __init__(self, jobs: int, scheduler: str | None) -> None:
-        import logging
 
-        import dask
-        import distributed
+        import dask  # deferred: optional extra [dask], heavy
+        import distributed  # deferred: optional extra [dask], heavy
 
         self.cluster = None
         # a run that kills its worker is not retried elsewhere (recorded as failed instead)
@@ -961,7 +947,7 @@ class DaskExecutor:
         everything at once can put two runs on one worker; a run that crashes its worker then
         takes an innocent one with it (seen under load in ``test_dask_records_failures``).
         """
-        import distributed
+        import distributed  # deferred: optional extra [dask], heavy
 
         pending = deque(tasks)
         futures: dict[Any, Task] = {}

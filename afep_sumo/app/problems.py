@@ -4,7 +4,7 @@ A problem file holds what :class:`afep_sumo.core.planner.LaneChangeProblem` is b
 the :class:`~afep_sumo.core.scene.Scene` at the moment of the plan, the target lane and the
 :class:`~afep_sumo.core.params.PlannerParams` used (a replan's narrowed duration bounds
 included) - plus the name of the network, from which the reference path is rebuilt (it is not
-serialised: the same net file and :data:`afep_sumo.runner.REFERENCE_SMOOTHING_M` give the same
+serialised: the same net file and :data:`afep_sumo.sim.road.REFERENCE_SMOOTHING_M` give the same
 path). Optionally it carries where it came from (``source``) and the best known optimum
 (``reference``, written by ``benchmarks/capture_problems.py``).
 
@@ -36,6 +36,8 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import LaneChangeProblem
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
+from afep_sumo.sim.nets import NETS_DIR, find_network
+from afep_sumo.sim.road import load_ring_road
 
 __all__ = [
     "FORMAT",
@@ -91,15 +93,6 @@ class CapturedProblem:
 
 
 # ----------------------------------------------------------------------------- network
-def _network_file(network: str) -> Path:
-    from afep_sumo.config import NETS_DIR
-
-    for cand in (NETS_DIR / network, NETS_DIR / f"{network}.net.xml", Path(network)):
-        if cand.is_file():
-            return cand
-    raise ValueError(f"network {network!r} not found in {NETS_DIR} nor as a path")
-
-
 def reference_path_for(network: str) -> ReferencePath:
     """The run's reference path, rebuilt from the network exactly as the runner builds it.
 
@@ -108,11 +101,10 @@ def reference_path_for(network: str) -> ReferencePath:
     network : str
         ``"ring.net.xml"``, ``"ring"`` (looked up in ``sumo_nets/``) or a path.
     """
-    from afep_sumo.runner import REFERENCE_SMOOTHING_M
-    from afep_sumo.sim.road import load_road
-
-    geometry = load_road(_network_file(network))
-    return ReferencePath(geometry.reference, closed=True, smoothing=REFERENCE_SMOOTHING_M)
+    path = find_network(network)
+    if path is None:
+        raise ValueError(f"network {network!r} not found in {NETS_DIR} nor as a path")
+    return load_ring_road(path).path
 
 
 # ----------------------------------------------------------------------------- encode
