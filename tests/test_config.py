@@ -55,7 +55,7 @@ def test_shipped_scenarios_load_and_round_trip(path: Path, tmp_path: Path) -> No
     assert sum(v.role == "ego" for v in scenario.vehicles) == 1
     # and the digest sees a change of any planner value
     changed = replace(scenario, planner=replace(scenario.planner,
-                                                u_c_threshold=scenario.planner.u_c_threshold + 1))
+                                                u_c_threshold=scenario.planner.u_c_threshold / 2))
     assert changed.digest() != scenario.digest()
 
 

@@ -17,11 +17,11 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import ParamError, PlannerParams, param_specs
 from afep_sumo.errors import ConfigError
 from afep_sumo.scenario.model import (
     CAR_FOLLOWING_MODELS,
@@ -424,71 +424,23 @@ def parse_scenario(
 
 
 #: Bounds of the planner's parameters, checked on load; (lo, hi, lo_open).
-_PLANNER_BOUNDS: dict[str, tuple[float, float, bool]] = {
-    "goal_angle_deg": (0.0, 3600.0, True),
-    "desired_speed_mps": (0.0, 70.0, True),
-    "v_safe_mps": (0.0, 70.0, True),
-    "sigma0_m": (0.0, 1000.0, True),
-    "delta_theta_deg": (0.0, 180.0, True),
-    "min_gap_angle_deg": (0.0, 180.0, True),
-    "min_denominator_mps": (0.0, 100.0, True),
-    "wheelbase_m": (0.5, 10.0, False),
-    "lr_m": (0.1, 10.0, False),
-    "g_mps2": (0.1, 100.0, False),
-    "a_y_max_g": (0.0, 5.0, True),
-    "mu": (0.0, 5.0, True),
-    "beta_max_deg": (0.0, 90.0, True),
-    "delta_max_deg": (0.0, 90.0, True),
-    "accel_min_mps2": (-50.0, 0.0, False),
-    "accel_max_mps2": (0.0, 50.0, True),
-    "max_speed_mps": (0.0, 70.0, True),
-    "lc_duration_min_s": (0.1, 60.0, False),
-    "lc_duration_max_s": (0.1, 60.0, False),
-    "lc_speed_delay_max": (0.0, 0.95, False),
-    "lc_duration_scale_s": (0.0, 1000.0, True),
-    "plan_samples": (3, 1000, False),
-    "n_particles": (1, 10000, False),
-    "n_iterations": (1, 100000, False),
-    "v_clamp_frac": (0.0, 10.0, True),
-    "replan_period_s": (0.0, 3600.0, True),
-    "abort_duration_s": (0.1, 60.0, False),
-    "abort_heading_max_deg": (0.0, 45.0, True),
-    "idm_time_gap_s": (0.0, 10.0, True),
-    "idm_accel_mps2": (0.0, 20.0, True),
-    "idm_decel_mps2": (0.0, 20.0, True),
-    "jerk_max_mps3": (0.0, 100.0, True),
-    "emergency_decel_mps2": (0.0, 20.0, True),
-    "early_stop_patience": (0, 100000, False),
-}
-_STEER_REFERENCES = ("road", "absolute")
-#: The choices of the planner's string parameters.
-PLANNER_CHOICES: dict[str, tuple[str, ...]] = {
-    "steer_reference": _STEER_REFERENCES,
-    "kernel": ("auto", "numba", "numpy"),
-}
-#: Bounds of a planner parameter missing from :data:`_PLANNER_BOUNDS`.
-_PLANNER_DEFAULT_BOUNDS = (0.0, 1e9, False)
-
-
 def _parse_planner(r: _Reader) -> PlannerParams:
+    """``[planner]``: each key read against its declaration in :mod:`afep_sumo.core.params`
+    (type here, range and the relations between keys by :func:`check_params`)."""
     defaults = PlannerParams()
     values: dict[str, Any] = {}
-    for f in fields(PlannerParams):
-        default = getattr(defaults, f.name)
-        if isinstance(default, str):
-            values[f.name] = r.string(f.name, default, PLANNER_CHOICES[f.name])
-            continue
-        lo, hi, lo_open = _PLANNER_BOUNDS.get(f.name, _PLANNER_DEFAULT_BOUNDS)
-        values[f.name] = r.number(f.name, default, lo, hi,
-                                  integer=isinstance(default, int), lo_open=lo_open)
+    for name, spec in param_specs().items():
+        default = getattr(defaults, name)
+        if spec.choices is not None:
+            values[name] = r.string(name, default, spec.choices)
+        else:
+            values[name] = r.number(name, default, spec.lo, spec.hi,
+                                    integer=isinstance(default, int), lo_open=spec.lo_open)
     r.done()
-    if values["lc_duration_min_s"] > values["lc_duration_max_s"]:
-        raise r.error("lc_duration_min_s", "must not exceed lc_duration_max_s")
-    if values["w_min"] > values["w_max"]:
-        raise r.error("w_min", "must not exceed w_max")
-    if values["lr_m"] >= values["wheelbase_m"]:
-        raise r.error("lr_m", "must be shorter than wheelbase_m")
-    return PlannerParams(**values)
+    try:
+        return PlannerParams(**values)
+    except ParamError as exc:
+        raise r.error(exc.name, exc.problem) from None
 
 
 def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:

@@ -2,9 +2,9 @@
 
 Every table's keys come from :mod:`afep_sumo.scenario.config` (its
 :class:`~afep_sumo.scenario.config.Key` tables, which also check a file), the ``[planner]``
-keys from :class:`~afep_sumo.core.params.PlannerParams` itself: each field's name, type and
-default, its trailing comment as the description (the ``# --- group ---`` lines as groups) and its bounds
-from ``config._PLANNER_BOUNDS``. So the reference cannot drift from the code: regenerate it with
+keys from the declarations of :mod:`afep_sumo.core.params` (each field's group, default, unit,
+range and meaning, declared beside it, which also check the values). So the reference cannot
+drift from the code: regenerate it with
 ``afep-sumo schema --format markdown --out docs/scenarios.md`` (a test compares the committed
 file with this module's output).
 
@@ -13,16 +13,12 @@ No paper equation is implemented here.
 
 from __future__ import annotations
 
-import ast
-import inspect
 import json
 import math
-import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-from afep_sumo.core import params as params_module
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import PlannerParams, param_specs
 from afep_sumo.scenario import config, randomize
 from afep_sumo.scenario.config import Key
 
@@ -50,70 +46,20 @@ def unit_of(key: Key) -> str:
 # [planner] from PlannerParams
 
 
-@dataclass(frozen=True)
-class _Commented:
-    description: str
-    group: str
-
-
-def _planner_comments() -> dict[str, _Commented]:
-    """Each PlannerParams field's trailing comment (continued on comment-only lines that follow
-    it) and the ``# --- group ---`` heading above it, read from the source."""
-    source = inspect.getsource(params_module)
-    lines = source.splitlines()
-    tree = ast.parse(source)
-    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PlannerParams")
-    out: dict[str, _Commented] = {}
-    group = ""
-    fields_by_line = {n.lineno: n.target.id for n in cls.body
-                      if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
-    current: str | None = None
-    parts: dict[str, list[str]] = {}
-    for lineno in range(cls.lineno + 1, (cls.end_lineno or len(lines)) + 1):
-        text = lines[lineno - 1].strip()
-        heading = re.match(r"#\s*-+\s*(.*?)\s*-*\s*$", text)
-        if heading and text.startswith("# ---"):
-            group, current = heading.group(1), None
-            continue
-        if lineno in fields_by_line:
-            current = fields_by_line[lineno]
-            comment = text.split("#", 1)[1].strip() if "#" in text else ""
-            parts[current] = [comment] if comment else []
-            out[current] = _Commented("", group)
-            continue
-        if text.startswith("#") and current is not None:
-            parts[current].append(text.lstrip("#").strip())
-        elif text:
-            current = None
-    return {name: _Commented(" ".join(parts[name]).strip(), c.group) for name, c in out.items()}
-
-
-def _unit_from_comment(description: str) -> tuple[str, str | None]:
-    """A trailing ``[unit]`` of a comment, removed from it."""
-    m = re.search(r"\s*\[([A-Za-z0-9/^*\-]+)\]\s*[,.]?\s*$", description)
-    if not m:
-        return description, None
-    return description[: m.start()].rstrip(" ,"), m.group(1).replace("2", "^2") \
-        if m.group(1).endswith(("s2", "m2")) else m.group(1)
-
-
 def planner_keys() -> list[tuple[str, Key]]:
-    """(group, Key) of every PlannerParams field, in its order."""
-    comments = _planner_comments()
+    """(group title, Key) of every PlannerParams field, in its order, from its declaration
+    (:func:`afep_sumo.core.params.param_specs`)."""
     defaults = PlannerParams()
     out = []
-    for f in fields(PlannerParams):
-        default = getattr(defaults, f.name)
-        c = comments.get(f.name, _Commented("", ""))
-        description, unit = _unit_from_comment(c.description)
-        if isinstance(default, str):
-            key = Key(f.name, "string", default, description,
-                      choices=config.PLANNER_CHOICES[f.name], unit="")
+    for name, spec in param_specs().items():
+        default = getattr(defaults, name)
+        if spec.choices is not None:
+            key = Key(name, "string", default, spec.doc, choices=spec.choices, unit="")
         else:
-            lo, hi, lo_open = config._PLANNER_BOUNDS.get(f.name, config._PLANNER_DEFAULT_BOUNDS)
             kind = "integer" if isinstance(default, int) else "number"
-            key = Key(f.name, kind, default, description, lo, hi, lo_open, unit=unit)
-        out.append((c.group, key))
+            key = Key(name, kind, default, spec.doc, spec.lo, spec.hi, spec.lo_open,
+                      unit=spec.unit)
+        out.append((spec.group.title, key))
     return out
 
 
