@@ -7,12 +7,19 @@ with SUMO's 0-based indices; scenario files, traces and events speak the paper's
 
 from __future__ import annotations
 
+from typing import TypeVar
 
-def paper_lane(index: int) -> int:
+import numpy as np
+
+#: A lane number or index, or an array of them (converted element-wise).
+Lane = TypeVar("Lane", int, np.ndarray)
+
+
+def paper_lane(index: Lane) -> Lane:
     """The paper's lane number of SUMO lane ``index`` (0-based): ``index + 1``."""
     return index + 1
 
 
-def paper_lane_to_index(lane: int) -> int:
+def paper_lane_to_index(lane: Lane) -> Lane:
     """SUMO's 0-based lane index of the paper's lane number ``lane``: ``lane - 1``."""
     return lane - 1

@@ -35,10 +35,11 @@ import pandas as pd
 from afep_sumo.control.controller import EGO_COLUMNS, ControllerLog
 from afep_sumo.core.dynamics import global_trajectory_dynamics, limits
 from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.lanes import paper_lane
 from afep_sumo.core.safety import bumper_gap_and_ttc, contact_onsets, rectangles_overlap
 from afep_sumo.core.scene import RoadInfo
 from afep_sumo.report.files import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, rows_frame
-from afep_sumo.scenario.config import Scenario
+from afep_sumo.scenario.model import Scenario
 from afep_sumo.sim.adapter import Collision
 
 LANE_TOLERANCE_M = 0.1
@@ -208,49 +209,96 @@ def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float]
     return None
 
 
+@dataclass(frozen=True)
+class _Ego:
+    """The ego's column and the footprints of every vehicle [m], shape (N,)."""
+
+    index: int
+    others: list[int]
+    lengths: np.ndarray
+    widths: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Gaps:
+    contacts: int  # contact onsets by the own check
+    min_gap_m: float
+    min_ttc_s: float
+
+
+@dataclass(frozen=True)
+class _EgoDynamics:
+    """The ego's executed dynamics (eq. 18), arrays of shape (T,); ``violated`` marks the steps
+    over at least one limit."""
+
+    lat_accel: np.ndarray
+    lat_jerk: np.ndarray
+    yaw_rate: np.ndarray
+    slip: np.ndarray
+    steer_abs: np.ndarray
+    steer_manoeuvre: np.ndarray
+    violated: np.ndarray
+
+
 def build_reports(rec: RunRecord) -> Reports:
-    scenario = rec.scenario
-    params = scenario.planner
+    """The trace, events and summary of a run (the module docstring has the definitions)."""
     kin = kinematics(rec)
-    T, N = kin.x.shape
-    e = rec.roles.index("ego")
-    others = [i for i in range(N) if i != e]
-    specs = {v.id: v for v in scenario.vehicles}
-    lengths = np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids])
-    widths = np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids])
+    ego = _ego(rec)
     events: list[dict[str, Any]] = list(rec.log.events)
+    gaps = _contacts_and_gaps(rec, kin, ego, events)
+    n_sumo = _sumo_collisions(rec, ego, events)
+    dyn = _ego_dynamics(rec, kin, ego)
+    changes = _lane_change_events(rec, kin, ego, events)
+    summary = _summary(rec, kin, ego, gaps, n_sumo, dyn, changes)
+    trace = _trace(rec, kin, ego, dyn)
+    events.sort(key=lambda ev: ev["time_s"])
+    return Reports(trace=trace, events=rows_frame(events, EVENT_COLUMNS), summary=summary)
 
-    # --- own contact check and gaps ---------------------------------------------------------
-    n_contacts = 0
-    min_gap = math.inf
-    min_ttc = math.inf
-    if others:
-        o = np.array(others)
-        ego_xy = np.stack([kin.x[:, e], kin.y[:, e]], axis=-1)[:, None, :]
-        oth_xy = np.stack([kin.x[:, o], kin.y[:, o]], axis=-1)
-        overlap = rectangles_overlap(ego_xy, kin.heading[:, e:e + 1], lengths[e], widths[e],
-                                     oth_xy, kin.heading[:, o], lengths[o], widths[o])
-        n_contacts = contact_onsets(overlap)
-        before = np.vstack([np.zeros((1, len(o)), dtype=bool), overlap[:-1]])
-        for k, j in zip(*np.nonzero(overlap & ~before), strict=True):
-            events.append({"time_s": float(rec.times[k]), "vehicle": rec.ids[e],
-                           "event": "collision_own", "other": rec.ids[o[j]]})
-        length = rec.path.length
-        ds = (kin.s[:, o] - kin.s[:, e:e + 1] + 0.5 * length) % length - 0.5 * length
-        d_mid = 0.5 * (kin.d[:, o] + kin.d[:, e:e + 1])
-        ds = ds * (1.0 - kin.kappa_r[:, e:e + 1] * d_mid)
-        dd = kin.d[:, o] - kin.d[:, e:e + 1]
-        v_along = kin.speed * np.cos(kin.heading - kin.psi_r)
-        closing = np.where(ds > 0.0, v_along[:, e:e + 1] - v_along[:, o],
-                           v_along[:, o] - v_along[:, e:e + 1])
-        gap, ttc = bumper_gap_and_ttc(ds, dd, closing, lengths[e], widths[e], lengths[o],
-                                      widths[o])
-        min_gap = float(np.min(gap)) if gap.size else math.inf
-        min_ttc = float(np.min(ttc)) if ttc.size else math.inf
 
-    # --- SUMO's collisions involving the ego -------------------------------------------------
-    ego_id = rec.ids[e]
-    dt = scenario.simulation.step_length_s
+def _ego(rec: RunRecord) -> _Ego:
+    scenario = rec.scenario
+    e = rec.roles.index("ego")
+    specs = {v.id: v for v in scenario.vehicles}
+    return _Ego(index=e, others=[i for i in range(len(rec.ids)) if i != e],
+                lengths=np.array([scenario.vtype_of(specs[i]).length_m for i in rec.ids]),
+                widths=np.array([scenario.vtype_of(specs[i]).width_m for i in rec.ids]))
+
+
+def _contacts_and_gaps(rec: RunRecord, kin: Kinematics, ego: _Ego,
+                       events: list[dict[str, Any]]) -> _Gaps:
+    """The own contact check (events ``collision_own`` appended) and the bumper gaps and TTC
+    to every other vehicle sharing the ego's lateral space."""
+    if not ego.others:
+        return _Gaps(0, math.inf, math.inf)
+    e, o = ego.index, np.array(ego.others)
+    lengths, widths = ego.lengths, ego.widths
+    ego_xy = np.stack([kin.x[:, e], kin.y[:, e]], axis=-1)[:, None, :]
+    oth_xy = np.stack([kin.x[:, o], kin.y[:, o]], axis=-1)
+    overlap = rectangles_overlap(ego_xy, kin.heading[:, e:e + 1], lengths[e], widths[e],
+                                 oth_xy, kin.heading[:, o], lengths[o], widths[o])
+    n_contacts = contact_onsets(overlap)
+    before = np.vstack([np.zeros((1, len(o)), dtype=bool), overlap[:-1]])
+    for k, j in zip(*np.nonzero(overlap & ~before), strict=True):
+        events.append({"time_s": float(rec.times[k]), "vehicle": rec.ids[e],
+                       "event": "collision_own", "other": rec.ids[o[j]]})
+    length = rec.path.length
+    ds = (kin.s[:, o] - kin.s[:, e:e + 1] + 0.5 * length) % length - 0.5 * length
+    d_mid = 0.5 * (kin.d[:, o] + kin.d[:, e:e + 1])
+    ds = ds * (1.0 - kin.kappa_r[:, e:e + 1] * d_mid)
+    dd = kin.d[:, o] - kin.d[:, e:e + 1]
+    v_along = kin.speed * np.cos(kin.heading - kin.psi_r)
+    closing = np.where(ds > 0.0, v_along[:, e:e + 1] - v_along[:, o],
+                       v_along[:, o] - v_along[:, e:e + 1])
+    gap, ttc = bumper_gap_and_ttc(ds, dd, closing, lengths[e], widths[e], lengths[o],
+                                  widths[o])
+    return _Gaps(n_contacts, float(np.min(gap)) if gap.size else math.inf,
+                 float(np.min(ttc)) if ttc.size else math.inf)
+
+
+def _sumo_collisions(rec: RunRecord, ego: _Ego, events: list[dict[str, Any]]) -> int:
+    """SUMO's collisions involving the ego, one per contact (events ``collision_sumo``)."""
+    ego_id = rec.ids[ego.index]
+    dt = rec.scenario.simulation.step_length_s
     last_seen: dict[tuple[str, str], float] = {}
     n_sumo = 0
     for c in rec.sumo_collisions:
@@ -263,8 +311,13 @@ def build_reports(rec: RunRecord) -> Reports:
                            "other": c.victim if c.collider == ego_id else c.collider,
                            "reason": c.kind})
         last_seen[pair] = c.time
+    return n_sumo
 
-    # --- ego dynamics ------------------------------------------------------------------------
+
+def _ego_dynamics(rec: RunRecord, kin: Kinematics, ego: _Ego) -> _EgoDynamics:
+    """The ego's executed dynamics by the bicycle model and the steps over a limit."""
+    e = ego.index
+    params = rec.scenario.planner
     kappa_lane = kin.kappa_r[:, e] / np.maximum(1.0 - kin.kappa_r[:, e] * kin.d[:, e], 1e-9)
     dyn = global_trajectory_dynamics(rec.times, kin.x[:, e], kin.y[:, e], params,
                                      kappa_road=kappa_lane).dynamics
@@ -284,7 +337,16 @@ def build_reports(rec: RunRecord) -> Reports:
         | (np.abs(slip) > lim.slip * (1 + 1e-9))
         | (np.abs(steer_limited) > lim.steer * (1 + 1e-9))
     )
+    return _EgoDynamics(lat_accel=dyn.lat_accel, lat_jerk=dyn.lat_jerk, yaw_rate=dyn.yaw_rate,
+                        slip=slip, steer_abs=steer_abs, steer_manoeuvre=steer_manoeuvre,
+                        violated=violated)
 
+
+def _lane_change_events(rec: RunRecord, kin: Kinematics, ego: _Ego,
+                        events: list[dict[str, Any]]) -> list[tuple[float, float, int, int]]:
+    """The ego's lane changes (start, end, from, to lane index); events
+    ``lane_change_start`` / ``lane_change_end`` appended."""
+    e, ego_id = ego.index, rec.ids[ego.index]
     offsets = np.asarray(rec.road.lane_offsets)
     changes = lane_changes(rec.times, kin.lane[:, e], kin.d[:, e], offsets)
     # A controller that decides lane changes marks their start itself (the decision instant,
@@ -296,12 +358,15 @@ def build_reports(rec: RunRecord) -> Reports:
             changes[i] = (max(marks), end, a, b)
     for start, end, a, b in changes:
         events.append({"time_s": start, "vehicle": ego_id, "event": "lane_change_start",
-                       "target_lane": b + 1, "reason": f"from lane {a + 1}"})
+                       "target_lane": paper_lane(b), "reason": f"from lane {paper_lane(a)}"})
         events.append({"time_s": end, "vehicle": ego_id, "event": "lane_change_end",
-                       "target_lane": b + 1})
+                       "target_lane": paper_lane(b)})
+    return changes
 
-    # emergency manoeuvres (the controller's ``emergency`` events, with their duration) and the
-    # steps they cover; the first lane change's plan: its duration and the shortest allowed
+
+def _emergency_steps(rec: RunRecord) -> tuple[int, np.ndarray]:
+    """The number of emergency manoeuvres (the controller's ``emergency`` events) and the steps
+    they cover, shape (T,)."""
     emergencies = [ev for ev in rec.log.events if ev["event"] == "emergency"]
     in_emergency = np.zeros(rec.times.shape, dtype=bool)
     ends = [float(ev["time_s"]) for ev in rec.log.events if ev["event"] == "emergency_end"]
@@ -314,30 +379,39 @@ def build_reports(rec: RunRecord) -> Reports:
         t1 = min((t for t in ends if t >= t0), default=t0 + float(ev.get("duration_s") or 0.0))
         pad = EMERGENCY_MARGIN_STEPS * dt + 1e-9
         in_emergency |= (rec.times >= t0 - pad) & (rec.times <= t1 + pad)
-    planned = _first_lane_change_plan(rec.log.events)
+    return len(emergencies), in_emergency
 
+
+def _summary(rec: RunRecord, kin: Kinematics, ego: _Ego, gaps: _Gaps, n_sumo: int,
+             dyn: _EgoDynamics, changes: list[tuple[float, float, int, int]]) -> dict[str, Any]:
+    """summary.csv's row (:data:`SUMMARY_COLUMNS`)."""
+    scenario = rec.scenario
+    e = ego.index
+    n_emergencies, in_emergency = _emergency_steps(rec)
+    # the first lane change's plan: its duration and the shortest allowed
+    planned = _first_lane_change_plan(rec.log.events)
     plan_ms = np.asarray(rec.log.plan_times_s) * 1e3
     own = np.asarray(rec.log.step_times_s)
     seen = np.asarray(rec.log.observe_times_s)
     n = min(own.size, seen.size)
     step_us = (own[-n:] + seen[-n:]) * 1e6 if own.size and seen.size else np.zeros(0)
     sim_time = float(rec.times[-1] - rec.times[0])
-    summary = {
+    return {
         "scenario": scenario.name,
         "seed": scenario.simulation.seed,
         "controller": rec.controller,
-        "collisions": n_contacts,
+        "collisions": gaps.contacts,
         "lane_change_start_s": changes[0][0] if changes else "",
         "n_lane_changes": len(changes),
-        "min_gap_m": _finite(min_gap),
-        "min_ttc_s": _finite(min_ttc),
+        "min_gap_m": _finite(gaps.min_gap_m),
+        "min_ttc_s": _finite(gaps.min_ttc_s),
         "max_abs_lat_accel_mps2": float(np.max(np.abs(dyn.lat_accel))),
         "max_abs_lat_jerk_mps3": float(np.max(np.abs(dyn.lat_jerk))),
         "max_abs_yaw_rate_radps": float(np.max(np.abs(dyn.yaw_rate))),
-        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(slip)))),
-        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(steer_abs)))),
-        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(steer_manoeuvre)))),
-        "limit_violations": int(np.count_nonzero(violated)),
+        "max_abs_slip_deg": math.degrees(float(np.max(np.abs(dyn.slip)))),
+        "max_abs_steer_deg": math.degrees(float(np.max(np.abs(dyn.steer_abs)))),
+        "max_abs_steer_manoeuvre_deg": math.degrees(float(np.max(np.abs(dyn.steer_manoeuvre)))),
+        "limit_violations": int(np.count_nonzero(dyn.violated)),
         "mean_speed_mps": float(np.mean(kin.speed[:, e])),
         "n_plans": len(plan_ms),
         "n_fallbacks": rec.log.n_fallbacks,
@@ -350,17 +424,23 @@ def build_reports(rec: RunRecord) -> Reports:
         "collisions_sumo": n_sumo,
         "min_ttc_ssm_s": _finite(ssm_min_ttc(rec.sumo_dir)),
         "max_abs_accel_mps2": float(np.max(np.abs(kin.accel[:, e]))),
-        "final_lane": int(kin.lane[-1, e]) + 1,
+        "final_lane": paper_lane(int(kin.lane[-1, e])),
         "controller_step_median_us": float(np.median(step_us)) if step_us.size else "",
         "scenario_hash": scenario.digest(),
         "schema_version": SCHEMA_VERSION,
-        "n_emergencies": len(emergencies),
-        "limit_violations_outside_emergency": int(np.count_nonzero(violated & ~in_emergency)),
+        "n_emergencies": n_emergencies,
+        "limit_violations_outside_emergency": int(np.count_nonzero(dyn.violated
+                                                                   & ~in_emergency)),
         "lc_duration_planned_s": planned[0] if planned else "",
         "lc_duration_shortest_s": planned[1] if planned else "",
     }
 
-    # --- trace ---------------------------------------------------------------------------------
+
+def _trace(rec: RunRecord, kin: Kinematics, ego: _Ego, dyn: _EgoDynamics) -> pd.DataFrame:
+    """trace.csv: every vehicle every step (:data:`TRACE_COLUMNS`), the ego's controller
+    columns and dynamics on its rows."""
+    T, N = kin.x.shape
+    e = ego.index
     cols: dict[str, Any] = {
         "time_s": np.repeat(rec.times, N),
         "vehicle": np.tile(np.array(rec.ids, dtype=object), T),
@@ -369,7 +449,7 @@ def build_reports(rec: RunRecord) -> Reports:
         "speed_mps": kin.speed.ravel(), "accel_mps2": kin.accel.ravel(),
         "curvature_1pm": kin.curvature.ravel(), "yaw_rate_radps": kin.yaw_rate.ravel(),
         "s_m": kin.s.ravel(), "d_m": kin.d.ravel(), "angle_deg": kin.angle_deg.ravel(),
-        "lane": (kin.lane + 1).ravel(), "sumo_lane_index": kin.sumo_lane.ravel(),
+        "lane": paper_lane(kin.lane).ravel(), "sumo_lane_index": kin.sumo_lane.ravel(),
     }
     ego_rows = np.arange(T) * N + e
     steps = pd.DataFrame(rec.log.steps, columns=list(EGO_COLUMNS))
@@ -379,9 +459,9 @@ def build_reports(rec: RunRecord) -> Reports:
         column[ego_rows[: len(values)]] = values
         cols[name] = column
     for name, values in (("lat_accel_mps2", dyn.lat_accel), ("lat_jerk_mps3", dyn.lat_jerk),
-                         ("slip_deg", np.degrees(slip)),
-                         ("steer_deg", np.degrees(steer_abs)),
-                         ("steer_manoeuvre_deg", np.degrees(steer_manoeuvre))):
+                         ("slip_deg", np.degrees(dyn.slip)),
+                         ("steer_deg", np.degrees(dyn.steer_abs)),
+                         ("steer_manoeuvre_deg", np.degrees(dyn.steer_manoeuvre))):
         column = np.full(T * N, np.nan)
         column[ego_rows] = values
         cols[name] = column
@@ -391,7 +471,4 @@ def build_reports(rec: RunRecord) -> Reports:
         cols[name] = wrapped if name == "heading_rad" else np.array(
             [float(w) if np.isfinite(v) else None for v, w in zip(values, wrapped, strict=True)],
             dtype=object)
-    trace = pd.DataFrame(cols, columns=list(TRACE_COLUMNS))
-
-    events.sort(key=lambda ev: ev["time_s"])
-    return Reports(trace=trace, events=rows_frame(events, EVENT_COLUMNS), summary=summary)
+    return pd.DataFrame(cols, columns=list(TRACE_COLUMNS))

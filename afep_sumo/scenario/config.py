@@ -317,9 +317,35 @@ def parse_outputs(text: str) -> OutputOptions:
 def parse_scenario(
     raw: dict[str, Any], *, source: str, base_dir: Path, default_name: str = "scenario"
 ) -> Scenario:
+    """A checked :class:`Scenario` from a scenario file's tables (ConfigError otherwise);
+    the tables are read in the order of the file format."""
     top = _Reader(source, "", raw)
+    name, description, network_name, network = _parse_meta(top.sub("scenario"), default_name,
+                                                           base_dir)
+    simr = top.sub("simulation")
+    simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
+    simr.done()
+    hdv = _parse_hdv(top.sub("hdv"))
+    vtypes = _parse_vtypes(top.sub("vtypes"))
+    vehicles = _parse_vehicles(top, vtypes)
+    planner = _parse_planner(top.sub("planner"))
+    outr = top.sub("output")
+    output = OutputOptions(**{k: outr.boolean(k, None) for k in OUTPUT_KEYS})  # type: ignore[arg-type]
+    outr.done()
+    random = parse_random(top.table.pop("random", {}), source=source,
+                          vehicles=vehicles, vtypes=vtypes)
+    top.known.append("random")
+    top.done()
+    return Scenario(
+        name=name, source=source, network=network, network_name=network_name,
+        description=description, simulation=simulation, hdv=hdv, vtypes=vtypes,
+        vehicles=vehicles, planner=planner, random=random, output=output,
+    )
 
-    meta = top.sub("scenario")
+
+def _parse_meta(meta: _Reader, default_name: str,
+                base_dir: Path) -> tuple[str, str, str, Path]:
+    """``[scenario]``: (name, description, network name, network file)."""
     name = _take(meta, SCENARIO_KEYS["name"], default_name)
     if not name or any(c in name for c in "/\\ "):
         raise meta.error("name",
@@ -331,12 +357,11 @@ def parse_scenario(
         raise meta.error("network", f"no network {network_name!r} (looked in {NETS_DIR} and "
                                     f"relative to the scenario file)")
     meta.done()
+    return name, description, network_name, network
 
-    simr = top.sub("simulation")
-    simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
-    simr.done()
 
-    hdvr = top.sub("hdv")
+def _parse_hdv(hdvr: _Reader) -> HdvBehaviour:
+    """``[hdv]`` and ``[hdv.car_following]``."""
     model = _take(hdvr, HDV_KEYS["car_following_model"])
     cfr = hdvr.sub("car_following")
     car_following = []
@@ -355,9 +380,12 @@ def parse_scenario(
         keep_initial_speed=_take(hdvr, HDV_KEYS["keep_initial_speed"]),
     )
     hdvr.done()
+    return hdv
 
+
+def _parse_vtypes(vtr: _Reader) -> dict[str, VehicleType]:
+    """``[vtypes.<name>]``, over the built-in ``passenger``."""
     vtypes = {"passenger": VehicleType("passenger")}
-    vtr = top.sub("vtypes")
     for tname in list(vtr.table):
         r = vtr.sub(tname)
         base = vtypes.get(tname, VehicleType(tname))
@@ -365,7 +393,12 @@ def parse_scenario(
             k: _take(r, key, getattr(base, k)) for k, key in VTYPE_KEYS.items()})
         r.done()
     vtr.done()
+    return vtypes
 
+
+def _parse_vehicles(top: _Reader, vtypes: dict[str, VehicleType]) -> tuple[VehicleSpec, ...]:
+    """``[[vehicles]]``: ids unique, exactly one ego, types known, speeds within the type's."""
+    source = top.source
     raw_vehicles = top.table.pop("vehicles", [])
     top.known.append("vehicles")
     if not isinstance(raw_vehicles, list):
@@ -383,47 +416,36 @@ def parse_scenario(
             raise r.error("id", f"duplicate id {vid!r}")
         seen_ids.add(vid)
         r.path = f"vehicles.{vid}"
-        role = _take(r, VEHICLE_KEYS["role"])
-        for required in ("lane", "angle_deg", "speed_mps"):
-            if required not in r.table:
-                raise r.error(required, "missing")
-        vtype = _take(r, VEHICLE_KEYS["vtype"])
-        if vtype not in vtypes:
-            raise r.error("vtype",
-                          f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
-        vmax = vtypes[vtype].max_speed_mps
-        vehicles.append(VehicleSpec(
-            id=vid,
-            role=role,
-            lane=_take(r, VEHICLE_KEYS["lane"]),
-            angle_deg=_take(r, VEHICLE_KEYS["angle_deg"]),
-            speed_mps=_take(r, VEHICLE_KEYS["speed_mps"], hi=vmax),
-            vtype=vtype,
-            desired_speed_mps=_take(r, VEHICLE_KEYS["desired_speed_mps"], hi=vmax),
-        ))
+        vehicles.append(_parse_vehicle(r, vid, vtypes))
         r.done()
     n_ego = sum(v.role == "ego" for v in vehicles)
     if n_ego != 1:
         raise ConfigError(source, "vehicles",
                           f"needs exactly one vehicle with role 'ego', found {n_ego}")
+    return tuple(vehicles)
 
-    planner = _parse_planner(top.sub("planner"))
-    outr = top.sub("output")
-    output = OutputOptions(**{k: outr.boolean(k, None) for k in OUTPUT_KEYS})  # type: ignore[arg-type]
-    outr.done()
 
-    random = parse_random(top.table.pop("random", {}), source=source,
-                          vehicles=tuple(vehicles), vtypes=vtypes)
-    top.known.append("random")
-    top.done()
-    return Scenario(
-        name=name, source=source, network=network, network_name=network_name,
-        description=description, simulation=simulation, hdv=hdv, vtypes=vtypes,
-        vehicles=tuple(vehicles), planner=planner, random=random, output=output,
+def _parse_vehicle(r: _Reader, vid: str, vtypes: dict[str, VehicleType]) -> VehicleSpec:
+    role = _take(r, VEHICLE_KEYS["role"])
+    for required in ("lane", "angle_deg", "speed_mps"):
+        if required not in r.table:
+            raise r.error(required, "missing")
+    vtype = _take(r, VEHICLE_KEYS["vtype"])
+    if vtype not in vtypes:
+        raise r.error("vtype",
+                      f"no vehicle type {vtype!r} (known: {', '.join(sorted(vtypes))})")
+    vmax = vtypes[vtype].max_speed_mps
+    return VehicleSpec(
+        id=vid,
+        role=role,
+        lane=_take(r, VEHICLE_KEYS["lane"]),
+        angle_deg=_take(r, VEHICLE_KEYS["angle_deg"]),
+        speed_mps=_take(r, VEHICLE_KEYS["speed_mps"], hi=vmax),
+        vtype=vtype,
+        desired_speed_mps=_take(r, VEHICLE_KEYS["desired_speed_mps"], hi=vmax),
     )
 
 
-#: Bounds of the planner's parameters, checked on load; (lo, hi, lo_open).
 def _parse_planner(r: _Reader) -> PlannerParams:
     """``[planner]``: each key read against its declaration in :mod:`afep_sumo.core.params`
     (type here, range and the relations between keys by :func:`check_params`)."""
