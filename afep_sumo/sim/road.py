@@ -273,70 +273,20 @@ def load_road(net_path: str | os.PathLike[str]) -> RoadGeometry:
     if not os.path.isfile(path):
         raise FileNotFoundError(f"net_path {path!r} does not exist")
     net = sumolib.net.readNet(path, withInternal=True)
-    cycle = _ring_cycle(net)
-    n_lanes = cycle[0].getLaneNumber()
-
-    # Ring centre from all normal lane-0 points, then order the cycle to start at angle 0.
-    lane0_pts = np.vstack([np.asarray(e.getLane(0).getShape(), dtype=float)[:, :2]
-                           for e in cycle])
-    centre, _ = _fit_circle(lane0_pts)
-    start_angles = np.array([_polar_deg(np.asarray(e.getLane(0).getShape(), float)[:1, :2],
-                                        centre)[0] for e in cycle])
-    first = int(np.argmin(np.abs((start_angles + 180.0) % 360.0 - 180.0)))
-    cycle = cycle[first:] + cycle[:first]
+    cycle, centre = _ordered_cycle(net)
     ring_ids = tuple(e.getID() for e in cycle)
-
-    segments: list[tuple[LaneSegment, ...]] = []
-    polylines: list[np.ndarray] = []
-    for k in range(n_lanes):
-        lanes: list[sumolib.net.lane.Lane] = []
-        for i, edge in enumerate(cycle):
-            lane = edge.getLane(k)
-            lanes.append(lane)
-            lanes.extend(_through_lanes(net, lane, ring_ids[(i + 1) % len(cycle)]))
-        shapes = [np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in lanes]
-        loop = _drop_duplicates(np.vstack(shapes))
-        if np.hypot(*(loop[-1] - loop[0])) > _DUP_TOL_M:
-            loop = np.vstack([loop, loop[:1]])
-        else:
-            loop[-1] = loop[0]
-        # One unwrapped angle cycle for the whole lane, shifted so it starts within +-180 of 0.
-        all_ang = np.degrees(np.unwrap(np.radians(_polar_deg(np.vstack(shapes), centre))))
-        if all_ang[-1] <= all_ang[0]:
-            raise ValueError(f"lane index {k} does not run counter-clockwise about the centre")
-        shift = -360.0 * round(all_ang[0] / 360.0)
-        all_ang = all_ang + shift
-        segs = []
-        pos = 0
-        for lane, shape in zip(lanes, shapes, strict=True):
-            ang = all_ang[pos:pos + len(shape)]
-            pos += len(shape)
-            segs.append(LaneSegment(
-                edge_id=lane.getEdge().getID(), lane_id=lane.getID(), lane_index=k,
-                internal=lane.getID().startswith(":"),
-                sumo_length_m=float(lane.getLength()), shape=_frozen(shape),
-                angles_deg=_frozen(ang), offsets_m=_frozen(_cumulative_length(shape))))
-        segments.append(tuple(segs))
-        rolled = _monotone(_roll_to_angle_zero(loop, centre)[:-1], centre)
-        polylines.append(_frozen(np.vstack([rolled, rolled[:1]])))
-
+    n_lanes = cycle[0].getLaneNumber()
+    loops = [_lane_loop(net, cycle, k, centre) for k in range(n_lanes)]
+    segments = tuple(segs for segs, _ in loops)
+    polylines = tuple(poly for _, poly in loops)
     radii = tuple(float(np.mean(np.hypot(*(p[:-1] - centre).T))) for p in polylines)
     offsets = tuple(radii[0] - r for r in radii)  # left of CCW travel = towards the centre
     ref = polylines[0]
     speeds = [lane.getSpeed() for e in cycle for lane in e.getLanes()]
-    exits = []
-    for edge in net.getEdges(withInternal=False):
-        if edge.getID() in ring_ids or edge.getFromNode().getID() not in {
-                e.getFromNode().getID() for e in cycle}:
-            continue
-        node = np.asarray(edge.getFromNode().getCoord(), dtype=float)[None, :2]
-        angle = round(float(_polar_deg(node, centre)[0]), 9) % 360.0
-        exits.append((edge.getName() or edge.getID(), edge.getID(), angle))
-    exits.sort(key=lambda e: e[1])
     return RoadGeometry(
         net_path=path,
         ring_edges=ring_ids,
-        lane_polylines=tuple(polylines),
+        lane_polylines=polylines,
         reference=ref,
         reference_length_m=float(_cumulative_length(ref)[-1]),
         lane_offsets_m=offsets,
@@ -345,9 +295,74 @@ def load_road(net_path: str | os.PathLike[str]) -> RoadGeometry:
         n_lanes=n_lanes,
         centre=(float(centre[0]), float(centre[1])),
         speed_limit_mps=float(min(speeds)),
-        exits=tuple(exits),
-        segments=tuple(segments),
+        exits=_exits(net, cycle, centre),
+        segments=segments,
     )
+
+
+def _ordered_cycle(net: sumolib.net.Net) -> tuple[list[sumolib.net.edge.Edge], np.ndarray]:
+    """The ring's edges starting at polar angle 0, and the ring's centre (a circle fitted to
+    all normal lane-0 points)."""
+    cycle = _ring_cycle(net)
+    lane0_pts = np.vstack([np.asarray(e.getLane(0).getShape(), dtype=float)[:, :2]
+                           for e in cycle])
+    centre, _ = _fit_circle(lane0_pts)
+    start_angles = np.array([_polar_deg(np.asarray(e.getLane(0).getShape(), float)[:1, :2],
+                                        centre)[0] for e in cycle])
+    first = int(np.argmin(np.abs((start_angles + 180.0) % 360.0 - 180.0)))
+    return cycle[first:] + cycle[:first], centre
+
+
+def _lane_loop(net: sumolib.net.Net, cycle: list[sumolib.net.edge.Edge], k: int,
+               centre: np.ndarray) -> tuple[tuple[LaneSegment, ...], np.ndarray]:
+    """Lane index ``k`` around the ring: its segments (normal and internal lanes, in driving
+    order) and its closed centre polyline starting at angle 0."""
+    ring_ids = tuple(e.getID() for e in cycle)
+    lanes: list[sumolib.net.lane.Lane] = []
+    for i, edge in enumerate(cycle):
+        lane = edge.getLane(k)
+        lanes.append(lane)
+        lanes.extend(_through_lanes(net, lane, ring_ids[(i + 1) % len(cycle)]))
+    shapes = [np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in lanes]
+    loop = _drop_duplicates(np.vstack(shapes))
+    if np.hypot(*(loop[-1] - loop[0])) > _DUP_TOL_M:
+        loop = np.vstack([loop, loop[:1]])
+    else:
+        loop[-1] = loop[0]
+    # One unwrapped angle cycle for the whole lane, shifted so it starts within +-180 of 0.
+    all_ang = np.degrees(np.unwrap(np.radians(_polar_deg(np.vstack(shapes), centre))))
+    if all_ang[-1] <= all_ang[0]:
+        raise ValueError(f"lane index {k} does not run counter-clockwise about the centre")
+    shift = -360.0 * round(all_ang[0] / 360.0)
+    all_ang = all_ang + shift
+    segs = []
+    pos = 0
+    for lane, shape in zip(lanes, shapes, strict=True):
+        ang = all_ang[pos:pos + len(shape)]
+        pos += len(shape)
+        segs.append(LaneSegment(
+            edge_id=lane.getEdge().getID(), lane_id=lane.getID(), lane_index=k,
+            internal=lane.getID().startswith(":"),
+            sumo_length_m=float(lane.getLength()), shape=_frozen(shape),
+            angles_deg=_frozen(ang), offsets_m=_frozen(_cumulative_length(shape))))
+    rolled = _monotone(_roll_to_angle_zero(loop, centre)[:-1], centre)
+    return tuple(segs), _frozen(np.vstack([rolled, rolled[:1]]))
+
+
+def _exits(net: sumolib.net.Net, cycle: list[sumolib.net.edge.Edge],
+           centre: np.ndarray) -> tuple[tuple[str, str, float], ...]:
+    """The off-ramps: (street name, edge id, polar angle of the start [deg]), by edge id."""
+    ring_ids = {e.getID() for e in cycle}
+    ring_nodes = {e.getFromNode().getID() for e in cycle}
+    exits = []
+    for edge in net.getEdges(withInternal=False):
+        if edge.getID() in ring_ids or edge.getFromNode().getID() not in ring_nodes:
+            continue
+        node = np.asarray(edge.getFromNode().getCoord(), dtype=float)[None, :2]
+        angle = round(float(_polar_deg(node, centre)[0]), 9) % 360.0
+        exits.append((edge.getName() or edge.getID(), edge.getID(), angle))
+    exits.sort(key=lambda e: e[1])
+    return tuple(exits)
 
 
 def _reference_s_at_angle(geom: RoadGeometry, angle_deg: float) -> float:
