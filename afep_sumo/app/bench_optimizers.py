@@ -577,48 +577,73 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
     """
     lo = np.asarray(problem.lower, dtype=float)
     hi = np.asarray(problem.upper, dtype=float)
-    params = problem.params
-    sources: dict[str, float | None] = {}
-    best_x: FloatArray | None = None
-    best_j = math.inf
-    n_eval = 0
+    best = _BestFeasible(problem)
+    # ``grid`` per variable in two dimensions; in more, as many points in all (201^2)
+    k_grid = grid if lo.size <= 2 else max(21, round(grid ** (2.0 / lo.size)))
+    best.batched("grid", _grid_points(lo, hi, k_grid))
+    _long_searches(best, lo, hi, rng)
+    if best.x is not None:
+        _zoom_and_polish(best, lo, hi, zoom_rounds)
+    return {
+        "x": None if best.x is None else [float(v) for v in best.x],
+        "cost": None if best.x is None else best.j,
+        "feasible": best.x is not None,
+        "sources": best.sources,
+        "evaluations": best.n_eval,
+        "rule": f"best feasible J of: grid {'x'.join([str(k_grid)] * lo.size)}, DE pop "
+                f"{40 * lo.size} x 1000 gen, IPSO and PSO 100 x 300, {zoom_rounds} zoom grids "
+                f"{'x'.join(['41'] * lo.size)}, SLSQP polish",
+    }
 
-    def track(name: str, X: FloatArray) -> None:
-        nonlocal best_x, best_j, n_eval
-        J, G = problem.cost(X)
-        n_eval += X.shape[0]
+
+class _BestFeasible:
+    """The lowest feasible J of every point evaluated, and the best per source."""
+
+    def __init__(self, problem: _ProblemLike) -> None:
+        self.problem = problem
+        self.sources: dict[str, float | None] = {}
+        self.x: FloatArray | None = None
+        self.j = math.inf
+        self.n_eval = 0
+
+    def track(self, name: str, X: FloatArray) -> None:
+        J, G = self.problem.cost(X)
+        self.n_eval += X.shape[0]
         feas = np.all(G <= 0.0, axis=1)
         if np.any(feas):
             i = int(np.argmin(np.where(feas, J, np.inf)))
-            prev = sources.get(name)
-            sources[name] = float(J[i]) if prev is None else min(prev, float(J[i]))
-            if J[i] < best_j:
-                best_j, best_x = float(J[i]), X[i].copy()
+            prev = self.sources.get(name)
+            self.sources[name] = float(J[i]) if prev is None else min(prev, float(J[i]))
+            if J[i] < self.j:
+                self.j, self.x = float(J[i]), X[i].copy()
         else:
-            sources.setdefault(name, None)
+            self.sources.setdefault(name, None)
 
-    def grid_points(a: FloatArray, b: FloatArray, k: int) -> FloatArray:
-        axes = [np.linspace(a[i], b[i], k) for i in range(a.size)]
-        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, a.size)
-
-    def batched(name: str, X: FloatArray, chunk: int = 4096) -> None:
+    def batched(self, name: str, X: FloatArray, chunk: int = 4096) -> None:
         for i in range(0, X.shape[0], chunk):
-            track(name, X[i:i + chunk])
+            self.track(name, X[i:i + chunk])
 
-    # ``grid`` per variable in two dimensions; in more, as many points in all (201^2)
-    k_grid = grid if lo.size <= 2 else max(21, round(grid ** (2.0 / lo.size)))
-    batched("grid", grid_points(lo, hi, k_grid))
-
-    def logged(name: str) -> CostFunction:
+    def logged(self, name: str) -> CostFunction:
+        """The problem's cost, every evaluation tracked under ``name``."""
         def f(X: FloatArray) -> tuple[FloatArray, FloatArray]:
-            track(name, X)
-            return problem.cost(X)
+            self.track(name, X)
+            return self.problem.cost(X)
         return f
 
 
+def _grid_points(a: FloatArray, b: FloatArray, k: int) -> FloatArray:
+    axes = [np.linspace(a[i], b[i], k) for i in range(a.size)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, a.size)
+
+
+def _long_searches(best: _BestFeasible, lo: FloatArray, hi: FloatArray,
+                   rng: np.random.Generator) -> None:
+    """DE (population 40 per variable, 1000 generations) and IPSO and PSO (100 x 300)."""
+    params = best.problem.params
+    de_cost = best.logged("de")
+
     def de_f(xt: FloatArray) -> FloatArray:
-        X = np.ascontiguousarray(xt.T)
-        J, G = logged("de")(X)
+        J, G = de_cost(np.ascontiguousarray(xt.T))
         return static_penalty(J, G, params)
 
     if np.all(hi > lo):
@@ -626,28 +651,24 @@ def reference_optimum(problem: _ProblemLike, rng: np.random.Generator, *, grid: 
                                maxiter=1000, tol=1e-12, atol=0.0, init="latinhypercube",
                                polish=False, vectorized=True, updating="deferred")
     for adaptive, name in ((True, "ipso_long"), (False, "pso_long")):
-        optimise(logged(name), lo, hi, rng, params, adaptive=adaptive, n_particles=100,
+        optimise(best.logged(name), lo, hi, rng, params, adaptive=adaptive, n_particles=100,
                  n_iterations=300, early_stop=False)
-    if best_x is not None:
-        half = (hi - lo) / 20.0
-        for _ in range(zoom_rounds):
-            c = best_x.copy()
-            batched("zoom", grid_points(np.maximum(c - half, lo), np.minimum(c + half, hi), 41))
-            half = half / 10.0
-        pc = _PointCache(logged("slsqp"), lo, hi)
-        cons = [{"type": "ineq", "fun": pc.ineq, "jac": pc.ineq_jac}]
-        minimize(pc.fun, best_x.copy(), jac=pc.jac, method="SLSQP", bounds=Bounds(lo, hi),
-                 constraints=cons, options={"maxiter": 200, "ftol": 1e-12})
-    return {
-        "x": None if best_x is None else [float(v) for v in best_x],
-        "cost": None if best_x is None else best_j,
-        "feasible": best_x is not None,
-        "sources": sources,
-        "evaluations": n_eval,
-        "rule": f"best feasible J of: grid {'x'.join([str(k_grid)] * lo.size)}, DE pop "
-                f"{40 * lo.size} x 1000 gen, IPSO and PSO 100 x 300, {zoom_rounds} zoom grids "
-                f"{'x'.join(['41'] * lo.size)}, SLSQP polish",
-    }
+
+
+def _zoom_and_polish(best: _BestFeasible, lo: FloatArray, hi: FloatArray,
+                     zoom_rounds: int) -> None:
+    """Grids of 41 points per variable around the best point, each ten times narrower, then
+    SLSQP from it."""
+    assert best.x is not None
+    half = (hi - lo) / 20.0
+    for _ in range(zoom_rounds):
+        c = best.x.copy()
+        best.batched("zoom", _grid_points(np.maximum(c - half, lo), np.minimum(c + half, hi), 41))
+        half = half / 10.0
+    pc = _PointCache(best.logged("slsqp"), lo, hi)
+    cons = [{"type": "ineq", "fun": pc.ineq, "jac": pc.ineq_jac}]
+    minimize(pc.fun, best.x.copy(), jac=pc.jac, method="SLSQP", bounds=Bounds(lo, hi),
+             constraints=cons, options={"maxiter": 200, "ftol": 1e-12})
 
 
 # ----------------------------------------------------------------------------- protocol
@@ -1010,33 +1031,19 @@ def _ratio(value: float) -> str:
     return f"x{value:.3g} of IPSO" if math.isfinite(value) else "no ratio to IPSO"
 
 
+class _BadOption(ValueError):
+    """An option that cannot be used: the one line the command prints (exit code 2)."""
+
+
 def command(args: argparse.Namespace) -> int:
     """Run the subcommand; return the exit code (0 ok, 1 failed, 2 bad input)."""
-
-    methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
-    bad = [m for m in methods if m not in METHODS]
-    if bad or not methods:
-        print(f"afep-sumo: --methods must name some of {','.join(METHODS)}; got {bad}",
-              file=sys.stderr)
-        return 2
-    if args.repeats < 1 or not (args.tol > 0):
-        print("afep-sumo: --repeats must be >= 1 and --tol > 0", file=sys.stderr)
-        return 2
-    names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
     try:
-        problems = load_bench_problems(Path(args.problems), args.limit, names,
-                                       kernel=args.kernel,
-                                       progress=lambda s: print(s, file=sys.stderr))
-    except ValueError as exc:
-        print(f"afep-sumo: --problems: {exc}", file=sys.stderr)
-        return 2
-    if not problems:
-        print(f"afep-sumo: --problems: no problems with a reference optimum in {args.problems}",
-              file=sys.stderr)
+        methods, problems = _methods_and_problems(args)
+    except _BadOption as exc:
+        print(f"afep-sumo: {exc}", file=sys.stderr)
         return 2
     cfg = BenchConfig(tol_rel=float(args.tol))
     out = Path(args.out)
-
     check_writable_dir("--out", out)
     load_before = list(os.getloadavg())
     if args.tune:
@@ -1053,15 +1060,7 @@ def command(args: argparse.Namespace) -> int:
                          progress=lambda s: print(s, file=sys.stderr))
     wall = time.perf_counter() - t0
     per, pooled = summarise(rows, {p.name: p.reference_cost for p in problems})
-    write_csv_atomic(out / "optimizers.csv", rows_frame(per, COLUMNS))
-    write_csv_atomic(out / "optimizers_summary.csv", rows_frame(pooled, SUMMARY_COLUMNS))
-    write_csv_atomic(out / "optimizers_runs.csv", rows_frame(
-        ({"method": r.method, "problem": r.problem, "repeat": r.repeat, "order": r.order,
-          "success": r.outcome.success, "time_to_target_ms": r.outcome.time_to_target_s * 1e3,
-          "evals_to_target": r.outcome.evals_to_target, "evals_total": r.outcome.evals_total,
-          "calls": r.outcome.calls, "time_total_ms": r.outcome.time_total_s * 1e3,
-          "final_cost": r.outcome.final_cost} for r in rows), RUN_COLUMNS))
-
+    _write_tables(out, rows, per, pooled)
     meta = {
         "command": list(sys.argv), "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
@@ -1077,21 +1076,60 @@ def command(args: argparse.Namespace) -> int:
     }
     write_json_atomic(out / "optimizers.json", meta)
     section = results_markdown(pooled, meta)
-    (out / "optimizers_section.md").write_text(section)
+    write_text_atomic(out / "optimizers_section.md", section)
     if args.update_docs is not None:
         update_docs(Path(args.update_docs), section)
+    _print_pooled(pooled)
+    if not args.no_plot:
+        _plot(out)
+    print(out / "optimizers.csv")
+    return 0
+
+
+def _methods_and_problems(args: argparse.Namespace) -> tuple[list[str], list[BenchProblem]]:
+    """The checked ``--methods`` and the problems of ``--problems`` (_BadOption otherwise)."""
+    methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise _BadOption(f"--methods must name some of {','.join(METHODS)}; got {bad}")
+    if args.repeats < 1 or not (args.tol > 0):
+        raise _BadOption("--repeats must be >= 1 and --tol > 0")
+    names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
+    try:
+        problems = load_bench_problems(Path(args.problems), args.limit, names,
+                                       kernel=args.kernel,
+                                       progress=lambda s: print(s, file=sys.stderr))
+    except ValueError as exc:
+        raise _BadOption(f"--problems: {exc}") from None
+    if not problems:
+        raise _BadOption(f"--problems: no problems with a reference optimum in {args.problems}")
+    return methods, problems
+
+
+def _write_tables(out: Path, rows: list[RunRow], per: list[dict[str, Any]],
+                  pooled: list[dict[str, Any]]) -> None:
+    write_csv_atomic(out / "optimizers.csv", rows_frame(per, COLUMNS))
+    write_csv_atomic(out / "optimizers_summary.csv", rows_frame(pooled, SUMMARY_COLUMNS))
+    write_csv_atomic(out / "optimizers_runs.csv", rows_frame(
+        ({"method": r.method, "problem": r.problem, "repeat": r.repeat, "order": r.order,
+          "success": r.outcome.success, "time_to_target_ms": r.outcome.time_to_target_s * 1e3,
+          "evals_to_target": r.outcome.evals_to_target, "evals_total": r.outcome.evals_total,
+          "calls": r.outcome.calls, "time_total_ms": r.outcome.time_total_s * 1e3,
+          "final_cost": r.outcome.final_cost} for r in rows), RUN_COLUMNS))
+
+
+def _print_pooled(pooled: list[dict[str, Any]]) -> None:
     for row in pooled:
         print(f"{row['method']:>24}: median {_ms(row['time_to_target_median_ms'])} "
               f"(p25 {_ms(row['time_to_target_p25_ms'])}, p75 {_ms(row['time_to_target_p75_ms'])}),"
               f" success {row['success_rate']:.1%}, {_ratio(row['ratio_to_ipso'])}, "
               f"evals {row['evals_median']:.0f}")
-    if not args.no_plot:
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            print("afep-sumo: matplotlib not installed, no optimizers.png",
-                  file=sys.stderr)
-        else:
-            plot_bench(out)
-    print(out / "optimizers.csv")
-    return 0
+
+
+def _plot(out: Path) -> None:
+    try:
+        import matplotlib  # noqa: F401  deferred: optional extra [plot], only probed here
+    except ImportError:
+        print("afep-sumo: matplotlib not installed, no optimizers.png", file=sys.stderr)
+    else:
+        plot_bench(out)
