@@ -171,6 +171,23 @@ def test_every_module_is_on_a_floor() -> None:
         layer_of(_module_name(path, PACKAGE))
 
 
+def test_the_readme_layout_table_matches_the_folders() -> None:
+    # a newcomer finds a concept from the folder names: every folder has its row in the
+    # README's layout table, and the row names every module in it
+    readme = (PACKAGE.parent / "README.md").read_text(encoding="utf-8")
+    table = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    rows = {line.split("|")[1].strip().strip("`"): line for line in table.splitlines()
+            if line.startswith("| `afep_sumo/")}
+    folders = {"afep_sumo/"} | {f"afep_sumo/{p.parent.relative_to(PACKAGE)}/"
+                                for p in PACKAGE.glob("*/__init__.py")}
+    assert set(rows) == folders
+    for folder, row in rows.items():
+        modules = sorted((PACKAGE.parent / folder).glob("*.py"))
+        missing = [m.stem for m in modules if m.stem not in ("__init__", "__main__")
+                   and f"`{m.stem}`" not in row]
+        assert not missing, f"README layout row of {folder} does not name {missing}"
+
+
 # --------------------------------------------------------------------------- planted faults
 def _package(tmp_path: Path, files: dict[str, str]) -> Path:
     root = tmp_path / "afep_sumo"
