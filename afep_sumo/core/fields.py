@@ -350,9 +350,11 @@ def attraction(
         raise ValueError(f"r1 must be > 0, got {r1!r}")
     if d_arc is None:
         d_arc = d
-    args = [np.asarray(a, dtype=float) for a in (arc_remaining_ref, d, d_arc, speed,
-                                                 heading_err, d_lane, v_ref)]
-    return np.asarray(_attraction(*args, kappa_ref, r1, params), dtype=float)
+    rem, d, d_arc, speed, psi_e, d_lane, v_ref = (
+        np.asarray(a, dtype=np.float64) for a in (arc_remaining_ref, d, d_arc, speed,
+                                                  heading_err, d_lane, v_ref))
+    return np.asarray(_attraction(rem, d, d_arc, speed, psi_e, d_lane, v_ref, kappa_ref, r1,
+                                  params), dtype=np.float64)
 
 
 def repulsion_gamma(v_ego: ArrayLike, v_front: ArrayLike, params: PlannerParams):
@@ -493,9 +495,11 @@ def lane_change_field(
     """
     if not r1 > 0.0:
         raise ValueError(f"r1 must be > 0, got {r1!r}")
-    args = [np.asarray(a, dtype=float) for a in (v_ego, v_lead, v_fol, lead_centre_gap,
-                                                 follow_centre_gap, len_ego, len_lead, len_fol)]
-    return np.asarray(_lane_change_parts(_NUMPY, *args, r1, params)[0], dtype=float)
+    v_e, v_l, v_f, lead_cg, fol_cg, len_e, len_l, len_f = (
+        np.asarray(a, dtype=np.float64) for a in (v_ego, v_lead, v_fol, lead_centre_gap,
+                                                  follow_centre_gap, len_ego, len_lead, len_fol))
+    return np.asarray(_lane_change_parts(_NUMPY, v_e, v_l, v_f, lead_cg, fol_cg, len_e, len_l,
+                                         len_f, r1, params)[0], dtype=np.float64)
 
 
 # --------------------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ Internally points and vectors are complex numbers ``x + iy`` (half the numpy cal
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,8 +54,8 @@ _DENSE_GRID_MAX_CELLS = 2_000_000
 
 
 def _is_positive_number(val: object) -> bool:
-    return (isinstance(val, (int, float, np.floating, np.integer)) and not isinstance(val, bool)
-            and math.isfinite(val) and val > 0)
+    return bool(isinstance(val, (int, float, np.floating, np.integer))
+                and not isinstance(val, bool) and math.isfinite(val) and val > 0)
 
 
 def unwrap_s(s: ArrayLike, s_ref: ArrayLike, length: float) -> FloatArray:
@@ -495,7 +496,7 @@ class ReferencePath:
         theta = math.atan2(math.sin(theta), math.cos(theta))
         return xp - d * sin_p, yp + d * cos_p, theta
 
-    def _frame(self, s: FloatArray, with_rate: bool) -> tuple[ComplexArray | FloatArray, ...]:
+    def _frame(self, s: FloatArray, with_rate: bool) -> tuple[Any, ...]:
         """p, unit tangent t (complex), kappa[, dkappa/ds] at s."""
         vals = self._local(s, 3 if with_rate else 2)
         p, dp, ddp = vals[:3]
@@ -530,10 +531,6 @@ class ReferencePath:
     def curvature(self, s: ArrayLike) -> FloatArray:
         """Signed curvature ``kappa(s)`` [1/m], positive for a left turn; shape (M,)."""
         return self._frame(_as_s(s, "s"), False)[2]
-
-    def curvature_rate(self, s: ArrayLike) -> FloatArray:
-        """Derivative of the curvature along the path ``dkappa/ds`` [1/m^2]; shape (M,)."""
-        return self._frame(_as_s(s, "s"), True)[3]
 
     # ------------------------------------------------------------------ eqs. 3-5: global -> Frenet
     def _newton(self, q: ComplexArray, s: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -367,9 +367,9 @@ def _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, M, J, G):  # pragm
             for k in range(Kp):
                 v = vs[k]
                 T = Tr[k]
-                q = (lead * v + abs(hv * (v * T) + ht * T)) + lin[k]
-                q = -1e3 if abs(lat[k]) >= 1.0 else q
-                mg[k] = q if (q >= mg[k]) | (q != q) else mg[k]
+                qv = (lead * v + abs(hv * (v * T) + ht * T)) + lin[k]
+                qv = -1e3 if abs(lat[k]) >= 1.0 else qv
+                mg[k] = qv if (qv >= mg[k]) | (qv != qv) else mg[k]
     sc = rows[0]
     off = rows[1]
     for k in range(K):
@@ -920,7 +920,7 @@ def _rewind(rng: np.random.Generator, state: dict[str, Any], used: int) -> None:
     bg = rng.bit_generator
     bg.state = state
     if type(bg).__name__ in ("PCG64", "PCG64DXSM"):
-        bg.advance(used)  # one 64-bit step per double
+        bg.advance(used)  # type: ignore[attr-defined]  # PCG64's own method: one step a double
     else:
         rng.random(used)
 
@@ -1002,7 +1002,7 @@ def optimise_problem(
     it = int(it)
     used = 2 * n * d * (it + 1)
     if used < U.size:
-        _rewind(rng, state, used)
+        _rewind(rng, dict(state), used)
     return OptimiseResult(
         x=np.asarray(x), cost=float(cost), feasible=bool(feasible),
         constraints=np.asarray(constraints), iterations=it, evaluations=n * (it + 1),

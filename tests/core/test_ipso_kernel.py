@@ -148,7 +148,7 @@ def test_kernel_cost_takes_two_columns_and_numpy_kernel_is_the_problem_cost(synt
 PLANTS = {
     "sign of the curvature term in u_dot": ("u_dot = asdd[k] * om - krsd * w",
                                             "u_dot = asdd[k] * om + krsd * w"),
-    "sign of a gap's speed term": ("q = (lead * v + abs(", "q = (lead * v - abs("),
+    "sign of a gap's speed term": ("qv = (lead * v + abs(", "qv = (lead * v - abs("),
     "duration weight": ("jk += fpar[14] * T", "jk -= fpar[14] * T"),
 }
 
