@@ -43,8 +43,9 @@ from afep_sumo.atomic import write_bytes_atomic
 from afep_sumo.core.dynamics import limits
 from afep_sumo.core.fields import field_maps
 from afep_sumo.core.frenet import unwrap_s
+from afep_sumo.core.lanes import paper_lane_to_index
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
+from afep_sumo.core.scene import Agent, Scene, VehicleState, assemble_scene, road_frame_state
 from afep_sumo.errors import ConfigError
 from afep_sumo.report.files import check_writable_dir, trace_path
 from afep_sumo.report.stats import wilson_interval
@@ -249,8 +250,6 @@ def scene_from_trace(trace: pd.DataFrame, time_s: float, scenario: Scenario, roa
     path, info = road.path, road.info
     length = path.length
     specs = {v.id: v for v in scenario.vehicles}
-    dims = np.array([(scenario.vtype_of(specs[v]).length_m, scenario.vtype_of(specs[v]).width_m)
-                     for v in rows["vehicle"]])
     x, y, heading, speed, accel, curv, yaw, s_raw, d = (
         rows[c].to_numpy(dtype=float) for c in ("x_m", "y_m", "heading_rad", "speed_mps",
                                                  "accel_mps2", "curvature_1pm",
@@ -258,42 +257,21 @@ def scene_from_trace(trace: pd.DataFrame, time_s: float, scenario: Scenario, roa
     s = unwrap_s(s_raw, s_raw[0], length)
     s[0] = s_raw[0]
     s_wrapped = np.mod(s, length)
-    psi = path.heading(s_wrapped)
-    scale = np.maximum(1.0 - path.curvature(s_wrapped) * d, 1e-9)
-    err = heading - psi
-    s_dot, d_dot = speed * np.cos(err) / scale, speed * np.sin(err)
-    s_ddot, d_ddot = accel * np.cos(err) / scale, accel * np.sin(err)
-    lanes = rows["lane"].to_numpy(dtype=int) - 1
-    agents = [
-        Agent(state=VehicleState(x[i], y[i], heading[i], speed[i], accel[i], curv[i], yaw[i],
-                                 dims[i, 0], dims[i, 1]),
-              frenet=FrenetState(s=float(s[i]), d=float(d[i]), s_dot=float(s_dot[i]),
-                                 d_dot=float(d_dot[i]), s_ddot=float(s_ddot[i]),
-                                 d_ddot=float(d_ddot[i])),
-              lane=int(lanes[i]), vid=str(vid))
-        for i, vid in enumerate(rows["vehicle"])
-    ]
-    ego, others = agents[0], agents[1:]
-
-    def nearest(lane: int, ahead: bool) -> Agent | None:
-        best, best_ds = None, math.inf
-        for a in others:
-            ds = a.frenet.s - ego.frenet.s
-            gap = abs(ds) - 0.5 * (a.state.length + ego.state.length)
-            if a.lane != lane or (ds >= 0.0) != ahead or gap > sensing_range_m:
-                continue
-            if abs(ds) < best_ds:
-                best, best_ds = a, abs(ds)
-        return best
-
-    others_lanes = [k for k in range(len(info.lane_offsets)) if k != ego.lane]
-    return Scene(
-        time=float(rows["time_s"].iloc[0]), ego=ego,
-        front=nearest(ego.lane, True), rear=nearest(ego.lane, False),
-        adjacent_leaders={k: nearest(k, True) for k in others_lanes},
-        adjacent_followers={k: nearest(k, False) for k in others_lanes},
-        road=info, ref_curvature=float(path.curvature(ego.frenet.s % length)[0]),
-    )
+    psi, kappa = path.heading(s_wrapped), path.curvature(s_wrapped)
+    lanes = paper_lane_to_index(rows["lane"].to_numpy(dtype=int))
+    agents = []
+    for i, vid in enumerate(rows["vehicle"]):
+        vt = scenario.vtype_of(specs[vid])
+        agents.append(Agent(
+            state=VehicleState(x[i], y[i], heading[i], speed[i], accel[i], curv[i], yaw[i],
+                               vt.length_m, vt.width_m),
+            frenet=road_frame_state(float(s[i]), float(d[i]), float(speed[i]), float(accel[i]),
+                                    float(heading[i]), float(psi[i]), float(kappa[i])),
+            lane=int(lanes[i]), vid=str(vid)))
+    ego = agents[0]
+    return assemble_scene(float(rows["time_s"].iloc[0]), ego, agents[1:], info,
+                          float(path.curvature(ego.frenet.s % length)[0]),
+                          sensing_range=sensing_range_m, keep_others=False)
 
 
 # --------------------------------------------------------------------------------------------

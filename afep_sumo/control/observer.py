@@ -20,7 +20,14 @@ import math
 import numpy as np
 
 from afep_sumo.core.frenet import ReferencePath
-from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
+from afep_sumo.core.scene import (
+    Agent,
+    RoadInfo,
+    Scene,
+    VehicleState,
+    assemble_scene,
+    road_frame_state,
+)
 from afep_sumo.sim.adapter import Simulator
 
 #: Every vehicle whose centre is this close to the ego's is in the scene, listed by SUMO or not [m].
@@ -91,28 +98,11 @@ class Observer:
         agents = self._agents(sim, ids, snapshot, sim.time)
         if len(agents) > 1:
             agents[1:] = self._with_intent(sim, agents[1:])
-        ego = agents[0]
-        lane = ego.lane
-        n_lanes = len(self.road.lane_offsets)
         # SUMO's neighbour lists say which vehicles are near; which of them leads or follows
-        # in which lane is decided here, by the scene's own lanes and arc lengths (SUMO can
-        # list a vehicle exactly alongside as a follower while its centre is ahead). A vehicle
+        # in which lane is decided by the scene's own lanes and arc lengths (SUMO can list a
+        # vehicle exactly alongside as a follower while its centre is ahead). A vehicle
         # entering a lane (or reaching into it) counts in that lane too.
-        near = agents[1:]
-        leaders: dict[int, Agent | None] = {}
-        followers: dict[int, Agent | None] = {}
-        for k in range(n_lanes):
-            if k == lane:
-                continue
-            leaders[k] = self._nearest(near, k, ego, ahead=True)
-            followers[k] = self._nearest(near, k, ego, ahead=False)
-        front = self._nearest(near, lane, ego, ahead=True)
-        rear = self._nearest(near, lane, ego, ahead=False)
-        return Scene(
-            time=sim.time, ego=ego, front=front, rear=rear,
-            adjacent_leaders=leaders, adjacent_followers=followers, road=self.road,
-            ref_curvature=self._ego_kappa, others=tuple(near),
-        )
+        return assemble_scene(sim.time, agents[0], agents[1:], self.road, self._ego_kappa)
 
     def _with_intent(self, sim: Simulator, agents: list[Agent]) -> list[Agent]:
         """Mark the neighbours that are entering another lane or reaching into it.
@@ -184,13 +174,8 @@ class Observer:
                 speed, accel = speed * ratio, accel * ratio
             yaw_rate, curvature = self._turning(vid, heading, speed, time,
                                                 kappa_r / scale if scale > 1e-9 else 0.0)
-            err = heading - psi
             state = VehicleState(x, y, heading, speed, accel, curvature, yaw_rate, *dims)
-            frenet = FrenetState(
-                s=s, d=d,
-                s_dot=speed * math.cos(err) / max(scale, 1e-9), d_dot=speed * math.sin(err),
-                s_ddot=accel * math.cos(err) / max(scale, 1e-9), d_ddot=accel * math.sin(err),
-            )
+            frenet = road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
             self._last_s[vid] = (tracked, frenet.s_dot)
             agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
         for vid in [v for v in self._last_s if v not in seen]:  # lost from sight: forget
@@ -207,18 +192,3 @@ class Observer:
         yaw_rate = dh / (time - prev[0])
         curvature = yaw_rate / speed if speed > 0.1 else lane_curvature
         return yaw_rate, curvature
-
-    @staticmethod
-    def _nearest(candidates: list[Agent], lane: int, ego: Agent, *,
-                 ahead: bool) -> Agent | None:
-        best: Agent | None = None
-        best_ds = math.inf
-        for a in candidates:
-            if lane not in a.lanes():
-                continue
-            ds = a.frenet.s - ego.frenet.s
-            if (ds >= 0.0) != ahead:
-                continue
-            if abs(ds) < best_ds:
-                best, best_ds = a, abs(ds)
-        return best

@@ -17,6 +17,8 @@ Conventions
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 
@@ -108,3 +110,58 @@ class Scene:
     road: RoadInfo
     ref_curvature: float  # [1/m]
     others: tuple[Agent, ...] = ()
+
+
+def road_frame_state(s: float, d: float, speed: float, accel: float, heading: float,
+                     psi: float, kappa_r: float) -> FrenetState:
+    """Eqs. 5-6: a vehicle's road-frame state from its global speed, acceleration and heading.
+
+    ``psi`` and ``kappa_r`` are the reference path's heading [rad] and curvature [1/m] at
+    ``s``; ``s_dot = v cos(theta - psi) / (1 - kappa_r d)``, ``d_dot = v sin(theta - psi)``
+    (and the same with the acceleration), the scale floored at 1e-9.
+    """
+    scale = max(1.0 - kappa_r * d, 1e-9)
+    err = heading - psi
+    return FrenetState(
+        s=s, d=d,
+        s_dot=speed * math.cos(err) / scale, d_dot=speed * math.sin(err),
+        s_ddot=accel * math.cos(err) / scale, d_ddot=accel * math.sin(err),
+    )
+
+
+def nearest(candidates: Sequence[Agent], lane: int, ego: Agent, *, ahead: bool,
+            sensing_range: float = math.inf) -> Agent | None:
+    """The vehicle of lane ``lane`` (its own, or the one it enters) nearest the ego along the
+    road, ahead (``s >= s_ego``) or behind, within ``sensing_range`` bumper to bumper [m]."""
+    best: Agent | None = None
+    best_ds = math.inf
+    for a in candidates:
+        if lane not in a.lanes():
+            continue
+        ds = a.frenet.s - ego.frenet.s
+        if (ds >= 0.0) != ahead:
+            continue
+        if abs(ds) - 0.5 * (a.state.length + ego.state.length) > sensing_range:
+            continue
+        if abs(ds) < best_ds:
+            best, best_ds = a, abs(ds)
+    return best
+
+
+def assemble_scene(time: float, ego: Agent, near: Sequence[Agent], road: RoadInfo,
+                   ref_curvature: float, *, sensing_range: float = math.inf,
+                   keep_others: bool = True) -> Scene:
+    """Eq. 1's scene from the ego and the vehicles near it: which of them leads or follows in
+    which lane is decided by the scene's own lanes and arc lengths (:func:`nearest`);
+    ``keep_others`` keeps them all in :attr:`Scene.others`."""
+    lanes = [k for k in range(len(road.lane_offsets)) if k != ego.lane]
+    return Scene(
+        time=time, ego=ego,
+        front=nearest(near, ego.lane, ego, ahead=True, sensing_range=sensing_range),
+        rear=nearest(near, ego.lane, ego, ahead=False, sensing_range=sensing_range),
+        adjacent_leaders={k: nearest(near, k, ego, ahead=True, sensing_range=sensing_range)
+                          for k in lanes},
+        adjacent_followers={k: nearest(near, k, ego, ahead=False, sensing_range=sensing_range)
+                            for k in lanes},
+        road=road, ref_curvature=ref_curvature, others=tuple(near) if keep_others else (),
+    )
