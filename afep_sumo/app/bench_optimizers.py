@@ -102,9 +102,9 @@ from scipy.optimize import Bounds, differential_evolution, minimize
 
 from afep_sumo.app.plots import plot_bench
 from afep_sumo.app.problems import load_problems, reference_path_for
-from afep_sumo.core.ipso import CLERC, CostFunction, PSOConstants, optimise
+from afep_sumo.core.ipso import CLERC, CostFunction, OptimiseStatus, PSOConstants, optimise
 from afep_sumo.core.ipso_kernel import compiled_cost, kernel_info, optimise_problem, resolve_kernel
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import Kernel, PlannerParams
 from afep_sumo.report.files import (
     check_writable_dir,
     rows_frame,
@@ -353,7 +353,7 @@ def _fused_swarm(method: str, p: BenchProblem, rng: np.random.Generator,
     full = optimise_problem(p.problem, rng, params, adaptive=adaptive, constants=constants,
                             kernel="numba")
     t3 = time.perf_counter_ns()
-    ok = hit.status == "target"
+    ok = hit.status == OptimiseStatus.TARGET
     return Outcome(success=ok, time_to_target_s=(t1 - t0) * 1e-9 if ok else math.inf,
                    evals_to_target=float(hit.evaluations) if ok else math.inf,
                    evals_total=full.evaluations, calls=full.iterations + 1,
@@ -1013,7 +1013,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="do not draw optimizers.png")
     parser.add_argument("--tune", action="store_true",
                         help="run the tuning grids instead (writes tuning.csv)")
-    parser.add_argument("--kernel", choices=("auto", "numba", "numpy"), default="auto",
+    parser.add_argument("--kernel", choices=tuple(Kernel), default=Kernel.AUTO,
                         help="cost of every method: the compiled one (numba; the swarm "
                         "methods then run the compiled IPSO loop) or LaneChangeProblem.cost "
                         "(numpy); auto: numba when installed (default)")

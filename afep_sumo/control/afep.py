@@ -31,11 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from afep_sumo.control.controller import Controller
+from afep_sumo.control.controller import Controller, Mode
 from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.lanes import paper_lane
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
     Plan,
+    PlanKind,
     idm_acceleration,
     keep_lane_plan,
     plan_conflicts,
@@ -83,7 +85,7 @@ class AfepController(Controller):
         self.path = path
         self.rng = rng
         self.dt = dt
-        self.mode = "keep_lane"
+        self.mode: Mode = Mode.KEEP_LANE
         self.lane = 0
         self.plan: Plan | None = None
         #: Lateral profile of lane keeping: the quintic back to the lane centre of a
@@ -121,11 +123,11 @@ class AfepController(Controller):
         decision = evaluate_trigger(scene, self.params)
         row = self.trigger_columns(decision)
 
-        if self.mode == "lane_change" and self.plan is not None:
+        if self.mode is Mode.LANE_CHANGE and self.plan is not None:
             if t >= self.plan.t0 + self.plan.duration - 1e-9:
-                self._event(t, "manoeuvre_end", target_lane=self.plan.target_lane + 1)
+                self._event(t, "manoeuvre_end", target_lane=paper_lane(self.plan.target_lane))
                 self.lane = self.plan.target_lane
-                self.mode, self.plan = "keep_lane", None
+                self.mode, self.plan = Mode.KEEP_LANE, None
             elif self._situation_changed(scene):
                 plan_time += self._replan(scene, reoptimise=True)
             elif (t >= self._next_replan
@@ -135,12 +137,12 @@ class AfepController(Controller):
                 # lc_duration_min_s (a short T only sharpens the profile)
                 plan_time += self._replan(scene, reoptimise=False)
         elif decision.fire and decision.target_lane is not None and t >= self._retry_after:
-            self._event(t, "trigger", target_lane=decision.target_lane + 1,
+            self._event(t, "trigger", target_lane=paper_lane(decision.target_lane),
                         reason=f"u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
                                f"u_a={decision.u_a_current:.3g}>{decision.u_a_adjacent:.3g}")
             plan_time += self._start_lane_change(scene, decision.target_lane)
 
-        if self.mode == "lane_change" and self.plan is not None:
+        if self.mode is Mode.LANE_CHANGE and self.plan is not None:
             pose = self._follow_plan(t + self.dt)
         else:
             pose = self._keep_lane(scene)
@@ -148,7 +150,7 @@ class AfepController(Controller):
         own = time.perf_counter() - started - plan_time
         sim.move(self.ego_id, x, y, heading, speed)
         self.log.step_times_s.append(own)
-        row.update({"mode": self.mode, "target_lane": (self.plan.target_lane + 1
+        row.update({"mode": self.mode, "target_lane": (paper_lane(self.plan.target_lane)
                                                        if self.plan is not None else ""),
                     "planned_x_m": x, "planned_y_m": y, "planned_heading_rad": heading,
                     "planned_speed_mps": speed})
@@ -185,9 +187,9 @@ class AfepController(Controller):
         if self.on_plan is not None:
             self.on_plan(scene, target, params, plan)
         opt = plan.optimiser
-        lane_change = plan.kind == "lane_change"
+        lane_change = plan.kind is PlanKind.LANE_CHANGE
         self._event(scene.time, "plan" if not plan.fallback else "fallback",
-                    target_lane=target + 1, reason=plan.reason,
+                    target_lane=paper_lane(target), reason=plan.reason,
                     cost=opt.cost if opt is not None else "",
                     iterations=opt.iterations if opt is not None else "",
                     evaluations=opt.evaluations if opt is not None else "",
@@ -204,13 +206,13 @@ class AfepController(Controller):
 
     def _start_lane_change(self, scene: Scene, target: int) -> float:
         plan, elapsed = self._plan(scene, target)
-        if plan.fallback or plan.kind != "lane_change":
+        if plan.fallback or plan.kind is not PlanKind.LANE_CHANGE:
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             return elapsed
         if self.lateral is not None:  # a new change takes over from an emergency return
-            self._event(scene.time, "emergency_end", target_lane=self.lane + 1)
-        self.mode, self.plan, self.lateral = "lane_change", plan, None
-        self._event(scene.time, "manoeuvre_start", target_lane=target + 1,
+            self._event(scene.time, "emergency_end", target_lane=paper_lane(self.lane))
+        self.mode, self.plan, self.lateral = Mode.LANE_CHANGE, plan, None
+        self._event(scene.time, "manoeuvre_start", target_lane=paper_lane(target),
                     reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
@@ -239,7 +241,7 @@ class AfepController(Controller):
         plan, elapsed = self._plan(scene, target, bounds,
                                    warm_start=self.plan,
                                    reoptimise=reoptimise)
-        if plan.fallback or plan.kind != "lane_change":
+        if plan.fallback or plan.kind is not PlanKind.LANE_CHANGE:
             return elapsed + self._abort(scene, plan.reason)
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
@@ -258,10 +260,10 @@ class AfepController(Controller):
         event of its own (``emergency``, with its duration), so the report can tell its limit
         excursions from the comfort violations. ``scene`` carries the ego's own state."""
         origin = scene.ego.lane
-        self._event(scene.time, "abort", target_lane=origin + 1, reason=reason)
+        self._event(scene.time, "abort", target_lane=paper_lane(origin), reason=reason)
         back, elapsed = self._plan(scene, origin)
         self._retry_after = scene.time + self.params.retry_after_fallback_s
-        if not back.fallback and back.kind == "lane_change":
+        if not back.fallback and back.kind is PlanKind.LANE_CHANGE:
             self.plan = back
             self._next_replan = scene.time + self.params.replan_period_s
             self._plan_context = self._context(scene, origin)
@@ -272,9 +274,9 @@ class AfepController(Controller):
         duration = self._abort_duration(scene, origin)
         self.lateral = keep_lane_plan(home, self.path, self.params, reason=reason,
                                       return_s=duration)
-        self._event(scene.time, "emergency", target_lane=origin + 1, duration_s=duration,
+        self._event(scene.time, "emergency", target_lane=paper_lane(origin), duration_s=duration,
                     reason=f"no return within the limits: {back.reason}")
-        self.mode, self.plan = "keep_lane", None
+        self.mode, self.plan = Mode.KEEP_LANE, None
         return elapsed
 
     def _abort_duration(self, scene: Scene, origin: int) -> float:
@@ -386,7 +388,7 @@ class AfepController(Controller):
             d_dot, d_ddot = rate * d_dot, rate * rate * d_ddot
         else:
             if lat is not None:  # the emergency return has reached the lane centre
-                self._event(scene.time, "emergency_end", target_lane=self.lane + 1)
+                self._event(scene.time, "emergency_end", target_lane=paper_lane(self.lane))
             self.lateral = None
             d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new)
         d_step = d_new - m.d

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,6 +21,15 @@ from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Scene
 from afep_sumo.core.trigger import evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
+
+
+class Mode(StrEnum):
+    """What drives the vehicle this step (trace.csv's ``mode``)."""
+
+    KEEP_LANE = "keep_lane"  # the AFEP controller keeps (or returns to) its lane
+    LANE_CHANGE = "lane_change"  # the AFEP controller follows a lane-change plan
+    SUMO = "sumo"  # SUMO's own models drive it (the baseline)
+
 
 #: Per-step ego columns a controller fills in trace.csv.
 EGO_COLUMNS: tuple[str, ...] = (
@@ -93,5 +103,5 @@ class SumoController(Controller):
     def step(self, scene: Scene, sim: Simulator) -> None:
         decision = evaluate_trigger(scene, self.params)
         row = self.trigger_columns(decision)
-        row["mode"] = "sumo"
+        row["mode"] = Mode.SUMO
         self.log.steps.append(row)

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import PlannerParams, SteerReference
 
 __all__ = [
     "LIMIT_NAMES",
@@ -128,7 +128,7 @@ class Limits:
 
 def limits(params: PlannerParams) -> Limits:
     """The eq. 18 limits of ``params`` in SI units; ValueError for a bad ``steer_reference``."""
-    if params.steer_reference not in ("road", "absolute"):
+    if params.steer_reference not in tuple(SteerReference):
         raise ValueError(
             f"steer_reference must be 'road' or 'absolute', got {params.steer_reference!r}"
         )
@@ -141,7 +141,7 @@ def limits(params: PlannerParams) -> Limits:
         yaw_accel=params.mu * params.g_mps2,
         slip=math.radians(params.beta_max_deg),
         steer=math.radians(params.delta_max_deg),
-        steer_road=params.steer_reference == "road",
+        steer_road=params.steer_reference == SteerReference.ROAD,
     )
 
 

@@ -49,6 +49,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -82,6 +83,16 @@ class PSOConstants:
 CLERC = PSOConstants(w=0.729, c1=1.49445, c2=1.49445)
 
 
+class OptimiseStatus(StrEnum):
+    """Why a search stopped (events.csv's ``status`` of a plan)."""
+
+    MAX_ITERATIONS = "max_iterations"  # the iteration budget is spent
+    CONVERGED = "converged"  # early stop: no progress for the patience
+    CALLBACK = "callback"  # stopped by its callback
+    TARGET = "target"  # a feasible point reached the requested cost (the benchmark)
+    KEPT = "kept"  # no search: the re-checked plan still holds (the planner)
+
+
 @dataclass(frozen=True)
 class OptimiseResult:
     """Outcome of :func:`optimise`.
@@ -102,8 +113,8 @@ class OptimiseResult:
         Points evaluated: ``n_particles * (iterations + 1)``.
     history : ndarray of shape (iterations + 1,)
         The global best's penalised cost after the initial evaluation and each iteration.
-    status : str
-        ``"converged"`` (early stop), ``"max_iterations"`` or ``"callback"`` (stopped by it).
+    status : OptimiseStatus
+        Why the search stopped.
     elapsed_s : float
         Wall time [s].
     """
@@ -115,7 +126,7 @@ class OptimiseResult:
     iterations: int
     evaluations: int
     history: FloatArray
-    status: str
+    status: OptimiseStatus
     elapsed_s: float
 
 
@@ -300,12 +311,12 @@ def optimise(
         return float(pJ[i]) if pfeas[i] else float(pJ[i] + scale * pkey[i])
 
     history = [penalised(g)]
-    status = "max_iterations"
+    status = OptimiseStatus.MAX_ITERATIONS
     stall = 0
     best_feasible_cost = float(pJ[g]) if pfeas[g] else math.inf
     it = 0
     if callback is not None and callback(0, PB[0, g].copy(), float(pJ[g]), bool(pfeas[g])):
-        status = "callback"
+        status = OptimiseStatus.CALLBACK
         n_iter = 0
     # the bounds and clamps as full (n, n_dims) arrays: same-shape ufuncs take the fast path
     vmax_f = np.broadcast_to(vmax, (n, n_dims)).copy()
@@ -363,7 +374,7 @@ def optimise(
             PB[1] = PB[0, g]
         history.append(penalised(g))
         if callback is not None and callback(it, PB[0, g].copy(), float(pJ[g]), bool(pfeas[g])):
-            status = "callback"
+            status = OptimiseStatus.CALLBACK
             break
         if patience > 0 and pfeas[g]:
             new = float(pJ[g])
@@ -375,7 +386,7 @@ def optimise(
                 stall += 1
             best_feasible_cost = min(best_feasible_cost, new)
             if stall >= patience:
-                status = "converged"
+                status = OptimiseStatus.CONVERGED
                 break
     else:
         it = n_iter

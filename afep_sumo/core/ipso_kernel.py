@@ -52,8 +52,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from afep_sumo.core.ipso import CLERC, OptimiseResult, PSOConstants, ipso_schedule
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.ipso import CLERC, OptimiseResult, OptimiseStatus, PSOConstants, ipso_schedule
+from afep_sumo.core.params import Kernel, PlannerParams
 
 __all__ = [
     "KERNELS",
@@ -72,13 +72,13 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Accepted values of ``kernel``.
-KERNELS: tuple[str, ...] = ("auto", "numba", "numpy")
+KERNELS: tuple[str, ...] = tuple(Kernel)
 
 _N_POWERS = 14  # columns of planner._powers: T^-2, T^-1, 1, T, T^2, v T^-1, v, v T, r .., r v ..
 _WIDE = 6  # non-zero columns of the s-type blocks (s_dot, s_ddot, curvature index, gap terms)
 _NARROW = 3  # non-zero columns of the d-type blocks (d, d_dot, d_ddot, lateral offsets)
 _N_FPAR = 20
-_STATUS = ("max_iterations", "converged", "target")
+_STATUS = (OptimiseStatus.MAX_ITERATIONS, OptimiseStatus.CONVERGED, OptimiseStatus.TARGET)
 
 
 class KernelFallbackWarning(RuntimeWarning):

@@ -19,11 +19,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from enum import StrEnum
 from typing import Any
 
 #: The concepts, in the order of the paper's pipeline.
 CONCEPTS: tuple[str, ...] = ("fields", "trigger", "dynamics", "planner", "ipso", "controller")
 _SPEC = "afep_sumo.param"
+
+
+class SteerReference(StrEnum):
+    """What the steering limit ``delta_max_deg`` bounds (eq. 18)."""
+
+    ROAD = "road"  # the steering the manoeuvre adds to road following
+    ABSOLUTE = "absolute"  # the whole steering angle
+
+
+class Kernel(StrEnum):
+    """The IPSO implementation (:mod:`afep_sumo.core.ipso_kernel`)."""
+
+    AUTO = "auto"  # numba when it imports (else numpy, with one warning)
+    NUMBA = "numba"
+    NUMPY = "numpy"
 
 
 class ParamError(ValueError):
@@ -145,10 +161,10 @@ class PlannerParams:
                                          doc="|side slip| <= 10 deg")
     delta_max_deg: float = DYNAMICS.param(2.0, "deg", 0.0, 90.0, lo_open=True,
                                           doc="|steering| <= 2 deg, on the reference below")
-    steer_reference: str = DYNAMICS.param("road", "", choices=("road", "absolute"),
-                                          doc="what delta_max_deg limits: \"road\" the "
-                                              "steering the manoeuvre adds to road following, "
-                                              "\"absolute\" the whole angle")
+    steer_reference: SteerReference = DYNAMICS.param(
+        SteerReference.ROAD, "", choices=tuple(SteerReference),
+        doc="what delta_max_deg limits: \"road\" the steering the manoeuvre adds to road "
+            "following, \"absolute\" the whole angle")
     accel_min_mps2: float = DYNAMICS.param(-4.0, "m/s^2", -50.0, 0.0,
                                            doc="longitudinal limits of a plan")
     accel_max_mps2: float = DYNAMICS.param(2.0, "m/s^2", 0.0, 50.0, lo_open=True,
@@ -184,9 +200,10 @@ class PlannerParams:
                                                             "0 = followers keep their speed")
 
     # --- IPSO (eqs. 19-23) --------------------------------------------------------------------
-    kernel: str = IPSO.param("auto", "", choices=("auto", "numba", "numpy"),
-                             doc="IPSO implementation: \"numba\" (compiled), \"numpy\", \"auto\" = "
-                                 "numba when it imports (falls back to numpy with one warning)")
+    kernel: Kernel = IPSO.param(
+        Kernel.AUTO, "", choices=tuple(Kernel),
+        doc="IPSO implementation: \"numba\" (compiled), \"numpy\", \"auto\" = numba when it "
+            "imports (falls back to numpy with one warning)")
     n_particles: int = IPSO.param(30, "-", 1, 10000, doc="IPSO swarm size")
     n_iterations: int = IPSO.param(50, "-", 1, 100000, doc="IPSO iteration budget T of eq. 19")
     w_max: float = IPSO.param(0.9, "-", doc="eq. 19: inertia weight at the first iteration")
@@ -246,6 +263,9 @@ class PlannerParams:
 
     def __post_init__(self) -> None:
         check_params(self)
+        # the choices as their enums (a scenario file gives strings; they compare equal)
+        object.__setattr__(self, "steer_reference", SteerReference(self.steer_reference))
+        object.__setattr__(self, "kernel", Kernel(self.kernel))
 
     def concept(self, name: str) -> dict[str, Any]:
         """The values of one concept's parameters (``name`` one of :data:`CONCEPTS`)."""

@@ -74,6 +74,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
@@ -83,7 +84,7 @@ from afep_sumo.core import dynamics as dyn
 from afep_sumo.core import quintic
 from afep_sumo.core.fields import lane_reference
 from afep_sumo.core.frenet import ReferencePath
-from afep_sumo.core.ipso import OptimiseResult
+from afep_sumo.core.ipso import OptimiseResult, OptimiseStatus
 from afep_sumo.core.ipso_kernel import optimise_problem
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.scene import Agent, Scene
@@ -144,14 +145,22 @@ class Trajectory:
     lat_jerk: FloatArray
 
 
+class PlanKind(StrEnum):
+    """What a plan does."""
+
+    LANE_CHANGE = "lane_change"  # into the target lane (the IPSO's trajectory)
+    KEEP_LANE = "keep_lane"  # back to the lane centre, IDM along the lane
+    FALLBACK = "fallback"  # keep lane because no lane change was found (``Plan.reason``)
+
+
 @dataclass(frozen=True)
 class Plan:
-    """A planned trajectory: a lane change or the keep-lane fallback.
+    """A planned trajectory: a lane change, lane keeping, or the keep-lane fallback.
 
     Attributes
     ----------
-    kind : str
-        ``"lane_change"`` or ``"keep_lane"``.
+    kind : PlanKind
+        What the plan does (a fallback keeps the lane as KEEP_LANE does).
     target_lane : int
         The lane the plan ends in.
     t0 : float
@@ -160,8 +169,6 @@ class Plan:
         Lateral manoeuvre time ``T`` [s] (lane change: ``T_lc``; keep lane: the return time).
     horizon : float
         Time covered by :attr:`trajectory` [s].
-    fallback : bool
-        True for the safe fallback.
     reason : str
         Why the fallback was taken ("" for a lane change).
     optimiser : OptimiseResult or None
@@ -179,12 +186,11 @@ class Plan:
         The reference the Frenet coordinates refer to.
     """
 
-    kind: str
+    kind: PlanKind
     target_lane: int
     t0: float
     duration: float
     horizon: float
-    fallback: bool
     reason: str
     optimiser: OptimiseResult | None
     lat_coeffs: FloatArray
@@ -198,15 +204,14 @@ class Plan:
     on_bound: tuple[str, ...] = ()
 
     @property
+    def fallback(self) -> bool:
+        """True for the safe fallback (a keep-lane plan taken for want of a lane change)."""
+        return self.kind is PlanKind.FALLBACK
+
+    @property
     def end_speed(self) -> float:
         """``s_dot`` at the end of the lateral manoeuvre (lane change: ``v_end``) [m/s]."""
         return float(self._lon(np.array([self.duration]))[1][0])
-
-    def _lat(self, tr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        tc = np.minimum(tr, self.duration)
-        d, dd, ddd, _ = quintic.evaluate(self.lat_coeffs, tc)
-        after = tr > self.duration
-        return d[0], np.where(after, 0.0, dd[0]), np.where(after, 0.0, ddd[0])
 
     def _lon(self, tr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         if self.lon_coeffs is not None:
@@ -944,7 +949,7 @@ def plan_lane_change(
     Returns
     -------
     Plan
-        ``kind="lane_change"`` when a feasible candidate exists (and passes the dense check),
+        ``kind=PlanKind.LANE_CHANGE`` when a feasible candidate exists (and passes the dense check),
         else :func:`keep_lane_plan` with ``fallback=True``, the reason, and the optimiser result.
     """
     if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
@@ -972,7 +977,8 @@ def plan_lane_change(
         if np.all(g0[0] <= slack):
             kept = OptimiseResult(x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0],
                                   iterations=0, evaluations=1, history=j0.copy(),
-                                  status="kept", elapsed_s=time.perf_counter() - started)
+                                  status=OptimiseStatus.KEPT,
+                                  elapsed_s=time.perf_counter() - started)
             if not reoptimise:
                 res = kept
     if res is None:
@@ -1044,8 +1050,8 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
                                        strict=False)
         if sp > 0 and (x - lo <= 1e-6 * max(sp, 1.0) or hi - x <= 1e-6 * max(sp, 1.0)))
     return Plan(
-        kind="lane_change", target_lane=int(target_lane), t0=float(scene.time), duration=T,
-        horizon=T, fallback=False, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,
+        kind=PlanKind.LANE_CHANGE, target_lane=int(target_lane), t0=float(scene.time),
+        duration=T, horizon=T, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,
         lon_knots=None, trajectory=traj, path=path,
         shortest_duration=prob.shortest_duration(res.x), on_bound=on_bound,
     )
@@ -1102,7 +1108,7 @@ def keep_lane_plan(
     Returns
     -------
     Plan
-        ``kind="keep_lane"``.
+        ``kind=PlanKind.KEEP_LANE`` (``PlanKind.FALLBACK`` when ``fallback``).
     """
     p = params
     horizon = p.lc_duration_max_s if horizon_s is None else float(horizon_s)
@@ -1157,7 +1163,8 @@ def keep_lane_plan(
     traj, _ = _profiles_to_trajectory(scene.time + tr, s, v, a, np.zeros_like(s),
                                       d, dd, ddd, dddd, path, params)
     return Plan(
-        kind="keep_lane", target_lane=int(ego.lane), t0=float(scene.time), duration=T_ret,
-        horizon=float(tr[-1]), fallback=fallback, reason=reason, optimiser=None,
+        kind=PlanKind.FALLBACK if fallback else PlanKind.KEEP_LANE, target_lane=int(ego.lane),
+        t0=float(scene.time), duration=T_ret, horizon=float(tr[-1]), reason=reason,
+        optimiser=None,
         lat_coeffs=lat, lon_coeffs=None, lon_knots=knots, trajectory=traj, path=path,
     )

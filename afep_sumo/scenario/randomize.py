@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from afep_sumo.core.lanes import paper_lane_to_index
 from afep_sumo.errors import ConfigError
 from afep_sumo.scenario.model import CAR_FOLLOWING_PARAMS, Scenario
 from afep_sumo.sim.setup import VehicleSpec, VehicleType
@@ -551,7 +552,7 @@ def _generate_hdvs(spec: HdvSpec, seed: int, placed: list[VehicleSpec],
     out = []
     for k in range(n):
         lane, length = int(lanes[k]), vtypes[str(types[k])].length_m
-        radius = lane_radii[lane - 1]
+        radius = lane_radii[paper_lane_to_index(lane)]
         angle = _wrap_deg(float(angles[k]))
         for _ in range(MAX_PLACEMENT_TRIES):
             if _free(lane, angle, length, radius, occupied, spec.min_clearance_m):

@@ -230,7 +230,7 @@ def test_fallback_when_the_target_lane_is_blocked_alongside():
     iv = agent(0, 1.0, 5.0, "iv")  # alongside in the target lane
     sc = scene(ego, front=agent(1, 30.0, 2.0, "pv"), leaders={0: iv}, followers={0: None})
     plan = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0))
-    assert plan.fallback and plan.kind == "keep_lane"
+    assert plan.fallback and plan.kind == "fallback"
     assert "target gap closed" in plan.reason and "gap[iv]" in plan.reason
     assert plan.optimiser is not None and not plan.optimiser.feasible
     assert plan.target_lane == 1
@@ -255,7 +255,7 @@ def test_keep_lane_plan_follows_the_front_vehicle():
     plan = keep_lane_plan(scene(ego, front=pv), PATH, replace(P, lc_duration_max_s=8.0),
                           horizon_s=10.0, reason="test")
     tr = plan.trajectory
-    assert plan.kind == "keep_lane" and plan.fallback and plan.reason == "test"
+    assert plan.kind == "fallback" and plan.fallback and plan.reason == "test"
     assert tr.t[-1] == pytest.approx(10.0)
     assert tr.d[-1] == pytest.approx(OFFSETS[1], abs=1e-9)  # back at the lane centre
     assert tr.speed[-1] < 4.0  # slowed down towards the front vehicle's 2 m/s
@@ -315,7 +315,7 @@ def _check_any_plan(sc, target, plan, params):
     assert plan.optimiser is not None
     if plan.fallback:
         # the keep-lane fallback: in the ego's own lane, with the reason and the search result
-        assert plan.kind == "keep_lane" and plan.reason
+        assert plan.kind == "fallback" and plan.reason
         assert plan.target_lane == sc.ego.lane
         assert abs(tr.d[-1] - OFFSETS[sc.ego.lane]) < 0.5 * sc.road.lane_width
         if plan.reason.startswith(("no candidate", "target gap")):

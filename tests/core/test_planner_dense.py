@@ -49,7 +49,7 @@ def test_a_plan_feasible_only_at_the_samples_is_refused(monkeypatch):
     seen = force(monkeypatch, lambda lo, hi: np.array([lo[0], sc.ego.frenet.s_dot]))
     plan = plan_lane_change(sc, 0, PATH, P3, np.random.default_rng(0))
     assert np.all(seen["G"] <= 0.0), "the sampled check was meant to pass this candidate"
-    assert plan.fallback and plan.kind == "keep_lane"
+    assert plan.fallback and plan.kind == "fallback"
     assert plan.optimiser is not None and plan.optimiser.feasible
     # the candidate really breaks a limit on a dense grid: a quintic of 3 m in T seconds
     T = float(plan.optimiser.x[0])
