@@ -166,6 +166,18 @@ def test_imports_in_functions_only_defer_heavy_extras_with_a_comment() -> None:
     assert check_package(PACKAGE).in_function == []
 
 
+def test_no_module_imports_another_ones_private_names() -> None:
+    # a name another module needs is public (the trigger used to import five private names)
+    found = []
+    for path in PACKAGE.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("afep_sumo"):
+                found += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno} {a.name}"
+                          for a in node.names if a.name.startswith("_")
+                          and not a.name.startswith("__")]
+    assert found == []
+
+
 def test_every_module_is_on_a_floor() -> None:
     for path in PACKAGE.rglob("*.py"):
         layer_of(_module_name(path, PACKAGE))

@@ -698,6 +698,33 @@ def lane_change_risk(scene: Scene, target_lane: int, params: PlannerParams) -> L
     return _lane_change_risk(scene, target_lane, params)
 
 
+class SceneFields:
+    """The fields of one scene with the road checked once: the trigger's fast path.
+
+    ``attraction(lane)`` is :func:`attraction_for_lane`, ``front_repulsion()``
+    :func:`front_repulsion` and ``lane_change_risk(lane)`` :func:`lane_change_risk` (without
+    their per-call checks of the road and the lane).
+    """
+
+    def __init__(self, scene: Scene, params: PlannerParams) -> None:
+        _check(scene.road, params)
+        self.scene = scene
+        self.params = params
+        self._rem, self._psi_e = _ego_goal_and_heading(scene)
+
+    def attraction(self, lane: int) -> float:
+        """Eq. 9 against lane ``lane``'s reference [-]."""
+        return float(_attraction_lane(self.scene, lane, self.params, self._rem, self._psi_e))
+
+    def front_repulsion(self) -> float:
+        """Eq. 10 for the front vehicle (0 when there is none) [-]."""
+        return float(_front_repulsion(self.scene, self.params))
+
+    def lane_change_risk(self, lane: int) -> LaneChangeRisk:
+        """Eq. 14 and Phi for a change into ``lane``."""
+        return _lane_change_risk(self.scene, lane, self.params)
+
+
 def best_adjacent_lane(scene: Scene, params: PlannerParams) -> int | None:
     """The adjacent lane with the lowest U_a + U_c (ties: the left lane); None if none exists."""
     _check(scene.road, params)

@@ -22,11 +22,7 @@ from dataclasses import dataclass
 
 from afep_sumo.core.fields import (
     LaneChangeRisk,
-    _attraction_lane,
-    _check,
-    _ego_goal_and_heading,
-    _front_repulsion,
-    _lane_change_risk,
+    SceneFields,
     adjacent_lanes,
     lane_preference_key,
 )
@@ -118,16 +114,15 @@ def evaluate_trigger(scene: Scene, params: PlannerParams) -> TriggerDecision:
     -------
     TriggerDecision
     """
-    _check(scene.road, params)
-    rem, psi_e = _ego_goal_and_heading(scene)
-    u_a_cur = float(_attraction_lane(scene, scene.ego.lane, params, rem, psi_e))
-    u_b = float(_front_repulsion(scene, params))
+    fields = SceneFields(scene, params)
+    u_a_cur = fields.attraction(scene.ego.lane)
+    u_b = fields.front_repulsion()
     cond_b = u_b > params.u_b_threshold
 
     per_lane = []
     for k in adjacent_lanes(scene):
-        u_a = float(_attraction_lane(scene, k, params, rem, psi_e))
-        risk = _lane_change_risk(scene, k, params)
+        u_a = fields.attraction(k)
+        risk = fields.lane_change_risk(k)
         # Phi gates: the target lane is safe only when every required gap is there (Phi = 1),
         # whatever the ratio of eq. 14 (which is near 0 when its numerator is)
         cond_c = risk.u_c < params.u_c_threshold and risk.phi <= 1.0
