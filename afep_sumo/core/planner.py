@@ -109,6 +109,11 @@ BASE_CONSTRAINTS: tuple[str, ...] = dyn.LIMIT_NAMES + (
     "accel_max", "accel_min", "speed_max", "speed_min",
 )
 _N_BASE = len(BASE_CONSTRAINTS)
+#: The rows of :meth:`LaneChangeProblem.cost` (and the columns of its ``G``), by name: the
+#: per-sample quantity whose maximum each constraint bounds. The gap rows follow, one per
+#: neighbour.
+(_ROW_LAT_ACCEL, _ROW_YAW, _ROW_SLIP, _ROW_STEER, _ROW_ACCEL, _ROW_DECEL, _ROW_SPEED,
+ _ROW_REVERSE) = range(_N_BASE)
 #: The dense re-check of a chosen plan accepts a safety-gap shortfall up to this fraction of the
 #: required gap (the optimiser works on plan_samples points and settles on its constraint
 #: boundary; between the points the gap may dip a little below; more than this is refused).
@@ -403,6 +408,36 @@ def _time_grid(horizon: float, dt: float) -> FloatArray:
     return np.linspace(0.0, horizon, n + 1)
 
 
+def _check_problem(scene: Scene, target_lane: int, p: PlannerParams, limit_tightening: float,
+                   lateral_clearance_m: float) -> None:
+    """ValueError for an input :class:`LaneChangeProblem` cannot work with."""
+    _check_lane(scene, target_lane, "target_lane")
+    # target_lane may equal scene.ego.lane: a replan after the ego has crossed the lane
+    # boundary finishes the change into the lane it is now nearest to.
+    if not (0.0 <= limit_tightening < 0.5):
+        raise ValueError(f"limit_tightening must be in [0, 0.5), got {limit_tightening!r}")
+    if not (math.isfinite(lateral_clearance_m) and lateral_clearance_m >= 0):
+        raise ValueError(f"lateral_clearance_m must be >= 0, got {lateral_clearance_m!r}")
+    t_min, t_max = p.lc_duration_min_s, p.lc_duration_max_s
+    if not (math.isfinite(t_min) and math.isfinite(t_max) and 0 < t_min <= t_max):
+        raise ValueError("lc_duration_min_s and lc_duration_max_s must satisfy "
+                         f"0 < min <= max, got {t_min!r}, {t_max!r}")
+    if not (isinstance(p.plan_samples, int) and p.plan_samples >= 3):
+        raise ValueError(f"plan_samples must be an integer >= 3, got {p.plan_samples!r}")
+    fr = scene.ego.frenet
+    _finite("ego Frenet state", fr.s, fr.d, fr.s_dot, fr.d_dot, fr.s_ddot, fr.d_ddot)
+    if not (math.isfinite(p.lc_speed_delay_max) and 0.0 <= p.lc_speed_delay_max < 1.0):
+        raise ValueError("lc_speed_delay_max must be in [0, 1), got "
+                         f"{p.lc_speed_delay_max!r}")
+    if not (p.accel_max_mps2 > 0 > p.accel_min_mps2):
+        raise ValueError("accel_min_mps2 < 0 < accel_max_mps2 is required, got "
+                         f"{p.accel_min_mps2!r}, {p.accel_max_mps2!r}")
+    if not p.max_speed_mps > 0:
+        raise ValueError(f"max_speed_mps must be > 0, got {p.max_speed_mps!r}")
+    if not p.lc_duration_scale_s > 0:
+        raise ValueError(f"lc_duration_scale_s must be > 0, got {p.lc_duration_scale_s!r}")
+
+
 # ----------------------------------------------------------------------------- the problem
 N_POWERS = 14  # columns of :func:`_powers`
 
@@ -465,54 +500,52 @@ class LaneChangeProblem:
         lateral_clearance_m: float = 0.3,
         v_floor_mps: float = 0.1,
     ) -> None:
-        _check_lane(scene, target_lane, "target_lane")
-        # target_lane may equal scene.ego.lane: a replan after the ego has crossed the lane
-        # boundary finishes the change into the lane it is now nearest to.
-        if not (0.0 <= limit_tightening < 0.5):
-            raise ValueError(f"limit_tightening must be in [0, 0.5), got {limit_tightening!r}")
-        if not (math.isfinite(lateral_clearance_m) and lateral_clearance_m >= 0):
-            raise ValueError(f"lateral_clearance_m must be >= 0, got {lateral_clearance_m!r}")
         p = params
-        t_min, t_max = p.lc_duration_min_s, p.lc_duration_max_s
-        if not (math.isfinite(t_min) and math.isfinite(t_max) and 0 < t_min <= t_max):
-            raise ValueError("lc_duration_min_s and lc_duration_max_s must satisfy "
-                             f"0 < min <= max, got {t_min!r}, {t_max!r}")
-        if not (isinstance(p.plan_samples, int) and p.plan_samples >= 3):
-            raise ValueError(f"plan_samples must be an integer >= 3, got {p.plan_samples!r}")
-        lim = dyn.limits(p)
-        ego = scene.ego
-        fr = ego.frenet
-        _finite("ego Frenet state", fr.s, fr.d, fr.s_dot, fr.d_dot, fr.s_ddot, fr.d_ddot)
+        _check_problem(scene, target_lane, p, limit_tightening, lateral_clearance_m)
+        fr = scene.ego.frenet
         self.scene = scene
         self.path = path
         self.params = p
         self.target_lane = int(target_lane)
         self.s0 = float(fr.s)
-        self.v0 = v0 = float(fr.s_dot)
-        self.a0 = a0 = float(fr.s_ddot)
-        self.d0 = d0 = float(fr.d)
-        self.d1 = d1 = float(scene.road.lane_offsets[target_lane])
-        self.lat_state = (d0, float(fr.d_dot), float(fr.d_ddot))
+        self.v0 = float(fr.s_dot)
+        self.a0 = float(fr.s_ddot)
+        self.d0 = float(fr.d)
+        self.d1 = float(scene.road.lane_offsets[target_lane])
+        self.lat_state = (self.d0, float(fr.d_dot), float(fr.d_ddot))
         self.v_floor = float(v_floor_mps)
+        self._set_box()
+        self._set_basis()
+        self._set_curvature_table()
+        keep = 1.0 - limit_tightening
+        lim = dyn.limits(p)
+        self._set_limits(lim, keep)
+        self._set_neighbours(lateral_clearance_m)
+        self._set_rows(lim, keep)
+        self._set_objective(keep)
+        self._prepare_fast_path()
 
-        v_lo = max(0.0, v0 - p.lc_end_speed_delta_mps)
+    def _set_box(self) -> None:
+        """Bounds of the decision variables ``[T_lc, v_end, r]``."""
+        p = self.params
+        v_lo = max(0.0, self.v0 - p.lc_end_speed_delta_mps)
         # the end speed may rise to the desired speed whatever v0 is (not above it: lane
         # keeping would brake back to it right after the change)
-        v_hi = min(p.max_speed_mps, max(v0, p.desired_speed_mps))
+        v_hi = min(p.max_speed_mps, max(self.v0, p.desired_speed_mps))
         v_lo = min(v_lo, v_hi)  # v0 above max speed + delta: the box shrinks to one speed
-        if not (math.isfinite(p.lc_speed_delay_max) and 0.0 <= p.lc_speed_delay_max < 1.0):
-            raise ValueError("lc_speed_delay_max must be in [0, 1), got "
-                             f"{p.lc_speed_delay_max!r}")
-        self.lower = np.array([t_min, v_lo, 0.0])
-        self.upper = np.array([t_max, v_hi, p.lc_speed_delay_max])
+        self.lower = np.array([p.lc_duration_min_s, v_lo, 0.0])
+        self.upper = np.array([p.lc_duration_max_s, v_hi, p.lc_speed_delay_max])
 
-        # Basis and the (14, 3 * 2 * n) matrix giving d, d_dot, d_ddot, s-s0, s_dot, s_ddot.
-        basis = quintic.QuinticBasis.on_grid(p.plan_samples)
+    def _set_basis(self) -> None:
+        """The quintic basis on the sample grid and the (14, 3 * 2 * n) matrix giving
+        ``d, d_dot, d_ddot, s - s0, s_dot, s_ddot`` from the powers of a candidate."""
+        basis = quintic.QuinticBasis.on_grid(self.params.plan_samples)
         self.basis = basis
         n = basis.n_samples
         self.n_samples = n
         H = basis.table  # (4, 6, n)
         B = np.zeros((N_POWERS, 6, n))
+        d0, d1, v0, a0 = self.d0, self.d1, self.v0, self.a0
         dd0, ddd0 = self.lat_state[1], self.lat_state[2]
         for r in range(3):
             # columns 0..4 <-> T^-2..T^2 (index p + 2); 5..7 <-> v T^-1, v, v T (index 6 + p);
@@ -531,11 +564,12 @@ class LaneChangeProblem:
         self._Bt = np.ascontiguousarray(B.reshape(N_POWERS, 6 * n).T)
         self._tau = basis.tau
 
-        # Reference curvature along the reachable s range.
-        s_reach = 1.5 * max(v0, v_hi, 1.0) * t_max + 20.0
+    def _set_curvature_table(self) -> None:
+        """Reference curvature along the reachable s range (or one value when constant)."""
+        s_reach = 1.5 * max(self.v0, self.upper[1], 1.0) * self.params.lc_duration_max_s + 20.0
         self._kt_lo = -10.0
         s_tab = np.arange(self._kt_lo, s_reach + _KAPPA_TABLE_DS, _KAPPA_TABLE_DS)
-        k_tab = path.curvature(self.s0 + s_tab)
+        k_tab = self.path.curvature(self.s0 + s_tab)
         if float(np.ptp(k_tab)) <= _CONST_KAPPA_RTOL * float(np.max(np.abs(k_tab))) + 1e-12:
             self._kr_const: float | None = float(np.mean(k_tab))
         else:
@@ -545,8 +579,9 @@ class LaneChangeProblem:
         self._k_inv_ds = 1.0 / _KAPPA_TABLE_DS
         self._k_imax = float(k_tab.size - 1) - 1e-9
 
-        # Limits (tightened for the optimiser) as scale / offset of the reduced rows.
-        keep = 1.0 - limit_tightening
+    def _set_limits(self, lim: dyn.Limits, keep: float) -> None:
+        """The eq. 18 limits, tightened by ``keep``, as the scales of the reduced rows."""
+        p = self.params
         self._yaw_scale = 1.0 / (lim.yaw_accel * keep)
         self._steer_road = lim.steer_road
         self._wb = p.wheelbase_m
@@ -554,17 +589,18 @@ class LaneChangeProblem:
         # slip and steer rows: atan of the (already scaled) maxima, over the limit
         self._atan_scale = np.array([[p.lr_m], [1.0 if lim.steer_road else p.wheelbase_m]])
         self._atan_div = 1.0 / np.array([[lim.slip * keep], [lim.steer * keep]])
-        if not (p.accel_max_mps2 > 0 > p.accel_min_mps2):
-            raise ValueError("accel_min_mps2 < 0 < accel_max_mps2 is required, got "
-                             f"{p.accel_min_mps2!r}, {p.accel_max_mps2!r}")
-        if not p.max_speed_mps > 0:
-            raise ValueError(f"max_speed_mps must be > 0, got {p.max_speed_mps!r}")
 
-        # Neighbours: predicted at constant s_dot, laterally anywhere in their band.
-        kr0 = float(scene.ref_curvature)
-        _finite("scene.ref_curvature", kr0)
+    def _set_neighbours(self, lateral_clearance_m: float) -> None:
+        """The gap constraints: one per neighbour that the manoeuvre can come near, predicted
+        at constant s_dot and laterally anywhere in its band (:func:`_predict`)."""
+        p = self.params
+        scene = self.scene
+        ego = scene.ego
+        v0, d0, d1 = self.v0, self.d0, self.d1
+        t_max = p.lc_duration_max_s
+        _finite("scene.ref_curvature", float(scene.ref_curvature))
         half_l_e = 0.5 * ego.state.length
-        v_cap = 1.2 * max(v0, v_hi)
+        v_cap = 1.2 * max(v0, self.upper[1])
         d_band = (min(d0, d1), max(d0, d1))
         t_yield = expected_duration(abs(d1 - d0), v0, p)
         names: list[str] = []
@@ -597,7 +633,7 @@ class LaneChangeProblem:
         if nj:
             arr = np.array(rows).T[:, :, None]  # (10, J, 1): broadcast as (n, J, K)
             self._g_base = arr[0]
-            self._g_slope = arr[1][None] * basis.tau[:, None, None]  # (n, J, 1)
+            self._g_slope = arr[1][None] * self.basis.tau[:, None, None]  # (n, J, 1)
             self._g_c = arr[2]
             self._g_d = arr[3]
             self._g_thr = arr[4]
@@ -608,34 +644,39 @@ class LaneChangeProblem:
             self._g_yield = arr[9]
             # between two samples the gap may shrink by up to |v - v_j| dt / 2 more than the
             # samples show: the required gap carries that margin (dt = T / (n - 1))
-            self._g_half_dt = 0.5 / (n - 1)
-        n_rows = 8 + nj
-        # Row scale / offset mapping the reduced maxima to constraint values.
+            self._g_half_dt = 0.5 / (self.n_samples - 1)
+
+    def _set_rows(self, lim: dyn.Limits, keep: float) -> None:
+        """Scale and offset mapping each row's maximum to its constraint value (<= 0
+        feasible); the rows are named by the ``_ROW_*`` indices."""
+        p = self.params
+        n_rows = _N_BASE + self.n_neighbours
         scale = np.ones(n_rows)
         off = np.zeros(n_rows)
-        scale[0], off[0] = 1.0 / (lim.lat_accel * keep), -1.0
-        scale[1], off[1] = self._yaw_scale, -1.0
-        off[2] = off[3] = -1.0  # slip, steer: atan(scaled max) / limit - 1 (below)
-        scale[4], off[4] = 1.0 / (p.accel_max_mps2 * keep), -1.0
-        scale[5], off[5] = 1.0 / (-p.accel_min_mps2 * keep), -1.0
-        scale[6], off[6] = 1.0 / p.max_speed_mps, -1.0
-        scale[7] = 1.0 / max(p.max_speed_mps, 1.0)
+        scale[_ROW_LAT_ACCEL], off[_ROW_LAT_ACCEL] = 1.0 / (lim.lat_accel * keep), -1.0
+        scale[_ROW_YAW], off[_ROW_YAW] = self._yaw_scale, -1.0
+        # slip, steer: atan(scaled max) / limit - 1 (in cost)
+        off[_ROW_SLIP] = off[_ROW_STEER] = -1.0
+        scale[_ROW_ACCEL], off[_ROW_ACCEL] = 1.0 / (p.accel_max_mps2 * keep), -1.0
+        scale[_ROW_DECEL], off[_ROW_DECEL] = 1.0 / (-p.accel_min_mps2 * keep), -1.0
+        scale[_ROW_SPEED], off[_ROW_SPEED] = 1.0 / p.max_speed_mps, -1.0
+        scale[_ROW_REVERSE] = 1.0 / max(p.max_speed_mps, 1.0)
         self._row_scale = scale[:, None]
         self._row_off = off[:, None]
         self._n_rows = n_rows
-        # Objective (see the module docstring): J1 + the weighted eq. 18 maxima + the duration
-        # and end-speed terms.
-        x_te_max = p.max_speed_mps * t_max
+
+    def _set_objective(self, keep: float) -> None:
+        """Weights of J (see the module docstring): J1, the weighted eq. 18 maxima, the
+        duration and end-speed terms."""
+        p = self.params
+        x_te_max = p.max_speed_mps * p.lc_duration_max_s
         self.x_te_max = x_te_max
         self._j1 = p.cost_w1 / x_te_max
-        self.v_ref = float(lane_reference(scene, self.target_lane, p)[1])
-        if not p.lc_duration_scale_s > 0:
-            raise ValueError(f"lc_duration_scale_s must be > 0, got {p.lc_duration_scale_s!r}")
+        self.v_ref = float(lane_reference(self.scene, self.target_lane, p)[1])
         self._j_dur = p.cost_w_duration / p.lc_duration_scale_s
         self._j_speed = p.cost_w_speed / max(self.v_ref, 1.0)
         self._wv = keep * np.array([p.cost_w2, p.cost_w3, p.cost_w4, p.cost_w5])
         self._wc = float(self._wv.sum())
-        self._prepare_fast_path()
 
     def _prepare_fast_path(self) -> None:
         """Everything :meth:`cost` needs that does not depend on the candidates, once.
@@ -720,14 +761,25 @@ class LaneChangeProblem:
         """
         k = X.shape[0]
         n = self.n_samples
-        nj = self.n_neighbours
-        R = self._n_rows
-        T = X[:, 0]
         P = self._Bx @ _powers(X)
-        B = P[:6 * n].reshape(6, n, k)
+        # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs)
+        Q = np.empty((self._n_rows, n, k))
+        v = self._limit_rows(Q, P[:6 * n].reshape(6, n, k))
+        if self.n_neighbours:
+            self._gap_rows(Q, P, v, X[:, 0])
+        np.abs(Q[_ROW_LAT_ACCEL:_ROW_STEER + 1], out=Q[_ROW_LAT_ACCEL:_ROW_STEER + 1])
+        M = self._row_maxima(Q)
+        J = self._objective(X)
+        J += self._wv @ M[:_ROW_ACCEL]  # the row offsets -1 cancel the constant sum(wv)
+        M += self._row_off
+        if self.n_neighbours:
+            np.maximum(M[_N_BASE:], -1.0, out=M[_N_BASE:])  # gap margins: -1 = never shared
+        return J, M.T
+
+    def _limit_rows(self, Q: FloatArray, B: FloatArray) -> FloatArray:
+        """Fill the rows of eq. 18's limits and of the acceleration and speed bounds, per
+        sample, from the profiles ``B`` (6, n, K); returns the speed v (n, K)."""
         d, w, wd, sd = B[0], B[1], B[2], B[3]
-        # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs).
-        Q = np.empty((R, n, k))
         if self._kr_const is not None:
             kr: float | FloatArray = self._kr_const
             om = B[5]
@@ -751,65 +803,69 @@ class LaneChangeProblem:
         np.multiply(w, w, out=t1)
         dsq += t1
         np.maximum(dsq, 1e-12, out=dsq)
-        v = np.sqrt(dsq, out=Q[6])
-        yaw = np.multiply(u, wd, out=Q[1])
+        v = np.sqrt(dsq, out=Q[_ROW_SPEED])
+        yaw = np.multiply(u, wd, out=Q[_ROW_YAW])
         np.multiply(w, u_dot, out=t1)
         yaw -= t1
         yaw /= dsq
         yaw += krsd
-        kap = np.divide(yaw, v, out=Q[2])
-        np.multiply(v, yaw, out=Q[0])
+        kap = np.divide(yaw, v, out=Q[_ROW_SLIP])  # the curvature; the slip by atan below
+        np.multiply(v, yaw, out=Q[_ROW_LAT_ACCEL])
         if self._steer_road:
             # (atan(wb kap) - atan(wb b)) = atan(wb (kap - b) / (1 + wb^2 kap b)); wb in the atan
             b = np.divide(kr, om, out=dsq)
-            num = np.subtract(kap, b, out=Q[3])
+            num = np.subtract(kap, b, out=Q[_ROW_STEER])
             den = np.multiply(kap, b, out=t1)
             den *= self._wb2
             den += 1.0
             num /= den
         else:
-            Q[3] = kap
-        at = np.multiply(u, u_dot, out=Q[4])
+            Q[_ROW_STEER] = kap
+        at = np.multiply(u, u_dot, out=Q[_ROW_ACCEL])
         np.multiply(w, wd, out=t1)
         at += t1
         at /= v
-        np.negative(at, out=Q[5])
-        np.negative(sd, out=Q[7])
-        if nj:
-            # gap margins: the linear part from P, plus inv (lead v + half_dt T |v - v_j|)
-            nk = n * k
-            S = np.empty((3, n, k))
-            S[0] = v
-            np.multiply(v, T, out=S[1])
-            S[2] = T
-            AR = self._g_vmat @ S.reshape(3, nk)
-            rel = AR[nj:]
-            np.abs(rel, out=rel)
-            Qs = Q[8:].reshape(nj, nk)
-            np.add(AR[:nj], rel, out=Qs)
-            o = 6 * n
-            Qs += P[o:o + nj * n].reshape(nj, nk)
-            lat = P[o + nj * n:].reshape(nj, nk)
-            np.abs(lat, out=lat)
-            np.copyto(Qs, -1e3, where=lat >= 1.0)  # not laterally shared
-        np.abs(Q[:4], out=Q[:4])
+        np.negative(at, out=Q[_ROW_DECEL])
+        np.negative(sd, out=Q[_ROW_REVERSE])
+        return v
+
+    def _gap_rows(self, Q: FloatArray, P: FloatArray, v: FloatArray, T: FloatArray) -> None:
+        """Fill the gap-margin rows: the linear part from ``P``, plus
+        ``inv (lead v + half_dt T |v - v_j|)``; -1e3 where not laterally shared."""
+        n, k = v.shape
+        nj = self.n_neighbours
+        nk = n * k
+        S = np.empty((3, n, k))
+        S[0] = v
+        np.multiply(v, T, out=S[1])
+        S[2] = T
+        AR = self._g_vmat @ S.reshape(3, nk)
+        rel = AR[nj:]
+        np.abs(rel, out=rel)
+        Qs = Q[_N_BASE:].reshape(nj, nk)
+        np.add(AR[:nj], rel, out=Qs)
+        o = 6 * n
+        Qs += P[o:o + nj * n].reshape(nj, nk)
+        lat = P[o + nj * n:].reshape(nj, nk)
+        np.abs(lat, out=lat)
+        np.copyto(Qs, -1e3, where=lat >= 1.0)  # not laterally shared
+
+    def _row_maxima(self, Q: FloatArray) -> FloatArray:
+        """Each row's maximum over the samples, scaled (R, K); the slip and steering rows
+        through their atan, over their limits."""
+        n, R, k = Q.shape[1], Q.shape[0], Q.shape[2]
         # one max over the samples; it is fastest with the samples outermost
         Qt = np.empty((n, R, k))
         np.copyto(Qt, Q.transpose(1, 0, 2))
         M = Qt.max(axis=0)  # (R, K)
         # |psi_dot| max(v, eps) = max(|a_y|, eps |psi_dot|) per sample, so per candidate too.
-        np.maximum(M[0], self.v_floor * M[1], out=M[1])
+        np.maximum(M[_ROW_LAT_ACCEL], self.v_floor * M[_ROW_YAW], out=M[_ROW_YAW])
         M *= self._row_scale
-        ang = M[2:4]
+        ang = M[_ROW_SLIP:_ROW_STEER + 1]
         ang *= self._atan_scale_x
         np.arctan(ang, out=ang)
         ang *= self._atan_div
-        J = self._objective(X)
-        J += self._wv @ M[:4]  # the row offsets -1 cancel the constant sum(wv)
-        M += self._row_off
-        if nj:
-            np.maximum(M[8:], -1.0, out=M[8:])  # gap margins: -1 = never laterally shared
-        return J, M.T
+        return M
 
     def _objective(self, X: FloatArray) -> FloatArray:
         """The terms of J that need no samples: J1, the duration and the end-speed terms."""
