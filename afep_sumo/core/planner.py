@@ -1005,38 +1005,18 @@ def plan_lane_change(
     Returns
     -------
     Plan
-        ``kind=PlanKind.LANE_CHANGE`` when a feasible candidate exists (and passes the dense check),
-        else :func:`keep_lane_plan` with ``fallback=True``, the reason, and the optimiser result.
+        ``kind=PlanKind.LANE_CHANGE`` when a feasible candidate exists (and passes the dense
+        check), else :func:`keep_lane_plan` with ``fallback=True``, the reason, and the
+        optimiser result.
     """
     if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
         raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
     started = time.perf_counter()
     prob = LaneChangeProblem(scene, target_lane, path, params,
                              limit_tightening=limit_tightening)
-    res: OptimiseResult | None = None
-    kept = None
-    if warm_start is not None:
-        if isinstance(warm_start, Plan):
-            x0 = prob.warm_start_for(warm_start)
-        else:
-            w = np.asarray(warm_start, dtype=float).ravel()
-            x0 = np.clip(np.append(w, np.zeros(3 - w.size)), prob.lower, prob.upper)
-        j0, g0 = prob.cost(x0[None, :])
-        # the plan being replaced passed the dense check: hold it to the same gap tolerance,
-        # and its limits to the untightened ones it was verified against (its samples now fall
-        # elsewhere on the curve, so a plan on the tightened bound would read just over it)
-        lim_slack = limit_tightening / (1.0 - limit_tightening) + 1e-9
-        slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else
-                          (lim_slack if nm in dyn.LIMIT_NAMES + ("accel_max", "accel_min")
-                           else 0.0)
-                          for nm in prob.constraint_names])
-        if np.all(g0[0] <= slack):
-            kept = OptimiseResult(x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0],
-                                  iterations=0, evaluations=1, history=j0.copy(),
-                                  status=OptimiseStatus.KEPT,
-                                  elapsed_s=time.perf_counter() - started)
-            if not reoptimise:
-                res = kept
+    kept = (_kept_warm_start(prob, warm_start, limit_tightening, started)
+            if warm_start is not None else None)
+    res: OptimiseResult | None = kept if kept is not None and not reoptimise else None
     if res is None:
         res = optimise_problem(prob, rng, params, adaptive=adaptive, early_stop=early_stop,
                                kernel=params.kernel)
@@ -1059,6 +1039,30 @@ def plan_lane_change(
         fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s, reason=plan)
         return replace(fb, optimiser=res)
     return plan
+
+
+def _kept_warm_start(prob: LaneChangeProblem, warm_start: ArrayLike | Plan,
+                     limit_tightening: float, started: float) -> OptimiseResult | None:
+    """The warm start as a result (status ``KEPT``) when it is still feasible, else None."""
+    if isinstance(warm_start, Plan):
+        x0 = prob.warm_start_for(warm_start)
+    else:
+        w = np.asarray(warm_start, dtype=float).ravel()
+        x0 = np.clip(np.append(w, np.zeros(3 - w.size)), prob.lower, prob.upper)
+    j0, g0 = prob.cost(x0[None, :])
+    # the plan being replaced passed the dense check: hold it to the same gap tolerance,
+    # and its limits to the untightened ones it was verified against (its samples now fall
+    # elsewhere on the curve, so a plan on the tightened bound would read just over it)
+    lim_slack = limit_tightening / (1.0 - limit_tightening) + 1e-9
+    slack = np.array([DENSE_GAP_TOLERANCE if nm.startswith("gap[") else
+                      (lim_slack if nm in dyn.LIMIT_NAMES + ("accel_max", "accel_min")
+                       else 0.0)
+                      for nm in prob.constraint_names])
+    if not np.all(g0[0] <= slack):
+        return None
+    return OptimiseResult(x=x0, cost=float(j0[0]), feasible=True, constraints=g0[0],
+                          iterations=0, evaluations=1, history=j0.copy(),
+                          status=OptimiseStatus.KEPT, elapsed_s=time.perf_counter() - started)
 
 
 def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: PlannerParams,
@@ -1124,6 +1128,41 @@ def idm_acceleration(v: float, v_des: float, gap: float, dv: float, p: PlannerPa
     return p.idm_accel_mps2 * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
+def _idm_profile(scene: Scene, d_lane: float, tr: FloatArray,
+                 p: PlannerParams) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Keep lane's longitudinal profile ``(s, s_dot, s_ddot)`` at the times ``tr``: IDM
+    behind the front vehicle predicted at constant speed, in metres along the lane centre,
+    acceleration clipped to the plan's limits, constant over each step, never reversing."""
+    ego = scene.ego
+    fr = ego.frenet
+    dt = float(tr[1] - tr[0])
+    kr0 = float(scene.ref_curvature)
+    f = max(1.0 - kr0 * d_lane, 1e-3)
+    v_des = min(p.desired_speed_mps, p.max_speed_mps)
+    front = scene.front
+    s = np.empty(tr.size)
+    v = np.empty(tr.size)
+    a = np.zeros(tr.size)
+    s[0] = fr.s
+    v[0] = max(fr.s_dot, 0.0)
+    for k in range(tr.size - 1):
+        vm = v[k] * f
+        if front is not None:
+            sf = front.frenet.s + front.frenet.s_dot * tr[k]
+            gap = (sf - s[k]) * f - 0.5 * (ego.state.length + front.state.length)
+            dv = vm - front.frenet.s_dot * f
+        else:
+            gap, dv = math.inf, 0.0
+        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
+        acc /= f
+        if v[k] + acc * dt < 0.0:
+            acc = -v[k] / dt
+        a[k] = acc
+        v[k + 1] = v[k] + acc * dt
+        s[k + 1] = s[k] + v[k] * dt + 0.5 * acc * dt * dt
+    return s, v, a
+
+
 def keep_lane_plan(
     scene: Scene,
     path: ReferencePath,
@@ -1184,31 +1223,7 @@ def keep_lane_plan(
         0.0, T_ret, np.array([fr.d, fr.d_dot, fr.d_ddot, d_lane, 0.0, 0.0]))
 
     tr = _time_grid(horizon, sample_dt_s)
-    dt = float(tr[1] - tr[0])
-    kr0 = float(scene.ref_curvature)
-    f = max(1.0 - kr0 * d_lane, 1e-3)
-    v_des = min(p.desired_speed_mps, p.max_speed_mps)
-    front = scene.front
-    s = np.empty(tr.size)
-    v = np.empty(tr.size)
-    a = np.zeros(tr.size)
-    s[0] = fr.s
-    v[0] = max(fr.s_dot, 0.0)
-    for k in range(tr.size - 1):
-        vm = v[k] * f
-        if front is not None:
-            sf = front.frenet.s + front.frenet.s_dot * tr[k]
-            gap = (sf - s[k]) * f - 0.5 * (ego.state.length + front.state.length)
-            dv = vm - front.frenet.s_dot * f
-        else:
-            gap, dv = math.inf, 0.0
-        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
-        acc /= f
-        if v[k] + acc * dt < 0.0:
-            acc = -v[k] / dt
-        a[k] = acc
-        v[k + 1] = v[k] + acc * dt
-        s[k + 1] = s[k] + v[k] * dt + 0.5 * acc * dt * dt
+    s, v, a = _idm_profile(scene, d_lane, tr, p)
     knots = np.vstack([tr, s, v, a])
 
     # Samples: d from the quintic (held after T_ret); s from the knots; jerk of s is 0.
