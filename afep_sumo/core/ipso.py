@@ -256,148 +256,187 @@ def optimise(
     lo, hi = _check_bounds(lower, upper)
     n = params.n_particles if n_particles is None else n_particles
     n_iter = params.n_iterations if n_iterations is None else n_iterations
-    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n_particles must be an integer >= 1, got {n!r}")
-    if not isinstance(n_iter, (int, np.integer)) or isinstance(n_iter, bool) or n_iter < 0:
-        raise ValueError(f"n_iterations must be an integer >= 0, got {n_iter!r}")
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    n_dims = lo.size
-    span = hi - lo
-    vmax = params.v_clamp_frac * span
-    vmin = -vmax
-    scale = params.penalty_scale
-    patience = params.early_stop_patience if early_stop else 0
-    tol = params.early_stop_tol
-
+    _check_swarm(n, n_iter, rng)
     # Eq. 19 tabulated once: iteration k (1-based) uses t = k - 1 of T = max(n_iter - 1, 1).
     if adaptive:
         w_tab, c1_tab, c2_tab = (a.tolist() for a in ipso_schedule(
             np.arange(n_iter, dtype=float), float(max(n_iter - 1, 1)), params))
-
-    # Initial swarm, velocities, evaluation.
-    X = lo + span * rng.random((n, n_dims))
-    V = vmin + 2.0 * vmax * rng.random((n, n_dims))
-    J, G = _evaluate(cost, X, n)
-    m = G.shape[1]
-    ones_m = np.ones(m)
-    ones_n = np.ones(n)
-    # Feasibility from the row sums of the violations (faster than .any on small arrays).
-    viol = np.maximum(G, 0.0)
-    feas = (viol @ ones_m) == 0.0
-    L = adaptive_weights(G)
-    key = np.where(feas, J, viol @ L)  # Deb: J if feasible, penalty (unscaled) if not
-
-    # PB[0] = personal bests, PB[1] = global best (broadcast): one subtraction for both pulls.
-    PB = np.empty((2, n, n_dims))
-    PB[0] = X
-    pJ, pG, pfeas, pkey = J.copy(), G.copy(), feas.copy(), key.copy()
-    inf_n = np.full(n, np.inf)
-    ones_b = np.ones(n, dtype=bool)
-
-    n_pfeas = int(np.count_nonzero(pfeas))
-
-    def best_index() -> int:
-        if n_pfeas == n:
-            return int(pJ.argmin())
-        if n_pfeas:
-            return int(np.where(pfeas, pJ, inf_n).argmin())
-        return int(pkey.argmin())
-
-    g = best_index()
-    PB[1] = PB[0, g]
-
-    def penalised(i: int) -> float:
-        return float(pJ[i]) if pfeas[i] else float(pJ[i] + scale * pkey[i])
-
-    history = [penalised(g)]
+    swarm = _Swarm(cost, lo, hi, n, rng, params)
+    stop = _EarlyStop(params.early_stop_patience if early_stop else 0, params.early_stop_tol,
+                      swarm.best_feasible_cost())
+    history = [swarm.penalised(swarm.g)]
     status = OptimiseStatus.MAX_ITERATIONS
-    stall = 0
-    best_feasible_cost = float(pJ[g]) if pfeas[g] else math.inf
     it = 0
-    if callback is not None and callback(0, PB[0, g].copy(), float(pJ[g]), bool(pfeas[g])):
+    if callback is not None and swarm.report(callback, 0):
         status = OptimiseStatus.CALLBACK
         n_iter = 0
-    # the bounds and clamps as full (n, n_dims) arrays: same-shape ufuncs take the fast path
-    vmax_f = np.broadcast_to(vmax, (n, n_dims)).copy()
-    vmin_f = -vmax_f
-    hi_f = np.broadcast_to(hi, (n, n_dims)).copy()
-    lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
     for it in range(1, n_iter + 1):
         if adaptive:
             w, c1, c2 = w_tab[it - 1], c1_tab[it - 1], c2_tab[it - 1]
         else:
             w, c1, c2 = constants.w, constants.c1, constants.c2
-        # Eq. 20 with eq. 21's clamp; then the absorbing walls.
-        R = rng.random((2, n, n_dims))
-        R[0] *= c1
-        R[1] *= c2
-        D = PB - X
-        D *= R
-        V *= w
-        V += D[0]
-        V += D[1]
-        np.minimum(V, vmax_f, out=V)
-        np.maximum(V, vmin_f, out=V)
-        Xn = X + V
-        np.minimum(Xn, hi_f, out=X)
-        np.maximum(X, lo_f, out=X)
-        V *= X == Xn
-        J, G = _evaluate(cost, X, n)
-        # Eq. 23 weights from the current swarm; Deb's rules for the personal bests.
-        viol = np.maximum(G, 0.0)
-        row = viol @ ones_m
-        if float(ones_n @ row) > 0.0:
-            feas = row == 0.0
-            L = adaptive_weights(G)
-            key = np.where(feas, J, viol @ L)
-            if n_pfeas < n:
-                pkey = np.where(pfeas, pJ, np.maximum(pG, 0.0) @ L)
-            better = (feas > pfeas) | ((feas == pfeas) & (key < pkey))
-        else:
-            # the whole swarm is feasible: Deb's rules reduce to "J beats a feasible best"
-            feas = ones_b
-            key = J
-            better = J < pkey
-            if n_pfeas < n:
-                better |= ~pfeas
-        if np.count_nonzero(better):
-            bcol = better[:, None]
-            np.copyto(PB[0], X, where=bcol)
-            np.copyto(pG, G, where=bcol)
-            np.copyto(pJ, J, where=better)
-            np.copyto(pkey, key, where=better)
-            if n_pfeas < n:
-                np.copyto(pfeas, feas, where=better)
-                n_pfeas = int(np.count_nonzero(pfeas))
-            g = best_index()
-            PB[1] = PB[0, g]
-        history.append(penalised(g))
-        if callback is not None and callback(it, PB[0, g].copy(), float(pJ[g]), bool(pfeas[g])):
+        swarm.move(w, c1, c2, rng)
+        swarm.update_bests(*_evaluate(cost, swarm.X, n))
+        history.append(swarm.penalised(swarm.g))
+        if callback is not None and swarm.report(callback, it):
             status = OptimiseStatus.CALLBACK
             break
-        if patience > 0 and pfeas[g]:
-            new = float(pJ[g])
-            if best_feasible_cost == math.inf or (
-                best_feasible_cost - new > tol * max(abs(best_feasible_cost), 1e-12)
-            ):
-                stall = 0
-            else:
-                stall += 1
-            best_feasible_cost = min(best_feasible_cost, new)
-            if stall >= patience:
-                status = OptimiseStatus.CONVERGED
-                break
+        if stop.stalled(swarm):
+            status = OptimiseStatus.CONVERGED
+            break
     else:
         it = n_iter
+    g = swarm.g
     return OptimiseResult(
-        x=PB[0, g].copy(),
-        cost=float(pJ[g]),
-        feasible=bool(pfeas[g]),
-        constraints=pG[g].copy(),
+        x=swarm.PB[0, g].copy(),
+        cost=float(swarm.pJ[g]),
+        feasible=bool(swarm.pfeas[g]),
+        constraints=swarm.pG[g].copy(),
         iterations=it,
         evaluations=n * (it + 1),
         history=np.asarray(history),
         status=status,
         elapsed_s=time.perf_counter() - t_start,
     )
+
+
+def _check_swarm(n: object, n_iter: object, rng: object) -> None:
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"n_particles must be an integer >= 1, got {n!r}")
+    if not isinstance(n_iter, (int, np.integer)) or isinstance(n_iter, bool) or n_iter < 0:
+        raise ValueError(f"n_iterations must be an integer >= 0, got {n_iter!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+
+
+class _Swarm:
+    """The swarm of :func:`optimise`: positions, velocities and the personal and global bests
+    (Deb's rules with the eq. 23 weights)."""
+
+    def __init__(self, cost: CostFunction, lo: FloatArray, hi: FloatArray, n: int,
+                 rng: np.random.Generator, params: PlannerParams) -> None:
+        n_dims = lo.size
+        span = hi - lo
+        vmax = params.v_clamp_frac * span
+        vmin = -vmax
+        self.n = n
+        self.scale = params.penalty_scale
+        # Initial swarm, velocities, evaluation.
+        self.X = lo + span * rng.random((n, n_dims))
+        self.V = vmin + 2.0 * vmax * rng.random((n, n_dims))
+        J, G = _evaluate(cost, self.X, n)
+        m = G.shape[1]
+        self.ones_m = np.ones(m)
+        self.ones_n = np.ones(n)
+        # Feasibility from the row sums of the violations (faster than .any on small arrays).
+        viol = np.maximum(G, 0.0)
+        feas = (viol @ self.ones_m) == 0.0
+        L = adaptive_weights(G)
+        key = np.where(feas, J, viol @ L)  # Deb: J if feasible, penalty (unscaled) if not
+        # PB[0] = personal bests, PB[1] = global best (broadcast): one subtraction for both
+        self.PB = np.empty((2, n, n_dims))
+        self.PB[0] = self.X
+        self.pJ, self.pG, self.pfeas, self.pkey = J.copy(), G.copy(), feas.copy(), key.copy()
+        self.inf_n = np.full(n, np.inf)
+        self.ones_b = np.ones(n, dtype=bool)
+        self.n_pfeas = int(np.count_nonzero(self.pfeas))
+        self.g = self.best_index()
+        self.PB[1] = self.PB[0, self.g]
+        # the bounds and clamps as full (n, n_dims) arrays: same-shape ufuncs take the fast path
+        self.vmax_f = np.broadcast_to(vmax, (n, n_dims)).copy()
+        self.vmin_f = -self.vmax_f
+        self.hi_f = np.broadcast_to(hi, (n, n_dims)).copy()
+        self.lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
+
+    def best_index(self) -> int:
+        if self.n_pfeas == self.n:
+            return int(self.pJ.argmin())
+        if self.n_pfeas:
+            return int(np.where(self.pfeas, self.pJ, self.inf_n).argmin())
+        return int(self.pkey.argmin())
+
+    def penalised(self, i: int) -> float:
+        return float(self.pJ[i]) if self.pfeas[i] else float(self.pJ[i]
+                                                            + self.scale * self.pkey[i])
+
+    def best_feasible_cost(self) -> float:
+        return float(self.pJ[self.g]) if self.pfeas[self.g] else math.inf
+
+    def report(self, callback: Callable[[int, FloatArray, float, bool], bool | None],
+               it: int) -> bool:
+        """Call ``callback`` with the global best; True when it asks to stop."""
+        g = self.g
+        return bool(callback(it, self.PB[0, g].copy(), float(self.pJ[g]), bool(self.pfeas[g])))
+
+    def move(self, w: float, c1: float, c2: float, rng: np.random.Generator) -> None:
+        """Eq. 20 with eq. 21's clamp; then the absorbing walls."""
+        X, V = self.X, self.V
+        R = rng.random((2, self.n, X.shape[1]))
+        R[0] *= c1
+        R[1] *= c2
+        D = self.PB - X
+        D *= R
+        V *= w
+        V += D[0]
+        V += D[1]
+        np.minimum(V, self.vmax_f, out=V)
+        np.maximum(V, self.vmin_f, out=V)
+        Xn = X + V
+        np.minimum(Xn, self.hi_f, out=X)
+        np.maximum(X, self.lo_f, out=X)
+        V *= X == Xn
+
+    def update_bests(self, J: FloatArray, G: FloatArray) -> None:
+        """Eq. 23 weights from the current swarm; Deb's rules for the personal bests."""
+        n = self.n
+        pfeas, pJ = self.pfeas, self.pJ
+        viol = np.maximum(G, 0.0)
+        row = viol @ self.ones_m
+        if float(self.ones_n @ row) > 0.0:
+            feas = row == 0.0
+            L = adaptive_weights(G)
+            key = np.where(feas, J, viol @ L)
+            if self.n_pfeas < n:
+                self.pkey = np.where(pfeas, pJ, np.maximum(self.pG, 0.0) @ L)
+            better = (feas > pfeas) | ((feas == pfeas) & (key < self.pkey))
+        else:
+            # the whole swarm is feasible: Deb's rules reduce to "J beats a feasible best"
+            feas = self.ones_b
+            key = J
+            better = J < self.pkey
+            if self.n_pfeas < n:
+                better |= ~pfeas
+        if np.count_nonzero(better):
+            bcol = better[:, None]
+            np.copyto(self.PB[0], self.X, where=bcol)
+            np.copyto(self.pG, G, where=bcol)
+            np.copyto(pJ, J, where=better)
+            np.copyto(self.pkey, key, where=better)
+            if self.n_pfeas < n:
+                np.copyto(pfeas, feas, where=better)
+                self.n_pfeas = int(np.count_nonzero(pfeas))
+            self.g = self.best_index()
+            self.PB[1] = self.PB[0, self.g]
+
+
+class _EarlyStop:
+    """The early-stopping rule: ``patience`` iterations without a relative improvement of the
+    feasible global best by more than ``tol`` (0 patience: never)."""
+
+    def __init__(self, patience: int, tol: float, best: float) -> None:
+        self.patience = patience
+        self.tol = tol
+        self.best = best
+        self.stall = 0
+
+    def stalled(self, swarm: _Swarm) -> bool:
+        g = swarm.g
+        if not (self.patience > 0 and swarm.pfeas[g]):
+            return False
+        new = float(swarm.pJ[g])
+        if self.best == math.inf or self.best - new > self.tol * max(abs(self.best), 1e-12):
+            self.stall = 0
+        else:
+            self.stall += 1
+        self.best = min(self.best, new)
+        return self.stall >= self.patience
