@@ -59,6 +59,7 @@ __all__ = [
     "total_field_rate",
 ]
 
+FloatArray = NDArray[np.float64]
 ToGlobal = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 
 # The Frenet metric (1 - kappa d) is floored here where it divides (the gradient of eq. 11):
@@ -881,6 +882,75 @@ def _chord_dist_sq(s, d, s_other: float, d_other: float, kappa: float):
     return dd * dd + (1.0 - kappa * d) * (1.0 - kappa * d_other) * chord * chord
 
 
+def _attraction_map(scene: Scene, p: PlannerParams, s_1d: FloatArray, S: FloatArray,
+                    D: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
+    """U_a over the mesh: each point against the reference of its nearest lane (and that
+    lane's leader ahead of the point's s); (the lane index per point, U_a)."""
+    road = scene.road
+    ego = scene.ego
+    offsets = np.asarray(road.lane_offsets, dtype=float)
+    lane_idx = np.argmin(np.abs(D[..., None] - offsets), axis=-1)  # (nd, ns)
+    n_lanes = offsets.size
+    leaders = [_lane_leader(scene, k) for k in range(n_lanes)]
+    has = np.array([a is not None for a in leaders])
+    lead_s = np.array([a.frenet.s if a is not None else 0.0 for a in leaders])
+    lead_len = np.array([a.state.length if a is not None else 0.0 for a in leaders])
+    lead_v = np.array([a.state.speed if a is not None else 0.0 for a in leaders])
+    cg = lead_s[:, None] - s_1d[None, :]  # (n_lanes, ns)
+    cg = np.where(has[:, None], cg, -1.0)  # no leader: never limits
+    bumper = cg - 0.5 * (lead_len[:, None] + ego.state.length)
+    v_ref = _lane_ref_speed(_NUMPY, cg, bumper, lead_v[:, None], p.desired_speed_mps,
+                            p.lane_horizon_m)
+    v_ref_pt = v_ref[lane_idx, np.arange(s_1d.size)[None, :]]
+    rem = _goal_remaining(_NUMPY, S, road.goal_s, road.length, road.closed)
+    _, psi_e = _ego_goal_and_heading(scene)
+    u_a = _attraction(rem, D, D, p.desired_speed_mps, psi_e, offsets[lane_idx], v_ref_pt,
+                      scene.ref_curvature, road.r1, p)
+    return lane_idx, u_a
+
+
+def _repulsion_map(scene: Scene, p: PlannerParams, S: FloatArray, D: FloatArray,
+                   to_global: ToGlobal | None) -> FloatArray:
+    """U_b over the mesh from the scene's front vehicle (0 without one)."""
+    front = scene.front
+    if front is None:
+        return np.zeros_like(S)
+    if to_global is None:
+        dist_sq = _chord_dist_sq(S, D, front.frenet.s, front.frenet.d, scene.ref_curvature)
+    else:
+        xy = np.asarray(to_global(S.ravel(), D.ravel()), dtype=float)
+        if xy.shape != (S.size, 2):
+            raise ValueError(f"to_global must return shape ({S.size}, 2), got {xy.shape}")
+        dx = xy[:, 0] - front.state.x
+        dy = xy[:, 1] - front.state.y
+        dist_sq = (dx * dx + dy * dy).reshape(S.shape)
+    gamma, _, _, _, ratio, expo = _repulsion_parts(
+        _NUMPY, dist_sq, front.frenet.s - S, scene.ego.state.speed, front.state.speed,
+        scene.road.r1, p,
+    )
+    return gamma * ratio * expo
+
+
+def _risk_map(scene: Scene, p: PlannerParams, S: FloatArray, target_lane: int) -> FloatArray:
+    """U_c over the mesh: the target gap measured from each point's s (not its d)."""
+    ego = scene.ego
+    _check_lane(scene.road, target_lane, "target_lane")
+    (v_lead, lead_cg, len_lead), (v_fol, fol_cg, len_fol) = _virtual_or_real(
+        scene, target_lane, p
+    )
+    # the real neighbours stay put: shift their centre gaps by the point's s offset
+    shift = S - ego.frenet.s
+    has_lead = scene.adjacent_leaders.get(target_lane) is not None
+    has_fol = scene.adjacent_followers.get(target_lane) is not None
+    lead_cg_pt = lead_cg - shift if has_lead else np.full_like(S, lead_cg)
+    fol_cg_pt = fol_cg + shift if has_fol else np.full_like(S, fol_cg)
+    u_c = _lane_change_parts(
+        _NUMPY, ego.state.speed, v_lead, v_fol, lead_cg_pt, fol_cg_pt, ego.state.length,
+        len_lead, len_fol, scene.road.r1, p,
+    )[0]
+    return np.broadcast_to(u_c, S.shape).astype(float)
+
+
 def field_maps(
     scene: Scene,
     params: PlannerParams,
@@ -926,72 +996,12 @@ def field_maps(
         raise ValueError(f"s_grid must be a non-empty 1-D array, got shape {s_1d.shape}")
     if d_1d.ndim != 1 or d_1d.size == 0:
         raise ValueError(f"d_grid must be a non-empty 1-D array, got shape {d_1d.shape}")
-    road = scene.road
-    ego = scene.ego
-    kappa = scene.ref_curvature
     S, D = np.meshgrid(s_1d, d_1d)  # (nd, ns)
-
-    # U_a: nearest lane's reference, per point
-    offsets = np.asarray(road.lane_offsets, dtype=float)
-    lane_idx = np.argmin(np.abs(D[..., None] - offsets), axis=-1)  # (nd, ns)
-    n_lanes = offsets.size
-    leaders = [_lane_leader(scene, k) for k in range(n_lanes)]
-    has = np.array([a is not None for a in leaders])
-    lead_s = np.array([a.frenet.s if a is not None else 0.0 for a in leaders])
-    lead_len = np.array([a.state.length if a is not None else 0.0 for a in leaders])
-    lead_v = np.array([a.state.speed if a is not None else 0.0 for a in leaders])
-    cg = lead_s[:, None] - s_1d[None, :]  # (n_lanes, ns)
-    cg = np.where(has[:, None], cg, -1.0)  # no leader: never limits
-    bumper = cg - 0.5 * (lead_len[:, None] + ego.state.length)
-    v_ref = _lane_ref_speed(_NUMPY, cg, bumper, lead_v[:, None], p.desired_speed_mps,
-                            p.lane_horizon_m)
-    v_ref_pt = v_ref[lane_idx, np.arange(s_1d.size)[None, :]]
-    rem = _goal_remaining(_NUMPY, S, road.goal_s, road.length, road.closed)
-    _, psi_e = _ego_goal_and_heading(scene)
-    u_a = _attraction(rem, D, D, p.desired_speed_mps, psi_e, offsets[lane_idx], v_ref_pt,
-                      kappa, road.r1, p)
-
-    # U_b: the front vehicle
-    front = scene.front
-    if front is None:
-        u_b = np.zeros_like(S)
-    else:
-        if to_global is None:
-            dist_sq = _chord_dist_sq(S, D, front.frenet.s, front.frenet.d, kappa)
-        else:
-            xy = np.asarray(to_global(S.ravel(), D.ravel()), dtype=float)
-            if xy.shape != (S.size, 2):
-                raise ValueError(f"to_global must return shape ({S.size}, 2), got {xy.shape}")
-            dx = xy[:, 0] - front.state.x
-            dy = xy[:, 1] - front.state.y
-            dist_sq = (dx * dx + dy * dy).reshape(S.shape)
-        gamma, _, _, _, ratio, expo = _repulsion_parts(
-            _NUMPY, dist_sq, front.frenet.s - S, ego.state.speed, front.state.speed, road.r1, p
-        )
-        u_b = gamma * ratio * expo
-
-    # U_c: the target gap, measured from each point's s
+    lane_idx, u_a = _attraction_map(scene, p, s_1d, S, D)
+    u_b = _repulsion_map(scene, p, S, D, to_global)
     if target_lane is None:
         target_lane = best_adjacent_lane(scene, p)
-    if target_lane is None:
-        u_c = np.zeros_like(S)
-    else:
-        _check_lane(road, target_lane, "target_lane")
-        (v_lead, lead_cg, len_lead), (v_fol, fol_cg, len_fol) = _virtual_or_real(
-            scene, target_lane, p
-        )
-        # the real neighbours stay put: shift their centre gaps by the point's s offset
-        shift = S - ego.frenet.s
-        has_lead = scene.adjacent_leaders.get(target_lane) is not None
-        has_fol = scene.adjacent_followers.get(target_lane) is not None
-        lead_cg_pt = lead_cg - shift if has_lead else np.full_like(S, lead_cg)
-        fol_cg_pt = fol_cg + shift if has_fol else np.full_like(S, fol_cg)
-        u_c = _lane_change_parts(
-            _NUMPY, ego.state.speed, v_lead, v_fol, lead_cg_pt, fol_cg_pt, ego.state.length,
-            len_lead, len_fol, road.r1, p,
-        )[0]
-        u_c = np.broadcast_to(u_c, S.shape).astype(float)
-
+    u_c = np.zeros_like(S) if target_lane is None else _risk_map(scene, p, S, target_lane)
     return {
         "s": S,
         "d": D,
