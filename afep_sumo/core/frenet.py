@@ -129,6 +129,82 @@ def _smoothing_spline(u: FloatArray, knots: FloatArray, closed: bool, smoothing:
     return r, dr
 
 
+def _checked_points(points: ArrayLike, closed: bool, sample_spacing: float,
+                    lookup_margin: float, smoothing: float) -> tuple[FloatArray, float]:
+    """The waypoints, checked, without repeated consecutive points (nor a repeated closing
+    point of a closed path); and the length tolerance [m]."""
+    if not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing)
+            and smoothing >= 0.0):
+        raise ValueError(f"smoothing must be a finite number >= 0, got {smoothing!r}")
+    if not isinstance(closed, (bool, np.bool_)):
+        raise ValueError(f"closed must be a bool, got {closed!r}")  # noqa: TRY004
+    for name, val in (("sample_spacing", sample_spacing), ("lookup_margin", lookup_margin)):
+        if not _is_positive_number(val):
+            raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must have shape (N, 2), got {pts.shape}")
+    if pts.shape[0] < 3:
+        raise ValueError(f"points must hold at least 3 points, got {pts.shape[0]}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points must be finite (no NaN or inf)")
+    tol = 1e-9 * (float(np.max(np.abs(pts))) + 1.0)
+    chords = np.hypot(*np.diff(pts, axis=0).T)
+    if float(np.sum(chords)) <= tol:
+        raise ValueError("points describe a path of zero length")
+    pts = pts[np.concatenate(([True], chords > tol))]  # drop repeated consecutive points
+    if closed and np.hypot(*(pts[-1] - pts[0])) <= tol:
+        pts = pts[:-1]
+    if pts.shape[0] < 3:
+        raise ValueError(f"points must hold at least 3 distinct points, got {pts.shape[0]}")
+    return pts, tol
+
+
+def _chord_spline(pts: FloatArray, closed: bool,
+                  smoothing: float) -> tuple[FloatArray, FloatArray, Any, Any]:
+    """The spline ``r(u)`` through the points by cumulative chord length ``u``:
+    ``(u, chord lengths, r, dr/du)``."""
+    knots = np.vstack([pts, pts[:1]]) if closed else pts
+    seg = np.hypot(*np.diff(knots, axis=0).T)
+    u = np.concatenate(([0.0], np.cumsum(seg)))
+    if smoothing > 0.0:
+        r_u, dr_u = _smoothing_spline(u, knots, closed, smoothing)
+    else:
+        r_u = CubicSpline(u, knots, axis=0, bc_type="periodic" if closed else "not-a-knot")
+        dr_u = r_u.derivative()
+    return u, seg, r_u, dr_u
+
+
+def _speed(dr_u: Any, uu: FloatArray) -> FloatArray:
+    return np.hypot(*np.moveaxis(dr_u(uu), -1, 0))
+
+
+def _arc(dr_u: Any, ua: FloatArray, ub: FloatArray) -> FloatArray:
+    """Arc length of r between ua and ub (5-point Gauss-Legendre)."""
+    uq = ua[:, None] + (ub - ua)[:, None] * _GL_X[None, :]
+    return (_speed(dr_u, uq) * _GL_W).sum(axis=1) * (ub - ua)
+
+
+def _arc_lengths(u: FloatArray, seg: FloatArray, dr_u: Any,
+                 spacing: float) -> tuple[FloatArray, FloatArray]:
+    """``(u_dense, s(u_dense))``: arc length on sub-intervals of at most ``spacing``;
+    ValueError for a spline with a cusp."""
+    n_sub = np.maximum(2, np.ceil(seg / spacing).astype(int))
+    u_dense = np.concatenate(
+        [np.linspace(u[j], u[j + 1], n_sub[j], endpoint=False) for j in range(seg.size)]
+        + [u[-1:]]
+    )
+    # A cusp (the spline stops and turns back) shows as a turn of more than 90 degrees
+    # of its tangent between neighbouring samples (at most sample_spacing apart).
+    tan_dense = dr_u(u_dense) @ np.array([1.0, 1j])
+    turn = np.angle(tan_dense[1:] * tan_dense[:-1].conj())
+    if float(np.abs(tan_dense).min()) <= 1e-9 or float(np.abs(turn).max()) > 0.5 * np.pi:
+        raise ValueError("points give a spline with a cusp (it turns back on itself); "
+                         "check their order or spread them out")
+    s_dense = np.concatenate(([0.0], np.cumsum(_arc(dr_u, u_dense[:-1], u_dense[1:]))))
+    return u_dense, s_dense
+
+
 class ReferencePath:
     """A smooth reference path with arc-length parameterisation and its Frenet frame.
 
@@ -195,87 +271,42 @@ class ReferencePath:
         lookup_margin: float = 10.0,
         smoothing: float = 0.0,
     ) -> None:
-        if not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing)
-                and smoothing >= 0.0):
-            raise ValueError(f"smoothing must be a finite number >= 0, got {smoothing!r}")
-        if not isinstance(closed, (bool, np.bool_)):
-            raise ValueError(f"closed must be a bool, got {closed!r}")  # noqa: TRY004
-        for name, val in (("sample_spacing", sample_spacing), ("lookup_margin", lookup_margin)):
-            if not _is_positive_number(val):
-                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ValueError(f"points must have shape (N, 2), got {pts.shape}")
-        if pts.shape[0] < 3:
-            raise ValueError(f"points must hold at least 3 points, got {pts.shape[0]}")
-        if not np.all(np.isfinite(pts)):
-            raise ValueError("points must be finite (no NaN or inf)")
-        tol = 1e-9 * (float(np.max(np.abs(pts))) + 1.0)
-        chords = np.hypot(*np.diff(pts, axis=0).T)
-        if float(np.sum(chords)) <= tol:
-            raise ValueError("points describe a path of zero length")
-        pts = pts[np.concatenate(([True], chords > tol))]  # drop repeated consecutive points
-        if closed and np.hypot(*(pts[-1] - pts[0])) <= tol:
-            pts = pts[:-1]
-        if pts.shape[0] < 3:
-            raise ValueError(f"points must hold at least 3 distinct points, got {pts.shape[0]}")
+        pts, tol = _checked_points(points, closed, sample_spacing, lookup_margin, smoothing)
         self._closed = bool(closed)
         spacing = float(sample_spacing)
-
         # 1. Chord-length spline r(u).
-        knots = np.vstack([pts, pts[:1]]) if closed else pts
-        seg = np.hypot(*np.diff(knots, axis=0).T)
-        u = np.concatenate(([0.0], np.cumsum(seg)))
-        if smoothing > 0.0:
-            r_u, dr_u = _smoothing_spline(u, knots, closed, smoothing)
-        else:
-            r_u = CubicSpline(u, knots, axis=0, bc_type="periodic" if closed else "not-a-knot")
-            dr_u = r_u.derivative()
-
-        def speed(uu: FloatArray) -> FloatArray:
-            return np.hypot(*np.moveaxis(dr_u(uu), -1, 0))
-
-        def arc(ua: FloatArray, ub: FloatArray) -> FloatArray:
-            """Arc length of r between ua and ub (5-point Gauss-Legendre)."""
-            uq = ua[:, None] + (ub - ua)[:, None] * _GL_X[None, :]
-            return (speed(uq) * _GL_W).sum(axis=1) * (ub - ua)
-
+        u, seg, r_u, dr_u = _chord_spline(pts, closed, smoothing)
         # 2. Arc length s(u) on a dense u grid.
-        n_sub = np.maximum(2, np.ceil(seg / spacing).astype(int))
-        u_dense = np.concatenate(
-            [np.linspace(u[j], u[j + 1], n_sub[j], endpoint=False) for j in range(seg.size)]
-            + [u[-1:]]
-        )
-        # A cusp (the spline stops and turns back) shows as a turn of more than 90 degrees
-        # of its tangent between neighbouring samples (at most sample_spacing apart).
-        tan_dense = dr_u(u_dense) @ np.array([1.0, 1j])
-        turn = np.angle(tan_dense[1:] * tan_dense[:-1].conj())
-        if float(np.abs(tan_dense).min()) <= 1e-9 or float(np.abs(turn).max()) > 0.5 * np.pi:
-            raise ValueError("points give a spline with a cusp (it turns back on itself); "
-                             "check their order or spread them out")
-        s_dense = np.concatenate(([0.0], np.cumsum(arc(u_dense[:-1], u_dense[1:]))))
+        u_dense, s_dense = _arc_lengths(u, seg, dr_u, spacing)
         length = float(s_dense[-1])
         if not length > tol:
             raise ValueError("points describe a path of zero length")
         self._length = length
         self._below_length = float(np.nextafter(length, 0.0))
-
         # 3. u at equally spaced s_k: spline inverse, then one Newton correction.
         n_int = max(8, math.ceil(length / spacing))
         s_k = np.linspace(0.0, length, n_int + 1)
         u_k = CubicSpline(s_dense, u_dense)(s_k)
         j = np.clip(np.searchsorted(u_dense, u_k, side="right") - 1, 0, u_dense.size - 2)
-        u_k = u_k - (s_dense[j] + arc(u_dense[j], u_k) - s_k) / speed(u_k)
+        u_k = u_k - (s_dense[j] + _arc(dr_u, u_dense[j], u_k) - s_k) / _speed(dr_u, u_k)
         u_k[0], u_k[-1] = u[0], u[-1]
         z_k = r_u(u_k)
+        # 4. Arc-length spline p(s), and the nearest-point samples.
+        self._set_arc_spline(s_k, z_k, u, dr_u)
+        self._set_samples(s_k, z_k)
+        self._build_grid(spacing, float(lookup_margin))
 
-        # 4. Arc-length spline p(s), coefficients as complex numbers.
-        if closed:
+    def _set_arc_spline(self, s_k: FloatArray, z_k: FloatArray, u: FloatArray,
+                        dr_u: Any) -> None:
+        """The cubic ``p(s)`` through ``(s_k, z_k)``, its coefficients as complex numbers."""
+        length = self._length
+        n_int = s_k.size - 1
+        if self._closed:
             z_k[-1] = z_k[0]
             p_s = CubicSpline(s_k, z_k, axis=0, bc_type="periodic")
         else:
-            ta = dr_u(u[0]) / speed(u[:1])[0]
-            tb = dr_u(u[-1]) / speed(u[-1:])[0]
+            ta = dr_u(u[0]) / _speed(dr_u, u[:1])[0]
+            tb = dr_u(u[-1]) / _speed(dr_u, u[-1:])[0]
             p_s = CubicSpline(s_k, z_k, axis=0, bc_type=((1, ta), (1, tb)))
         c = p_s.c[..., 0] + 1j * p_s.c[..., 1]  # (4, n_int): c[0] t^3 + c[1] t^2 + c[2] t + c[3]
         self._tab = np.ascontiguousarray(
@@ -287,16 +318,15 @@ class ReferencePath:
         self._inv_h = n_int / length
         self._clip = max(1.0, 8.0 * self._h)
 
-        # Nearest-point samples (the knots) and the ends of an open path.
-        n_samp = n_int if closed else n_int + 1
+    def _set_samples(self, s_k: FloatArray, z_k: FloatArray) -> None:
+        """Nearest-point samples (the knots) and the ends of an open path."""
+        n_samp = self._n_int if self._closed else self._n_int + 1
         self._samp_s = s_k[:n_samp].copy()
         self._tree = cKDTree(z_k[:n_samp])
-        ends = self._local(np.array([0.0, length]), 1)
+        ends = self._local(np.array([0.0, self._length]), 1)
         self._z0, self._z1 = complex(ends[0][0]), complex(ends[0][1])
         self._t0 = complex(ends[1][0] / abs(ends[1][0]))
         self._t1 = complex(ends[1][1] / abs(ends[1][1]))
-
-        self._build_grid(spacing, float(lookup_margin))
 
     @classmethod
     def circle(
