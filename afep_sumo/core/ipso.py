@@ -256,7 +256,7 @@ def optimise(
     lo, hi = _check_bounds(lower, upper)
     n = params.n_particles if n_particles is None else n_particles
     n_iter = params.n_iterations if n_iterations is None else n_iterations
-    _check_swarm(n, n_iter, rng)
+    check_swarm_arguments(n, n_iter, rng)
     # Eq. 19 tabulated once: iteration k (1-based) uses t = k - 1 of T = max(n_iter - 1, 1).
     if adaptive:
         w_tab, c1_tab, c2_tab = (a.tolist() for a in ipso_schedule(
@@ -286,21 +286,12 @@ def optimise(
             break
     else:
         it = n_iter
-    g = swarm.g
-    return OptimiseResult(
-        x=swarm.PB[0, g].copy(),
-        cost=float(swarm.pJ[g]),
-        feasible=bool(swarm.pfeas[g]),
-        constraints=swarm.pG[g].copy(),
-        iterations=it,
-        evaluations=n * (it + 1),
-        history=np.asarray(history),
-        status=status,
-        elapsed_s=time.perf_counter() - t_start,
-    )
+    return swarm.result(it, history, status, t_start)
 
 
-def _check_swarm(n: object, n_iter: object, rng: object) -> None:
+def check_swarm_arguments(n: object, n_iter: object, rng: object) -> None:
+    """ValueError unless ``n`` particles >= 1, ``n_iter`` iterations >= 0 (integers) and
+    ``rng`` a numpy Generator (every swarm optimiser's arguments)."""
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise ValueError(f"n_particles must be an integer >= 1, got {n!r}")
     if not isinstance(n_iter, (int, np.integer)) or isinstance(n_iter, bool) or n_iter < 0:
@@ -347,6 +338,22 @@ class _Swarm:
         self.vmin_f = -self.vmax_f
         self.hi_f = np.broadcast_to(hi, (n, n_dims)).copy()
         self.lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
+
+    def result(self, it: int, history: list[float], status: OptimiseStatus,
+               t_start: float) -> OptimiseResult:
+        """The global best after ``it`` iterations."""
+        g = self.g
+        return OptimiseResult(
+            x=self.PB[0, g].copy(),
+            cost=float(self.pJ[g]),
+            feasible=bool(self.pfeas[g]),
+            constraints=self.pG[g].copy(),
+            iterations=it,
+            evaluations=self.n * (it + 1),
+            history=np.asarray(history),
+            status=status,
+            elapsed_s=time.perf_counter() - t_start,
+        )
 
     def best_index(self) -> int:
         if self.n_pfeas == self.n:

@@ -52,7 +52,14 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from afep_sumo.core.ipso import CLERC, OptimiseResult, OptimiseStatus, PSOConstants, ipso_schedule
+from afep_sumo.core.ipso import (
+    CLERC,
+    OptimiseResult,
+    OptimiseStatus,
+    PSOConstants,
+    check_swarm_arguments,
+    ipso_schedule,
+)
 from afep_sumo.core.params import Kernel, PlannerParams
 
 __all__ = [
@@ -965,12 +972,7 @@ def optimise_problem(
     t_start = time.perf_counter()
     n = params.n_particles if n_particles is None else n_particles
     n_iter = params.n_iterations if n_iterations is None else n_iterations
-    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n_particles must be an integer >= 1, got {n!r}")
-    if not isinstance(n_iter, (int, np.integer)) or isinstance(n_iter, bool) or n_iter < 0:
-        raise ValueError(f"n_iterations must be an integer >= 0, got {n_iter!r}")
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    check_swarm_arguments(n, n_iter, rng)
     n, n_iter = int(n), int(n_iter)
     use = resolve_kernel(kernel)
     packed = None
