@@ -22,8 +22,8 @@ pytestmark = pytest.mark.sumo
 @pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="xvfb-run is not installed")
 def test_gui_run_gives_the_libsumo_trace(tmp_path: Path) -> None:
     args = ["run", str(CASE1), "--quiet", "--set", "simulation.duration_s=2"]
-    cli = Path(sys.executable).parent / "afep-sumo"
-    done = subprocess.run(["xvfb-run", "-a", str(cli), *args, "--gui", "--out",
+    cli = [sys.executable, "-m", "afep_sumo.app.cli"]  # this interpreter's package
+    done = subprocess.run(["xvfb-run", "-a", *cli, *args, "--gui", "--out",
                            str(tmp_path / "gui")], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert main([*args, "--out", str(tmp_path / "lib")]) == 0

@@ -64,7 +64,8 @@ def test_a_vehicle_alongside_is_not_dropped_for_one_ahead(tmp_path: Path) -> Non
     path.write_text(ALONGSIDE, encoding="utf-8")
     scenario = load_scenario(path)
     road = load_road_for(scenario)
-    sim = SumoSimulator(scenario, road.geometry, tmp_path / "sumo", 0, ego_controlled=True)
+    sim = SumoSimulator(scenario.sim_setup(), road.geometry, tmp_path / "sumo", 0,
+                        ego_controlled=True)
     with sim:
         sim.start()
         assert "A" in sim.neighbours("SV", 100.0).ids()
