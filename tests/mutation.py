@@ -81,7 +81,8 @@ PLANTED: tuple[Change, ...] = (
            "            w = params.w_max - (params.w_max - params.w_min) * (it - 1) / max(\n"
            "                n_iter - 1, 1)\n"),
     Change("eq. 23 weights uniform inside optimise()", "afep_sumo/core/ipso.py",
-           "L = adaptive_weights(G)", "L = np.full(m, 1.0 / max(m, 1))", count=0),
+           "L = adaptive_weights(G)", "L = np.full(G.shape[1], 1.0 / max(G.shape[1], 1))",
+           count=0),
     Change("dense limit re-check disabled", "afep_sumo/core/planner.py",
            "if np.any(dense > 1e-9) or not np.all(np.isfinite(dense)):", "if False:"),
     Change("trigger takes the first (left) firing lane", "afep_sumo/core/trigger.py",
