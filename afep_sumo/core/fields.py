@@ -1,7 +1,7 @@
 """The AFEP risk fields: attraction U_a (eq. 9), front repulsion U_b (eqs. 10-13), lane-change
 risk U_c with its feasibility Phi (eq. 14), the total field and its rate (eq. 25).
 
-Readings (the full table is in ``docs/mapping_parts/fields.md``):
+Readings (the full table is in ``docs/paper_mapping.md``, "Risk fields"):
 
 - The paper's angle theta of a vehicle is its polar angle; on a general road ``theta = s / r1``
   (Frenet arc length over the reference radius ``RoadInfo.r1``). Angular gaps are differences.

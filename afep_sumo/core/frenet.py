@@ -20,7 +20,7 @@ The state transforms are the exact kinematics of ``r = p(s) + d n(s)`` (with ``t
            + [d_ddot + kappa (1 - kappa d) s_dot^2] n
 
 so the two directions are inverses of each other. The paper's eq. 6 is an approximation of the
-same relations (see ``docs/mapping_parts/frenet.md``). Everything is valid inside the band
+same relations (see ``docs/paper_mapping.md``, "Frenet frame"). Everything is valid inside the band
 ``1 - kappa d > 0`` (closer to the path than its centre of curvature).
 
 Conventions: lengths [m], angles [rad] counter-clockwise from +x, curvature [1/m] positive for a

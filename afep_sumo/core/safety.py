@@ -1,7 +1,7 @@
 """Geometric safety checks: oriented-rectangle contact, bumper gaps and time to collision.
 
 SUMO does not report side contact with a vehicle in the adjacent lane until the ego's front
-bumper has crossed into that lane (``SUMO_NOTES.md``), so the product checks contact itself:
+bumper has crossed into that lane (measured on SUMO 1.28), so the product checks contact itself:
 each vehicle is a rectangle (centre, heading, length, width) and two rectangles touch when no
 separating axis exists (the separating-axis theorem on the four edge normals).
 All functions broadcast over leading dimensions (steps, vehicles).

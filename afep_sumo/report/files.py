@@ -28,7 +28,7 @@ __all__ = ["with_path", "write_text_atomic"]  # re-exported: the report writers'
 SCHEMA_VERSION = 1
 FLOAT_FORMAT = "%.7g"
 
-#: summary.csv columns (BRIEF.md's, then the product's additions), in order.
+#: summary.csv columns (the product brief's, then the product's additions), in order.
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "scenario", "seed", "controller", "collisions", "lane_change_start_s", "n_lane_changes",
     "min_gap_m", "min_ttc_s", "max_abs_lat_accel_mps2", "max_abs_lat_jerk_mps3",
