@@ -135,3 +135,39 @@ def test_abort_returns_without_swinging_across_the_line() -> None:
     assert intruder_placed and "abort" in events
     # bounded near the cap: the cap is on d_dot / v (tan), the heading is asin of it, one step late
     assert max(deviations) < math.radians(params.abort_heading_max_deg + 1.5)
+
+
+def test_the_loop_drives_several_automated_vehicles_on_one_snapshot() -> None:
+    # the seam for more than one automated vehicle: each has its own observer and controller,
+    # and every scene of a step is built before any controller acts (two-phase loop)
+    sim = FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)},
+                   controlled="SV")
+    seen: list[tuple[str, float, float]] = []
+    rears: list = []
+
+    class Watching(SumoController):
+        def __init__(self, params: PlannerParams, vid: str) -> None:
+            super().__init__(params)
+            self.vid = vid
+
+        def step(self, scene, sim) -> None:
+            seen.append((self.vid, scene.time, sim.time))
+            rears.append(scene.rear)
+            super().step(scene, sim)
+
+    ctl = _Recording(PlannerParams(), path=PATH, rng=np.random.default_rng(0), dt=DT)
+    watch = Watching(PlannerParams(), "PV")
+    vehicles = [AutomatedVehicle(Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True), ctl),
+                AutomatedVehicle(Observer(PATH, ROAD, 1.5, DT, "PV", ego_controlled=False),
+                                 watch)]
+    record = run_loop(sim, vehicles, 20)
+    assert record.ids == ("SV", "PV") and record.times[-1] == pytest.approx(2.0)
+    assert len(ctl.log.steps) == len(watch.log.steps) == 20
+    assert [s.time for s in ctl.scenes] == [t for _, t, _ in seen]  # the same instants
+    assert all(t_scene == pytest.approx(t_sim) for _, t_scene, t_sim in seen)
+    assert all(s.ego.vid == "SV" for s in ctl.scenes)
+    assert len(ctl.log.observe_times_s) == len(watch.log.observe_times_s) == 19
+    # the PV's scene shows the SV where the step's snapshot has it, before the SV's own move
+    for k in range(1, 20):
+        assert rears[k] is not None and rears[k].vid == "SV"
+        assert rears[k].state.x == record.snapshots[k, 0, 0]
