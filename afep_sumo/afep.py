@@ -33,6 +33,7 @@ import numpy as np
 
 from afep_sumo.controllers import Controller
 from afep_sumo.core.frenet import ReferencePath
+from afep_sumo.core.fields import lane_reference
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
     Plan,
@@ -40,9 +41,10 @@ from afep_sumo.core.planner import (
     keep_lane_plan,
     plan_conflicts,
     plan_lane_change,
+    shift_travel,
 )
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
-from afep_sumo.core.trigger import evaluate_trigger
+from afep_sumo.core.trigger import TriggerDecision, evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
 
@@ -59,6 +61,19 @@ class EgoMotion:
     s_dot: float | None = None  # exact road-frame rates while a plan is followed
     s_ddot: float | None = None
 
+
+@dataclass(frozen=True)
+class RunUp:
+    """A lane change the ego wants but could not plan, behind a slower front vehicle."""
+
+    target: int  # the lane it wants
+    front: str  # the front vehicle that holds it back
+
+
+#: The fraction of a lane change's travel after which the ego is clear of the vehicle it
+#: leaves behind (a quintic reaches 70 % of a 3 m shift, the two half widths and the side
+#: clearance, at 60 % of its duration).
+RUN_UP_CLEAR_FRACTION = 0.6
 
 #: Side clearance lane keeping keeps to a neighbour alongside [m].
 LATERAL_CLEARANCE_M = 0.3
@@ -89,6 +104,8 @@ class AfepController(Controller):
         self._next_replan = math.inf
         self._retry_after = -math.inf
         self._plan_context: tuple[Any, ...] = ()
+        #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
+        self.run_up: RunUp | None = None
         #: Called as ``on_plan(scene, target_lane, params, plan)`` after every plan; used to
         #: capture the optimiser's real problems (benchmarks/capture_problems.py).
         self.on_plan: Callable[[Scene, int, PlannerParams, Plan], None] | None = None
@@ -128,11 +145,12 @@ class AfepController(Controller):
                 # optimises again only if it no longer holds; none in the last
                 # lc_duration_min_s (a short T only sharpens the profile)
                 plan_time += self._replan(scene, reoptimise=False)
-        elif decision.fire and decision.target_lane is not None and t >= self._retry_after:
-            self._event(t, "trigger", target_lane=decision.target_lane + 1,
-                        reason=f"u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
+        elif t >= self._retry_after and (target := self._wanted_lane(scene, decision)) is not None:
+            held = "" if decision.fire else "run-up, "
+            self._event(t, "trigger", target_lane=target + 1,
+                        reason=f"{held}u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
                                f"u_a={decision.u_a_current:.3g}>{decision.u_a_adjacent:.3g}")
-            plan_time += self._start_lane_change(scene, decision.target_lane)
+            plan_time += self._start_lane_change(scene, target)
 
         if self.mode == "lane_change" and self.plan is not None:
             pose = self._follow_plan(t + self.dt)
@@ -196,11 +214,53 @@ class AfepController(Controller):
             self.log.n_fallbacks += 1
         return plan, elapsed
 
+    def _wanted_lane(self, scene: Scene, decision: TriggerDecision) -> int | None:
+        """The lane to plan a change into now: the trigger's (eq. 24), or, while the ego holds
+        back for a change it could not plan (:attr:`run_up`), that lane as long as it is still
+        safe and attractive (eq. 24's last two conditions; the first, U_b, falls as the ego
+        drops back, which is the point) and the same front vehicle holds the ego back."""
+        if decision.fire and decision.target_lane is not None:
+            return decision.target_lane
+        run_up = self.run_up
+        if run_up is None:
+            return None
+        if scene.front is None or scene.front.vid != run_up.front:
+            self.run_up = None
+            return None
+        for lane in decision.per_lane:
+            if lane.lane == run_up.target:
+                if not lane.cond_a:
+                    self.run_up = None  # the other lane no longer attracts
+                    return None
+                return run_up.target
+        return None
+
+    def _run_up_gap(self, scene: Scene) -> float:
+        """The extra gap [m] to hold to the front vehicle while :attr:`run_up` is set: what the
+        ego gains on it before it is clear of it, when the change starts at the front vehicle's
+        speed and ends at the target lane's reference speed (``RUN_UP_CLEAR_FRACTION`` of the
+        travel the steering limit needs, :func:`~afep_sumo.core.planner.shift_travel`, times
+        the relative speed), at most ``run_up_max_m``."""
+        run_up = self.run_up
+        front = scene.front
+        p = self.params
+        if run_up is None or front is None or p.run_up_max_m <= 0:
+            return 0.0
+        v_front = max(float(front.state.speed), 0.0)
+        v_target = max(float(lane_reference(scene, run_up.target, p)[1]), v_front, 0.1)
+        travel = shift_travel(scene.road.lane_width, p)
+        gain = RUN_UP_CLEAR_FRACTION * travel * (1.0 - v_front / v_target)
+        return min(gain, p.run_up_max_m)
+
     def _start_lane_change(self, scene: Scene, target: int) -> float:
         plan, elapsed = self._plan(scene, target)
         if plan.fallback or plan.kind != "lane_change":
             self._retry_after = scene.time + self.params.retry_after_fallback_s
+            front = scene.front
+            if self.run_up is None and front is not None and front.vid:
+                self.run_up = RunUp(target, front.vid)
             return elapsed
+        self.run_up = None
         if self.lateral is not None:  # a new change takes over from an emergency return
             self._event(scene.time, "emergency_end", target_lane=self.lane + 1)
         self.mode, self.plan, self.lateral = "lane_change", plan, None
@@ -234,6 +294,12 @@ class AfepController(Controller):
                                    warm_start=self.plan,
                                    reoptimise=reoptimise)
         if plan.fallback or plan.kind != "lane_change":
+            if reoptimise and not plan_conflicts(self.plan, scene, self.params):
+                # a new plan needs the planning buffer (plan_gap_buffer_m, _growth_mps); the
+                # plan being followed only has to hold against the new predictions
+                self._next_replan = scene.time + self.params.replan_period_s
+                self._plan_context = self._context(scene, target)
+                return elapsed
             return elapsed + self._abort(scene, plan.reason)
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
@@ -299,13 +365,14 @@ class AfepController(Controller):
         return False
 
     # ------------------------------------------------------------------------------------
-    def _idm(self, m: EgoMotion, leader: Agent | None, scene: Scene) -> float:
+    def _idm(self, m: EgoMotion, leader: Agent | None, scene: Scene,
+             extra_gap: float = 0.0) -> float:
         if leader is None:
             return idm_acceleration(m.v, self.params.desired_speed_mps, math.inf, 0.0,
                                     self.params)
         scale = 1.0 - scene.ref_curvature * 0.5 * (m.d + leader.frenet.d)
         gap = ((leader.frenet.s - scene.ego.frenet.s) * scale
-               - 0.5 * (leader.state.length + scene.ego.state.length))
+               - 0.5 * (leader.state.length + scene.ego.state.length)) - extra_gap
         return idm_acceleration(m.v, self.params.desired_speed_mps, gap,
                                 m.v - leader.state.speed, self.params)
 
@@ -363,6 +430,14 @@ class AfepController(Controller):
         p = self.params
         dt = self.dt
         a = min(self._idm(m, leader, scene) for leader in self._leaders_ahead(scene))
+        extra = self._run_up_gap(scene)
+        if extra > 0.0:
+            # the run-up: IDM behind the front vehicle as if it were ``extra`` closer, braking
+            # gently for it (the plain IDM above still brakes as hard as safety needs)
+            a_run = max(self._idm(m, scene.front, scene, extra), -p.run_up_decel_mps2)
+            if m.v <= 0.5 * scene.front.state.speed:
+                a_run = max(a_run, 0.0)  # not below half its speed: the change needs speed
+            a = min(a, a_run)
         # comfort: a positive acceleration builds up with bounded jerk; braking (and the end
         # of braking) is never delayed
         a = min(a, max(m.a, 0.0) + p.jerk_max_mps3 * dt)

@@ -7,9 +7,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from afep_sumo.afep import LATERAL_CLEARANCE_M, AfepController
 from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.planner import shift_travel
 from afep_sumo.observer import Observer
 from tests.fake_sim import FakeRing
 from tests.test_controller import DT, PATH, R_IN, R_OUT, ROAD
@@ -68,3 +70,56 @@ def test_lane_keeping_keeps_side_clearance_to_a_van_over_the_line() -> None:
     assert 3.0 < d <= 3.0 + 0.5 + 1e-9  # to the left, inside its own lane
     # gently: a lateral acceleration far inside the comfort limits
     assert abs(ctl.motion.d_ddot) < 0.1
+
+
+def _run_up_trial(run_up_max_m: float) -> tuple[AfepController, list[float], list[float]]:
+    """The ego (inner lane, 5 m/s) closes on a PV at 2 m/s, the outer lane empty; no lane
+    change can be planned, because it would have to take at most 3 s (the steering limit
+    needs 37 m of travel). Returns the controller, the bumper gaps to the PV and the ego's
+    speeds, one per step over 40 s."""
+    vehicles = {"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}
+    sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
+    params = PlannerParams(desired_speed_mps=8.0, run_up_max_m=run_up_max_m,
+                           lc_duration_max_s=3.0)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    gaps, speeds = [], []
+    for _ in range(400):
+        scene = obs.scene(sim)
+        ctl.step(scene, sim)
+        sim.step()
+        front = scene.front
+        assert front is not None and front.vid == "PV"
+        gaps.append((front.frenet.s - scene.ego.frenet.s) * (1 - scene.ref_curvature * 3.0)
+                    - 5.0)
+        speeds.append(ctl.motion.v)
+    return ctl, gaps, speeds
+
+
+def test_after_a_fallback_the_ego_holds_back_for_a_run_up() -> None:
+    plain, gaps0, _ = _run_up_trial(0.0)
+    ctl, gaps, speeds = _run_up_trial(25.0)
+    assert plain.log.n_fallbacks > 0 and ctl.log.n_fallbacks > 0
+    assert ctl.run_up is not None and ctl.run_up.front == "PV" and ctl.run_up.target == 0
+    scene = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True).scene(
+        FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 2.0), "PV": (1, 12.0, 2.0)}, "SV"))
+    extra = ctl._run_up_gap(scene)
+    # 0.6 of the 37 m a 3 m shift needs at 2 deg, times (1 - v_PV / 8): 16.5 m
+    assert shift_travel(3.0, PlannerParams()) == pytest.approx(
+        math.sqrt(5.7735 * 3.0 * 2.7 / math.tan(math.radians(2.0))))
+    v_pv = scene.front.state.speed
+    assert v_pv == pytest.approx(2.0, abs=0.05)
+    assert extra == pytest.approx(0.6 * shift_travel(3.0, PlannerParams()) * (1 - v_pv / 8.0))
+    assert plain._run_up_gap(scene) == 0.0
+    # the plain controller settles at the IDM gap, the run-up one that much further back
+    assert np.mean(gaps0[-50:]) == pytest.approx(2.0 + 1.5 * 2.0, abs=0.6)
+    assert np.mean(gaps[-50:]) > np.mean(gaps0[-50:]) + 0.8 * extra
+    # gently, and never much slower than half the PV's speed
+    accel = np.diff(speeds[50:]) / DT
+    assert accel.min() >= -1.0 - 1e-6
+    assert min(speeds[100:]) >= 0.5 * 2.0 - 0.15
+    # it keeps trying the change it holds back for, also once U_b has fallen below its
+    # threshold
+    reasons = [e.get("reason", "") for e in ctl.log.events if e["event"] == "trigger"]
+    assert sum(r.startswith("run-up") for r in reasons) > 0

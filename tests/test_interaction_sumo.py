@@ -133,11 +133,22 @@ def test_a_standing_ego_reports_no_steering_artefact(tmp_path: Path) -> None:
     assert s.limit_violations == 0
 
 
-def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path) -> None:
-    """Case 1 with every plan after the lane change has begun refused: the re-check aborts,
-    no return within the limits exists (refused too), so the ego returns as an emergency.
-    Its limit excursions are counted in limit_violations, not outside the emergency."""
+def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path,
+                                                              monkeypatch) -> None:
+    """Case 1 with every plan after the lane change has begun refused and the re-check
+    failing: the change aborts, no return within the limits exists (refused too), so the ego
+    returns as an emergency. Its limit excursions are counted in limit_violations, not
+    outside the emergency."""
+    import afep_sumo.afep as afep_module
+    from afep_sumo.core.planner import keep_lane_plan
+
     scenario = load_scenario(REPO / "scenarios" / "case1.toml")
+    refuse_after = []
+
+    def conflicts(plan, scene, params, **kw):
+        return ("refused (test)",) if refuse_after and scene.time > refuse_after[0] else ()
+
+    monkeypatch.setattr(afep_module, "plan_conflicts", conflicts)
 
     def configure(ctl) -> None:
         plan = ctl._plan
@@ -145,9 +156,9 @@ def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path) -
         def refusing(scene, target, params=None, warm_start=None, reoptimise=True):
             got, elapsed = plan(scene, target, params, warm_start, reoptimise)
             begins = [e["time_s"] for e in ctl.log.events if e["event"] == "manoeuvre_start"]
-            if begins and scene.time > begins[0] + 3.0:
-                from afep_sumo.core.planner import keep_lane_plan
-
+            if begins and not refuse_after:
+                refuse_after.append(begins[0] + 3.0)
+            if refuse_after and scene.time > refuse_after[0]:
                 got = keep_lane_plan(scene, ctl.path, ctl.params, reason="refused (test)")
             return got, elapsed
 

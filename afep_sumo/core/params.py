@@ -70,6 +70,10 @@ class PlannerParams:
     plan_samples: int = 25  # time samples per candidate trajectory
     safety_gap_m: float = 2.0  # bumper gap kept to predicted neighbours along a plan [m]
     safety_time_gap_s: float = 0.5  # plus this time gap times the follower's speed [s]
+    plan_gap_buffer_m: float = 0.3  # a new plan keeps this much more than safety_gap_m,
+    plan_gap_growth_mps: float = 0.15  # and this much more per second into the plan, than
+    # the re-check of a plan being followed asks for: slack for the predictions' errors
+    # (a dawdling PV), so that small ones do not abort the change [m, m/s]
     follower_yield_decel_mps2: float = 1.0  # a faster follower is predicted to brake this
     # hard at most, down to the ego's speed (SUMO's followers brake for a vehicle entering
     # their lane); 0 = followers keep their speed [m/s^2]
@@ -111,6 +115,10 @@ class PlannerParams:
     jerk_max_mps3: float = 1.5  # lane keeping raises its acceleration at most this fast
     emergency_decel_mps2: float = 7.5  # hardest braking lane keeping may use [m/s^2]
     retry_after_fallback_s: float = 0.5  # after a fallback, the trigger may plan again [s]
+    run_up_max_m: float = 25.0  # after a fallback behind a slower front vehicle, hold back
+    # up to this much further from it, so the change can start at the target lane's speed
+    # (the run-up, see afep.AfepController); 0 = off [m]
+    run_up_decel_mps2: float = 1.0  # hardest braking used to open the run-up gap [m/s^2]
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

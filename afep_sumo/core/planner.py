@@ -92,6 +92,7 @@ __all__ = [
     "BASE_CONSTRAINTS",
     "LaneChangeProblem",
     "expected_duration",
+    "shift_travel",
     "Plan",
     "Trajectory",
     "keep_lane_plan",
@@ -304,14 +305,21 @@ def _neighbours(scene: Scene) -> list[Agent]:
     return out
 
 
+def shift_travel(shift_m: float, params: PlannerParams) -> float:
+    """The travel [m] of a lateral shift whose quintic just meets the manoeuvre-steering limit:
+    a quintic over a length X peaks at 5.7735 shift / X^2 of path curvature, so ``X =
+    sqrt(5.7735 shift wheelbase / tan(delta_max))`` (37 m for 3 m at 2 deg), whatever the
+    speed."""
+    p = params
+    return math.sqrt(5.7735 * max(shift_m, 1e-3) * p.wheelbase_m
+                     / math.tan(math.radians(max(p.delta_max_deg, 1e-3))))
+
+
 def expected_duration(shift_m: float, speed_mps: float, params: PlannerParams) -> float:
-    """The duration [s] of a lateral shift at constant speed whose quintic just meets the
-    manoeuvre-steering limit: a quintic over a length X peaks at 5.7735 shift / X^2 of path
-    curvature, so ``X = sqrt(5.7735 shift wheelbase / tan(delta_max))``, ``T = X / v``;
+    """The duration [s] of that shift at constant speed, ``T = X / v`` (:func:`shift_travel`),
     clipped to ``[lc_duration_min_s, lc_duration_max_s]``."""
     p = params
-    travel = math.sqrt(5.7735 * max(shift_m, 1e-3) * p.wheelbase_m
-                       / math.tan(math.radians(max(p.delta_max_deg, 1e-3))))
+    travel = shift_travel(shift_m, p)
     return min(max(travel / max(speed_mps, 0.5), p.lc_duration_min_s), p.lc_duration_max_s)
 
 
@@ -582,8 +590,10 @@ class LaneChangeProblem:
             if worst > need:
                 continue  # cannot come near within the longest manoeuvre
             sgn = 1.0 if ahead else -1.0
-            rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
-                         p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
+            rows.append((sgn * fj * ds0 - hl, sgn * fj * vj - p.plan_gap_growth_mps, sgn * fj,
+                         dj, thr,
+                         p.safety_gap_m + p.plan_gap_buffer_m
+                         + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
                          p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground,
                          0.5 * fj * b_j))
             names.append(f"gap[{a.vid or f'#{j}'}]")

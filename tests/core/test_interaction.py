@@ -130,3 +130,34 @@ def test_a_recheck_finds_the_neighbour_that_now_blocks_the_plan() -> None:
     # far enough ahead it does not matter
     far = agent(0, math.degrees(120.0 / R_REF), 1.0, "far")
     assert plan_conflicts(plan, scene(ego, leaders={0: far}, followers={0: None}), P) == ()
+
+
+def test_a_new_plan_keeps_the_planning_buffer_and_the_recheck_does_not() -> None:
+    """``plan_gap_buffer_m`` + ``plan_gap_growth_mps`` t more gap for a new plan (issue 10:
+    slack against prediction errors); ``plan_conflicts``, the re-check of a plan being
+    followed, asks only for the required gap."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    fol = agent(0, -math.degrees(9.0 / R_REF), 5.0, "fol")  # same speed: a constant gap
+    sc = scene(ego, followers={0: fol})
+    x = np.array([[8.0, 5.0, 0.0]])
+    none = replace(P, plan_gap_buffer_m=0.0, plan_gap_growth_mps=0.0)
+
+    def margin(params: PlannerParams) -> float:
+        prob = LaneChangeProblem(sc, 0, PATH, params)
+        return float(prob.cost(x)[1][0, prob.constraint_names.index("gap[fol]")])
+
+    norm = P.safety_gap_m + P.safety_time_gap_s * 5.0
+    # a constant buffer raises the margin by buffer / norm exactly
+    assert margin(replace(none, plan_gap_buffer_m=1.0)) - margin(none) == pytest.approx(
+        1.0 / norm, rel=1e-9)
+    # the growth adds g t at the sample that decides, at most g T
+    grow = margin(replace(none, plan_gap_growth_mps=0.5)) - margin(none)
+    assert 0.0 < grow <= 0.5 * 8.0 / norm + 1e-12
+    # the re-check of a plan is the same whatever the buffer
+    free = scene(ego)
+    plan = plan_lane_change(free, 0, PATH, none, np.random.default_rng(0))
+    assert plan.kind == "lane_change"
+    huge = replace(P, plan_gap_buffer_m=50.0, plan_gap_growth_mps=5.0)
+    assert plan_conflicts(plan, free, none) == plan_conflicts(plan, free, huge) == ()
+    fast = scene(ego, followers={0: agent(0, -math.degrees(10.0 / R_REF), 9.0, "fast")})
+    assert plan_conflicts(plan, fast, none) == plan_conflicts(plan, fast, huge) == ("fast",)

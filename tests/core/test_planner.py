@@ -199,7 +199,9 @@ def test_gap_constraint_against_a_hand_computation():
     # A stopped vehicle 20 m ahead in the target lane: the gap shrinks by the ego's travel.
     ego = agent(1, 0.0, 5.0, "sv")
     obst = agent(0, math.degrees(20.0 / R_REF), 0.0, "ob")
-    prob = LaneChangeProblem(scene(ego, leaders={0: obst}, followers={0: None}), 0, PATH, P,
+    # the required gap alone: no planning buffer (tests/core/test_interaction.py has it)
+    bare = replace(P, plan_gap_buffer_m=0.0, plan_gap_growth_mps=0.0)
+    prob = LaneChangeProblem(scene(ego, leaders={0: obst}, followers={0: None}), 0, PATH, bare,
                              limit_tightening=0.0)
     assert prob.constraint_names[-1] == "gap[ob]"
     X = np.array([[8.0, 5.0 / (1 - OFFSETS[1] / R_REF)]])
