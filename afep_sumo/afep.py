@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from afep_sumo.controllers import Controller
-from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.fields import lane_reference
+from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
     Plan,
