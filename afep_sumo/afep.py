@@ -172,8 +172,10 @@ class AfepController(Controller):
               reoptimise: bool = True) -> tuple[Plan, float]:
         started = time.perf_counter()
         params = params or self.params
+        # a fallback is only reported (lane keeping is the controller's own): one step of it
         plan = plan_lane_change(scene, target, self.path, params, self.rng,
-                                warm_start=warm_start, reoptimise=reoptimise)
+                                warm_start=warm_start, reoptimise=reoptimise,
+                                fallback_horizon_s=self.dt)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
         if self.on_plan is not None:

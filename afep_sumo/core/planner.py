@@ -912,6 +912,7 @@ def plan_lane_change(
     limit_tightening: float = 0.02,
     warm_start: ArrayLike | Plan | None = None,
     reoptimise: bool = True,
+    fallback_horizon_s: float | None = None,
 ) -> Plan:
     """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
 
@@ -940,6 +941,11 @@ def plan_lane_change(
         With a ``warm_start``: False keeps it without running the swarm when it is still
         feasible (a periodic re-check of a plan whose situation has not changed; the result's
         status is ``"kept"``), and optimises only when it is not.
+    fallback_horizon_s : float, optional
+        Time covered by the fallback's samples [s] (:func:`keep_lane_plan`'s ``horizon_s``;
+        default ``lc_duration_max_s``). A caller that drives lane keeping itself and only needs
+        to know that no lane change exists (the AFEP controller) passes one step: the samples
+        of a 30 s IDM profile cost more than the optimisation.
 
     Returns
     -------
@@ -982,7 +988,7 @@ def plan_lane_change(
             res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
                           constraints=kept.constraints)
     if not res.feasible:
-        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
+        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
                             reason=_violation_reason(prob.constraint_names, res.constraints))
         return replace(fb, optimiser=res)
     plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
@@ -994,7 +1000,8 @@ def plan_lane_change(
         plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
                               limit_tightening)
     if isinstance(plan, str):
-        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s, reason=plan)
+        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
+                            reason=plan)
         return replace(fb, optimiser=res)
     return plan
 
@@ -1127,26 +1134,36 @@ def keep_lane_plan(
     f = max(1.0 - kr0 * d_lane, 1e-3)
     v_des = min(p.desired_speed_mps, p.max_speed_mps)
     front = scene.front
-    s = np.empty(tr.size)
-    v = np.empty(tr.size)
-    a = np.zeros(tr.size)
-    s[0] = fr.s
-    v[0] = max(fr.s_dot, 0.0)
-    for k in range(tr.size - 1):
-        vm = v[k] * f
+    # plain floats in the loop (numpy scalars cost about 4x as much per operation); the same
+    # operations in the same order, so the same doubles
+    n_knots = tr.size
+    t_list = tr.tolist()
+    s_k, v_k = float(fr.s), float(max(fr.s_dot, 0.0))
+    s_list, v_list, a_list = [s_k], [v_k], []
+    a_min, a_max = p.accel_min_mps2, p.accel_max_mps2
+    if front is not None:
+        f_s, f_v = float(front.frenet.s), float(front.frenet.s_dot)
+        half_len = 0.5 * (ego.state.length + front.state.length)
+        f_vf = f_v * f
+    for k in range(n_knots - 1):
+        vm = v_k * f
         if front is not None:
-            sf = front.frenet.s + front.frenet.s_dot * tr[k]
-            gap = (sf - s[k]) * f - 0.5 * (ego.state.length + front.state.length)
-            dv = vm - front.frenet.s_dot * f
+            gap = ((f_s + f_v * t_list[k]) - s_k) * f - half_len
+            dv = vm - f_vf
         else:
             gap, dv = math.inf, 0.0
-        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
+        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), a_min), a_max)
         acc /= f
-        if v[k] + acc * dt < 0.0:
-            acc = -v[k] / dt
-        a[k] = acc
-        v[k + 1] = v[k] + acc * dt
-        s[k + 1] = s[k] + v[k] * dt + 0.5 * acc * dt * dt
+        if v_k + acc * dt < 0.0:
+            acc = -v_k / dt
+        a_list.append(acc)
+        s_k, v_k = s_k + v_k * dt + 0.5 * acc * dt * dt, v_k + acc * dt
+        s_list.append(s_k)
+        v_list.append(v_k)
+    a_list.append(0.0)
+    s = np.array(s_list)
+    v = np.array(v_list)
+    a = np.array(a_list)
     knots = np.vstack([tr, s, v, a])
 
     # Samples: d from the quintic (held after T_ret); s from the knots; jerk of s is 0.
