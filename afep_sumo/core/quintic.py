@@ -131,6 +131,10 @@ def solve_coefficients(t_s: ArrayLike, t_e: ArrayLike, b: ArrayLike) -> FloatArr
     scaled = b2 * dur[:, None] ** _T_POWERS  # b_k T^{m_k}
     c = scaled @ HERMITE_COEFFS.T  # (K, 6): powers of tau
     c = c / dur[:, None] ** np.arange(6)  # powers of (t - t_s)
+    if unbatched and ts == 0.0 and np.all(np.isfinite(c)):
+        # t_s = 0 (the planner's case): the shift below adds (+-0) terms to 0 + c, so this is
+        # the same doubles, at a twentieth of the cost
+        return 0.0 + c[0]
     # (t - t_s)^j = sum_i C(j, i) t^i (-t_s)^(j - i)
     a = np.zeros((k, 6))
     neg = -ts1
