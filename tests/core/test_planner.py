@@ -238,6 +238,23 @@ def test_fallback_when_the_target_lane_is_blocked_alongside():
     assert np.all(np.isfinite(plan.trajectory.x))
 
 
+def test_a_short_fallback_horizon_changes_only_the_fallback_samples():
+    """fallback_horizon_s (the controller asks for one step): the same search, reason and
+    optimiser result, and the fallback's samples the first ones of the full fallback."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    sc = scene(ego, front=agent(1, 30.0, 2.0, "pv"), leaders={0: agent(0, 1.0, 5.0, "iv")},
+               followers={0: None})
+    full = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0))
+    short = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0), fallback_horizon_s=0.1)
+    assert full.fallback and short.fallback and short.reason == full.reason
+    assert np.array_equal(short.optimiser.x, full.optimiser.x)
+    assert short.optimiser.cost == full.optimiser.cost
+    assert short.horizon == pytest.approx(0.1) and short.trajectory.t.size == 2
+    for name in ("t", "s", "d", "x", "y", "speed"):
+        np.testing.assert_array_equal(getattr(short.trajectory, name),
+                                      getattr(full.trajectory, name)[:2])
+
+
 def test_fallback_reason_names_the_limit():
     # At 1 m/s no lane change of 3 m within 8 s keeps the manoeuvre steering under 2 deg.
     sc = scene(agent(1, 0.0, 1.0, "sv"))

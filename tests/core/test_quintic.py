@@ -116,3 +116,15 @@ def test_bad_arguments_raise():
         quintic.QuinticBasis.on_grid(1)
     with pytest.raises(ValueError, match="duration"):
         quintic.QuinticBasis.on_grid(5).profiles(np.zeros(6), 0.0)
+
+
+def test_unbatched_start_at_zero_is_the_batched_result_bit_for_bit():
+    """The t_s = 0 shortcut of solve_coefficients gives the doubles of the general path."""
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        T = float(rng.uniform(0.05, 40.0))
+        b = rng.normal(0.0, float(rng.choice([1e-3, 1.0, 1e3])), 6)
+        b[rng.integers(0, 6)] = -0.0
+        fast = quintic.solve_coefficients(0.0, T, b)
+        general = quintic.solve_coefficients(0.0, T, b[None, :])[0]
+        assert fast.tobytes() == general.tobytes()
