@@ -192,6 +192,13 @@ class PlannerParams:
                                                "plan")
     safety_time_gap_s: float = TRAJECTORY.param(0.5, "s",
                                                 doc="plus this time gap times the follower's speed")
+    plan_gap_buffer_m: float = TRAJECTORY.param(
+        0.3, "m", doc="a new plan keeps this much more than safety_gap_m, and "
+                      "plan_gap_growth_mps more per second into the plan, than the re-check of "
+                      "a plan being followed asks for: slack for the predictions' errors (a "
+                      "dawdling PV), so that small ones do not abort the change")
+    plan_gap_growth_mps: float = TRAJECTORY.param(
+        0.15, "m/s", doc="growth of the new plan's gap buffer per second into the plan")
     follower_yield_decel_mps2: float = TRAJECTORY.param(1.0, "m/s^2",
                                                         doc="a faster follower is predicted to "
                                                             "brake this hard at most, down to the "
@@ -260,6 +267,12 @@ class PlannerParams:
     retry_after_fallback_s: float = CONTROLLER.param(0.5, "s",
                                                      doc="after a fallback, the trigger may plan "
                                                          "again")
+    run_up_max_m: float = CONTROLLER.param(
+        25.0, "m", doc="after a fallback behind a slower front vehicle, hold back up to this "
+                       "much further from it, so the change can start at the target lane's "
+                       "speed (the run-up, see afep.AfepController); 0 = off")
+    run_up_decel_mps2: float = CONTROLLER.param(
+        1.0, "m/s^2", doc="hardest braking used to open the run-up gap")
 
     def __post_init__(self) -> None:
         check_params(self)
