@@ -61,7 +61,7 @@ def checkout(ref: str | None, path: Path | None, label: str) -> Iterator[Path]:
 def cli(tree: Path) -> list[str]:
     """The checkout's command line (the entry point moved to ``afep_sumo.app.cli``)."""
     module = "afep_sumo.app.cli" if (tree / "afep_sumo" / "app" / "cli.py").is_file() \
-        else "afep_sumo.app.cli"
+        else "afep_sumo.cli"
     return [sys.executable, "-m", module]
 
 
