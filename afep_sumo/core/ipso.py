@@ -261,10 +261,10 @@ def optimise(
     if adaptive:
         w_tab, c1_tab, c2_tab = (a.tolist() for a in ipso_schedule(
             np.arange(n_iter, dtype=float), float(max(n_iter - 1, 1)), params))
-    swarm = _Swarm(cost, lo, hi, n, rng, params)
-    stop = _EarlyStop(params.early_stop_patience if early_stop else 0, params.early_stop_tol,
-                      swarm.best_feasible_cost())
-    history = [swarm.penalised(swarm.g)]
+    swarm = Swarm(cost, lo, hi, params.v_clamp_frac * (hi - lo), params.penalty_scale,
+                  rng.random((n, lo.size)), rng.random((n, lo.size)))  # positions, velocities
+    stop = EarlyStop(params.early_stop_patience if early_stop else 0, params.early_stop_tol,
+                     swarm.best_feasible_cost())
     status = OptimiseStatus.MAX_ITERATIONS
     it = 0
     if callback is not None and swarm.report(callback, 0):
@@ -275,9 +275,8 @@ def optimise(
             w, c1, c2 = w_tab[it - 1], c1_tab[it - 1], c2_tab[it - 1]
         else:
             w, c1, c2 = constants.w, constants.c1, constants.c2
-        swarm.move(w, c1, c2, rng)
+        swarm.move(w, c1, c2, rng.random((2, n, lo.size)))
         swarm.update_bests(*_evaluate(cost, swarm.X, n))
-        history.append(swarm.penalised(swarm.g))
         if callback is not None and swarm.report(callback, it):
             status = OptimiseStatus.CALLBACK
             break
@@ -286,7 +285,7 @@ def optimise(
             break
     else:
         it = n_iter
-    return swarm.result(it, history, status, t_start)
+    return swarm.result(it, status, t_start)
 
 
 def check_swarm_arguments(n: object, n_iter: object, rng: object) -> None:
@@ -300,21 +299,24 @@ def check_swarm_arguments(n: object, n_iter: object, rng: object) -> None:
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
 
 
-class _Swarm:
-    """The swarm of :func:`optimise`: positions, velocities and the personal and global bests
-    (Deb's rules with the eq. 23 weights)."""
+class Swarm:
+    """The swarm of :func:`optimise` (and of the kernel's numpy twin): positions,
+    velocities and the personal and global bests (Deb's rules with the eq. 23 weights).
 
-    def __init__(self, cost: CostFunction, lo: FloatArray, hi: FloatArray, n: int,
-                 rng: np.random.Generator, params: PlannerParams) -> None:
-        n_dims = lo.size
+    ``u_x`` and ``u_v`` (n, n_dims) are the uniforms of the initial positions and velocities;
+    ``vmax`` the velocity clamp (eq. 21), ``scale`` the penalty scale of the history.
+    """
+
+    def __init__(self, cost: CostFunction, lo: FloatArray, hi: FloatArray, vmax: FloatArray,
+                 scale: float, u_x: FloatArray, u_v: FloatArray) -> None:
+        n, n_dims = u_x.shape
         span = hi - lo
-        vmax = params.v_clamp_frac * span
         vmin = -vmax
         self.n = n
-        self.scale = params.penalty_scale
+        self.scale = scale
         # Initial swarm, velocities, evaluation.
-        self.X = lo + span * rng.random((n, n_dims))
-        self.V = vmin + 2.0 * vmax * rng.random((n, n_dims))
+        self.X = lo + span * u_x
+        self.V = vmin + 2.0 * vmax * u_v
         J, G = _evaluate(cost, self.X, n)
         m = G.shape[1]
         self.ones_m = np.ones(m)
@@ -333,14 +335,15 @@ class _Swarm:
         self.n_pfeas = int(np.count_nonzero(self.pfeas))
         self.g = self.best_index()
         self.PB[1] = self.PB[0, self.g]
+        #: the global best's penalised cost after the initial evaluation and each update
+        self.history = [self.penalised(self.g)]
         # the bounds and clamps as full (n, n_dims) arrays: same-shape ufuncs take the fast path
         self.vmax_f = np.broadcast_to(vmax, (n, n_dims)).copy()
         self.vmin_f = -self.vmax_f
         self.hi_f = np.broadcast_to(hi, (n, n_dims)).copy()
         self.lo_f = np.broadcast_to(lo, (n, n_dims)).copy()
 
-    def result(self, it: int, history: list[float], status: OptimiseStatus,
-               t_start: float) -> OptimiseResult:
+    def result(self, it: int, status: OptimiseStatus, t_start: float) -> OptimiseResult:
         """The global best after ``it`` iterations."""
         g = self.g
         return OptimiseResult(
@@ -350,7 +353,7 @@ class _Swarm:
             constraints=self.pG[g].copy(),
             iterations=it,
             evaluations=self.n * (it + 1),
-            history=np.asarray(history),
+            history=np.asarray(self.history),
             status=status,
             elapsed_s=time.perf_counter() - t_start,
         )
@@ -375,10 +378,10 @@ class _Swarm:
         g = self.g
         return bool(callback(it, self.PB[0, g].copy(), float(self.pJ[g]), bool(self.pfeas[g])))
 
-    def move(self, w: float, c1: float, c2: float, rng: np.random.Generator) -> None:
-        """Eq. 20 with eq. 21's clamp; then the absorbing walls."""
+    def move(self, w: float, c1: float, c2: float, R: FloatArray) -> None:
+        """Eq. 20 with eq. 21's clamp, on the uniforms ``R`` (2, n, n_dims; scaled here, in
+        place); then the absorbing walls."""
         X, V = self.X, self.V
-        R = rng.random((2, self.n, X.shape[1]))
         R[0] *= c1
         R[1] *= c2
         D = self.PB - X
@@ -424,9 +427,10 @@ class _Swarm:
                 self.n_pfeas = int(np.count_nonzero(pfeas))
             self.g = self.best_index()
             self.PB[1] = self.PB[0, self.g]
+        self.history.append(self.penalised(self.g))
 
 
-class _EarlyStop:
+class EarlyStop:
     """The early-stopping rule: ``patience`` iterations without a relative improvement of the
     feasible global best by more than ``tol`` (0 patience: never)."""
 
@@ -436,7 +440,7 @@ class _EarlyStop:
         self.best = best
         self.stall = 0
 
-    def stalled(self, swarm: _Swarm) -> bool:
+    def stalled(self, swarm: Swarm) -> bool:
         g = swarm.g
         if not (self.patience > 0 and swarm.pfeas[g]):
             return False

@@ -54,9 +54,11 @@ from numpy.typing import NDArray
 
 from afep_sumo.core.ipso import (
     CLERC,
+    EarlyStop,
     OptimiseResult,
     OptimiseStatus,
     PSOConstants,
+    Swarm,
     check_swarm_arguments,
     ipso_schedule,
 )
@@ -792,110 +794,27 @@ def _ipso_numpy(cost: Any, lo: FloatArray, hi: FloatArray, vmax: FloatArray, U: 
     operations, so the same floats) with the target stop of :func:`_ipso_loop`."""
     d = lo.size
     nd = n * d
-    span = hi - lo
-    vmin = -vmax
-    X = lo + span * U[:nd].reshape(n, d)
-    V = vmin + 2.0 * vmax * U[nd:2 * nd].reshape(n, d)
-    J, G = _evaluate(cost, X)
-    m = G.shape[1]
-    ones_m = np.ones(m)
-    ones_n = np.ones(n)
-    viol = np.maximum(G, 0.0)
-    feas = (viol @ ones_m) == 0.0
-    col = ones_n @ viol
-    tot = float(col.sum())
-    L = col / tot if tot > 0.0 else np.zeros(m)
-    key = np.where(feas, J, viol @ L)
-    PB = np.empty((2, n, d))
-    PB[0] = X
-    pJ, pG, pfeas, pkey = J.copy(), G.copy(), feas.copy(), key.copy()
-    inf_n = np.full(n, np.inf)
-    ones_b = np.ones(n, dtype=bool)
-    n_pfeas = int(np.count_nonzero(pfeas))
-
-    def best_index() -> int:
-        if n_pfeas == n:
-            return int(pJ.argmin())
-        if n_pfeas:
-            return int(np.where(pfeas, pJ, inf_n).argmin())
-        return int(pkey.argmin())
-
-    def penalised(i: int) -> float:
-        return float(pJ[i]) if pfeas[i] else float(pJ[i] + scale * pkey[i])
-
-    g = best_index()
-    PB[1] = PB[0, g]
-    history = [penalised(g)]
+    swarm = Swarm(cost, lo, hi, vmax, scale, U[:nd].reshape(n, d), U[nd:2 * nd].reshape(n, d))
+    stop = EarlyStop(patience, tol, swarm.best_feasible_cost())
     status = 0
-    stall = 0
-    best_feasible = float(pJ[g]) if pfeas[g] else math.inf
     it = 0
     n_run = n_iter
-    if pfeas[g] and pJ[g] <= stop_cost:
+    if swarm.pfeas[swarm.g] and swarm.pJ[swarm.g] <= stop_cost:
         status, n_run = 2, 0
-    vmax_f = np.broadcast_to(vmax, (n, d)).copy()
-    vmin_f = -vmax_f
-    hi_f = np.broadcast_to(hi, (n, d)).copy()
-    lo_f = np.broadcast_to(lo, (n, d)).copy()
     for it in range(1, n_run + 1):
         w, c1, c2 = (float(c) for c in sched[it - 1])
-        R = U[2 * nd * it:2 * nd * (it + 1)].reshape(2, n, d) * np.array([c1, c2])[:, None, None]
-        D = PB - X
-        D *= R
-        V *= w
-        V += D[0]
-        V += D[1]
-        np.minimum(V, vmax_f, out=V)
-        np.maximum(V, vmin_f, out=V)
-        Xn = X + V
-        np.minimum(Xn, hi_f, out=X)
-        np.maximum(X, lo_f, out=X)
-        V *= X == Xn
-        J, G = _evaluate(cost, X)
-        viol = np.maximum(G, 0.0)
-        row = viol @ ones_m
-        if float(ones_n @ row) > 0.0:
-            feas = row == 0.0
-            col = ones_n @ viol
-            L = col / float(col.sum())
-            key = np.where(feas, J, viol @ L)
-            if n_pfeas < n:
-                pkey = np.where(pfeas, pJ, np.maximum(pG, 0.0) @ L)
-            better = (feas > pfeas) | ((feas == pfeas) & (key < pkey))
-        else:
-            feas = ones_b
-            key = J
-            better = J < pkey
-            if n_pfeas < n:
-                better |= ~pfeas
-        if np.count_nonzero(better):
-            bcol = better[:, None]
-            np.copyto(PB[0], X, where=bcol)
-            np.copyto(pG, G, where=bcol)
-            np.copyto(pJ, J, where=better)
-            np.copyto(pkey, key, where=better)
-            if n_pfeas < n:
-                np.copyto(pfeas, feas, where=better)
-                n_pfeas = int(np.count_nonzero(pfeas))
-            g = best_index()
-            PB[1] = PB[0, g]
-        history.append(penalised(g))
-        if pfeas[g] and pJ[g] <= stop_cost:
+        swarm.move(w, c1, c2, U[2 * nd * it:2 * nd * (it + 1)].reshape(2, n, d).copy())
+        swarm.update_bests(*_evaluate(cost, swarm.X))
+        g = swarm.g
+        if swarm.pfeas[g] and swarm.pJ[g] <= stop_cost:
             status = 2
             break
-        if patience > 0 and pfeas[g]:
-            new = float(pJ[g])
-            if best_feasible == math.inf or (
-                    best_feasible - new > tol * max(abs(best_feasible), 1e-12)):
-                stall = 0
-            else:
-                stall += 1
-            best_feasible = min(best_feasible, new)
-            if stall >= patience:
-                status = 1
-                break
-    return (PB[0, g].copy(), float(pJ[g]), bool(pfeas[g]), pG[g].copy(), it,
-            np.asarray(history), status)
+        if stop.stalled(swarm):
+            status = 1
+            break
+    g = swarm.g
+    return (swarm.PB[0, g].copy(), float(swarm.pJ[g]), bool(swarm.pfeas[g]), swarm.pG[g].copy(),
+            it, np.asarray(swarm.history), status)
 
 
 # ----------------------------------------------------------------------------- entry points

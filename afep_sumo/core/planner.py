@@ -989,20 +989,14 @@ def plan_lane_change(
 
     Parameters
     ----------
-    scene : Scene
-    target_lane : int
-    path : ReferencePath
-    params : PlannerParams
+    scene, target_lane, path, params
+        The decision instant, the lane to change into, the reference path, the parameters.
     rng : numpy.random.Generator
         The optimiser's randomness.
-    adaptive : bool
-        IPSO (True) or standard PSO (False).
-    early_stop : bool
-        The optimiser's early-stopping rule.
-    sample_dt_s : float
-        Spacing of the output trajectory samples [s].
-    limit_tightening : float
-        See :class:`LaneChangeProblem`.
+    adaptive, early_stop : bool
+        IPSO (True) or standard PSO (False); the optimiser's early-stopping rule.
+    sample_dt_s, limit_tightening : float
+        Spacing of the output trajectory samples [s]; see :class:`LaneChangeProblem`.
     warm_start : Plan or array_like of shape (2,) or (3,), optional
         A candidate ``[T_lc, v_end(, r)]`` known to be good, or the plan being replaced (its
         continuation, :meth:`LaneChangeProblem.warm_start_for`): it is evaluated on the same
@@ -1011,7 +1005,7 @@ def plan_lane_change(
     reoptimise : bool
         With a ``warm_start``: False keeps it without running the swarm when it is still
         feasible (a periodic re-check of a plan whose situation has not changed; the result's
-        status is ``"kept"``), and optimises only when it is not.
+        status is ``KEPT``), and optimises only when it is not.
     fallback_horizon_s : float, optional
         Time covered by the fallback's samples [s] (:func:`keep_lane_plan`'s ``horizon_s``;
         default ``lc_duration_max_s``). A caller that drives lane keeping itself and only needs
@@ -1021,9 +1015,8 @@ def plan_lane_change(
     Returns
     -------
     Plan
-        ``kind=PlanKind.LANE_CHANGE`` when a feasible candidate exists (and passes the dense
-        check), else :func:`keep_lane_plan` with ``fallback=True``, the reason, and the
-        optimiser result.
+        A ``LANE_CHANGE`` when a feasible candidate exists and passes the dense check, else
+        the ``FALLBACK`` of :func:`keep_lane_plan` with the reason and the optimiser result.
     """
     if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
         raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
@@ -1040,22 +1033,21 @@ def plan_lane_change(
             res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
                           constraints=kept.constraints)
     if not res.feasible:
-        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
-                            reason=_violation_reason(prob.constraint_names, res.constraints))
-        return replace(fb, optimiser=res)
-    plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
-                          limit_tightening)
-    if isinstance(plan, str) and kept is not None and res is not kept:
-        # the swarm's candidate fails between its samples: the plan being replaced still holds
-        res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
-                      constraints=kept.constraints)
-        plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
-                              limit_tightening)
-    if isinstance(plan, str):
-        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
-                            reason=plan)
-        return replace(fb, optimiser=res)
-    return plan
+        outcome: Plan | str = _violation_reason(prob.constraint_names, res.constraints)
+    else:
+        outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
+                                limit_tightening)
+        if isinstance(outcome, str) and kept is not None and res is not kept:
+            # the swarm's candidate fails between its samples: the plan being replaced holds
+            res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
+                          constraints=kept.constraints)
+            outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
+                                    limit_tightening)
+    if isinstance(outcome, Plan):
+        return outcome
+    fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
+                        reason=outcome)
+    return replace(fb, optimiser=res)
 
 
 def _kept_warm_start(prob: LaneChangeProblem, warm_start: ArrayLike | Plan,
