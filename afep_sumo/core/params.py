@@ -74,6 +74,8 @@ class PlannerParams:
     plan_gap_growth_mps: float = 0.15  # and this much more per second into the plan, than
     # the re-check of a plan being followed asks for: slack for the predictions' errors
     # (a dawdling PV), so that small ones do not abort the change [m, m/s]
+    merging_accel_mps2: float = 1.5  # a vehicle behind that changes lanes itself is
+    # predicted to accelerate this hard (it may be pulling out to pass) [m/s^2]
     follower_yield_decel_mps2: float = 1.0  # a faster follower is predicted to brake this
     # hard at most, down to the ego's speed (SUMO's followers brake for a vehicle entering
     # their lane); 0 = followers keep their speed [m/s^2]

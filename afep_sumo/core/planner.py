@@ -350,11 +350,12 @@ class _Prediction(NamedTuple):
 
 
 def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerParams,
-             lateral_clearance_m: float) -> _Prediction:
+             lateral_clearance_m: float, target_lane: int) -> _Prediction:
     """Neighbour ``a`` as the safety constraints see it: constant ``s_dot``, laterally anywhere
     in its band, and, behind the ego and faster, yielding at up to
     ``follower_yield_decel_mps2``, not below the ego's present speed ``v0`` within the
-    manoeuvre's expected duration ``t_yield``."""
+    manoeuvre's expected duration ``t_yield``; behind the ego and changing into its target
+    lane itself (``Agent.merging_into``), accelerating at ``merging_accel_mps2`` instead."""
     p = params
     ego = scene.ego
     lo_j, hi_j = _lateral_band(scene, a)
@@ -363,7 +364,14 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
     ahead = float(a.frenet.s) - float(ego.frenet.s) >= 0.0
     vj = float(a.frenet.s_dot)
     vj_ground = max(float(a.state.speed), 0.0)
-    b_j = 0.0 if ahead else min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
+    if ahead:
+        b_j = 0.0
+    elif a.merging_into == target_lane and a.lane != target_lane:
+        # a vehicle behind that is changing into the ego's target lane itself does not yield:
+        # it is pulling out to pass, accelerating
+        b_j = -p.merging_accel_mps2
+    else:
+        b_j = min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
     norm = max(p.safety_gap_m + p.safety_time_gap_s
                * max(max(float(ego.state.speed), 0.0), vj_ground, 1.0), 1e-6)
     return _Prediction(dj, thr, 1.0 - float(scene.ref_curvature) * dj, ahead, vj, vj_ground,
@@ -574,7 +582,7 @@ class LaneChangeProblem:
         rows = []
         for j, a in enumerate(_neighbours(scene)):
             _finite("neighbour Frenet state", a.frenet.s, a.frenet.s_dot, a.state.speed)
-            pr = _predict(scene, a, v0, t_yield, p, lateral_clearance_m)
+            pr = _predict(scene, a, v0, t_yield, p, lateral_clearance_m, self.target_lane)
             dj, thr, fj, ahead, vj, vj_ground, b_j, norm = pr
             if dj < d_band[0] - thr - 1.0 or dj > d_band[1] + thr + 1.0:
                 continue  # laterally out of reach of the manoeuvre
@@ -884,7 +892,8 @@ def plan_conflicts(plan: Plan, scene: Scene, params: PlannerParams, *,
     bad = []
     for a in _neighbours(scene):
         dj, thr, fj, ahead, vj, vj_ground, b_j, norm = _predict(scene, a, v0, t_yield, p,
-                                                                lateral_clearance_m)
+                                                                lateral_clearance_m,
+                                                                plan.target_lane)
         shared = np.abs(d_e - dj) < thr
         if not shared.any():
             continue

@@ -161,3 +161,32 @@ def test_a_new_plan_keeps_the_planning_buffer_and_the_recheck_does_not() -> None
     assert plan_conflicts(plan, free, none) == plan_conflicts(plan, free, huge) == ()
     fast = scene(ego, followers={0: agent(0, -math.degrees(10.0 / R_REF), 9.0, "fast")})
     assert plan_conflicts(plan, fast, none) == plan_conflicts(plan, fast, huge) == ("fast",)
+
+
+def test_a_vehicle_behind_pulling_out_into_the_target_lane_is_predicted_to_accelerate() -> None:
+    """The ego's rear vehicle signalling into the ego's target lane (``merging_into``) does
+    not yield: it is predicted to accelerate at ``merging_accel_mps2`` (the collision of
+    random_traffic seed 759 in the first safety study: it pulled out and passed the ego
+    mid-change). The same vehicle signalling elsewhere, or not at all, is predicted as
+    before."""
+    ego = agent(1, 0.0, 3.0, "sv")
+    rear = agent(1, -math.degrees(10.0 / R_REF), 3.0, "rv")
+    x = np.array([[10.0, 3.0, 0.0]])
+
+    def margin(rv, params=P, target=0) -> float:
+        prob = LaneChangeProblem(scene(ego, rear=rv), target, PATH, params)
+        return float(prob.cost(x)[1][0, prob.constraint_names.index("gap[rv]")])
+
+    pulling = replace(rear, merging_into=0)
+    calm = margin(rear)
+    # the gap its acceleration may close is counted (beside its band over both lanes)
+    assert margin(pulling) > margin(pulling, replace(P, merging_accel_mps2=0.0)) + 0.1
+    assert margin(pulling, replace(P, merging_accel_mps2=0.0)) >= calm
+    assert margin(replace(rear, merging_into=1)) == pytest.approx(calm)  # its own lane
+    # the re-check predicts it the same way: a plan that holds against the calm rear
+    # vehicle is in conflict with the one pulling out
+    free = scene(ego)
+    plan = plan_lane_change(free, 0, PATH, P, np.random.default_rng(0))
+    assert plan.kind == "lane_change"
+    assert plan_conflicts(plan, scene(ego, rear=rear), P) == ()
+    assert plan_conflicts(plan, scene(ego, rear=pulling), P) == ("rv",)
