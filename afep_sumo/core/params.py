@@ -199,6 +199,9 @@ class PlannerParams:
                       "dawdling PV), so that small ones do not abort the change")
     plan_gap_growth_mps: float = TRAJECTORY.param(
         0.15, "m/s", doc="growth of the new plan's gap buffer per second into the plan")
+    merging_accel_mps2: float = TRAJECTORY.param(
+        1.5, "m/s^2", doc="a vehicle behind that changes lanes itself is predicted to "
+                          "accelerate this hard (it may be pulling out to pass)")
     follower_yield_decel_mps2: float = TRAJECTORY.param(1.0, "m/s^2",
                                                         doc="a faster follower is predicted to "
                                                             "brake this hard at most, down to the "
