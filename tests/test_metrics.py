@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from afep_sumo.config import load_scenario
@@ -282,3 +283,227 @@ def test_records_are_frozen(tmp_path: Path) -> None:
     for obj, name in ((rec, "times"), (kinematics(rec), "speed")):
         with pytest.raises(AttributeError):
             setattr(obj, name, None)
+
+
+# --- emergencies, the first lane change's plan, SUMO's collisions, own contacts -----------------
+def _fast_ego(tmp_path: Path, events: list[dict]) -> RunRecord:
+    """17 m/s on the 65.5 m circle: a_y = 4.41 > 0.4 g at every one of the 11 steps."""
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 17.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    return replace(rec, log=ControllerLog(events=events))
+
+
+def _emergency(t: float, **kw: object) -> dict:
+    return {"time_s": t, "vehicle": "SV", "event": "emergency", **kw}
+
+
+def _emergency_end(t: float) -> dict:
+    return {"time_s": t, "vehicle": "SV", "event": "emergency_end"}
+
+
+@pytest.mark.parametrize(("events", "outside"), [
+    # ends at the first emergency_end at or after its start (0.6, not the earlier 0.2 nor the
+    # later 0.9), widened by 2 steps: 0.2 ... 0.8 s, 7 of the 11 steps
+    ([_emergency_end(0.2), _emergency(0.4, duration_s=3.0), _emergency_end(0.6),
+      _emergency_end(0.9)], 4),
+    # no end after it (the one at 0.05 is earlier): its duration, 0.1 + 0.3 s; widened
+    # -0.1 ... 0.6 s: the steps 0.0 ... 0.6, 7 of 11
+    ([_emergency_end(0.05), _emergency(0.1, duration_s=0.3)], 4),
+    # neither an end nor a duration: the instant alone, widened: 0.3 ... 0.7 s, 5 steps
+    ([_emergency(0.5, duration_s="")], 6),
+    # two emergencies: 0.0 ... 0.2 (0.0 + 2 steps) and 0.8 ... 1.0: 3 + 3 steps
+    ([_emergency(0.0), _emergency(1.0)], 5),
+    ([], 11),
+])
+def test_limit_violations_outside_an_emergency(tmp_path: Path, events: list[dict],
+                                               outside: int) -> None:
+    s = build_reports(_fast_ego(tmp_path, events)).summary
+    assert s["limit_violations"] == N_STEPS
+    assert s["n_emergencies"] == sum(ev["event"] == "emergency" for ev in events)
+    assert s["limit_violations_outside_emergency"] == outside
+
+
+def test_the_first_lane_changes_plan(tmp_path: Path) -> None:
+    def plan(t: float, duration: object, shortest: object = "") -> dict:
+        return {"time_s": t, "vehicle": "SV", "event": "plan", "duration_s": duration,
+                "shortest_duration_s": shortest}
+
+    start = {"time_s": 0.5, "vehicle": "SV", "event": "manoeuvre_start"}
+    # a start before any plan is no lane change's plan; a re-check (no duration) and a plan
+    # without the key leave the last real plan in place; plans after the start do not count
+    events = [{**start, "time_s": 0.0}, plan(0.1, 12.5, 11.0), plan(0.2, 13.0, 12.0),
+              plan(0.3, ""), {"time_s": 0.35, "vehicle": "SV", "event": "plan"}, start,
+              plan(0.6, 20.0, 19.0), {**start, "time_s": 0.7}]
+    s = build_reports(_fast_ego(tmp_path, events)).summary
+    assert (s["lc_duration_planned_s"], s["lc_duration_shortest_s"]) == (13.0, 12.0)
+    s = build_reports(_fast_ego(tmp_path, [plan(0.1, 12.5, 11.0)])).summary
+    assert s["lc_duration_planned_s"] == "" and s["lc_duration_shortest_s"] == ""
+
+
+def test_sumo_collisions_of_the_ego_counted_once_per_contact(tmp_path: Path) -> None:
+    from afep_sumo.sim.adapter import Collision
+
+    reports = [
+        # one contact SV -> PV reported in three consecutive steps (0.1 s apart): once; the
+        # gap is measured from the last report, not the first (0.4 - 0.2 > 1.5 steps)
+        Collision(0.2, "SV", "PV", "collision"), Collision(0.3, "SV", "PV", "collision"),
+        Collision(0.4, "SV", "PV", "collision"),
+        Collision(0.3, "IV", "RV", "collision"),  # not the ego's
+        Collision(0.6, "SV", "PV", "frontal"),  # 0.2 s after the last report: a new contact
+        Collision(0.6, "RV", "SV", "rear"),  # the ego as victim: another pair
+        Collision(0.7, "PV", "SV", "side"),  # the pair reversed is a pair of its own
+    ]
+    rep = build_reports(replace(_record(tmp_path), sumo_collisions=reports))
+    assert rep.summary["collisions_sumo"] == 4
+    ev = rep.events[rep.events.event == "collision_sumo"]
+    assert list(ev.time_s) == [0.2, 0.6, 0.6, 0.7]
+    assert list(ev.other) == ["PV", "PV", "RV", "PV"]
+    assert list(ev.reason) == ["collision", "frontal", "rear", "side"]
+    assert set(ev.vehicle) == {"SV"}
+
+
+def test_own_contacts_one_event_per_onset_with_the_other_vehicle(tmp_path: Path) -> None:
+    # ego at 8 m/s; PV in its lane ahead at 2 m/s, centres 7.1 m apart along the lane (bumper
+    # gap 2.1 m): closing at 6 m/s, in contact from the step at 0.4 s to the end; RV behind at
+    # 14 m/s, 9.5 m back: in contact from 0.8 s; IV one lane over, alongside: never
+    ahead = math.degrees(7.1 / R_INNER)
+    behind = -math.degrees(9.5 / R_INNER)
+    rec = _record_of(tmp_path, [
+        ("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0), ("PV", "PV", ahead, R_INNER, 2.0, 1, 0.0),
+        ("IV", "IV", 0.0, R_OUTER, 8.0, 0, 0.0), ("RV", "RV", behind, R_INNER, 14.0, 1, 0.0)])
+    rep = build_reports(rec)
+    assert rep.summary["collisions"] == 2
+    ev = rep.events[rep.events.event == "collision_own"]
+    assert list(ev.time_s) == [pytest.approx(0.4), pytest.approx(0.8)]
+    assert list(ev.other) == ["PV", "RV"] and set(ev.vehicle) == {"SV"}
+    assert rep.summary["min_gap_m"] < 0.0  # overlapping bumpers
+
+
+def test_ttc_uses_the_speed_along_the_road(tmp_path: Path) -> None:
+    # the PV's heading 0.6 rad off its lane (it still moves along it): its speed along the road
+    # is 2 cos 0.6 = 1.651 m/s, closing 6.349 m/s; at t = 1 s gap 11.864 m, TTC 1.869 s
+    rec = _record(tmp_path)
+    snaps = rec.snapshots.copy()
+    snaps[:, 1, 2] += 0.6
+    s = build_reports(replace(rec, snapshots=snaps)).summary
+    gap_end = R_INNER * math.radians(20.0) - 5.0 - 6.0 * 1.0
+    assert s["min_ttc_s"] == pytest.approx(gap_end / (8.0 - 2.0 * math.cos(0.6)), rel=1e-3)
+
+
+def test_two_lane_changes_each_with_its_own_mark(tmp_path: Path) -> None:
+    # inner -> outer -> inner: radius per step; the first change starts (last within 0.1 m of
+    # the old centre) at 0.1 s and ends at 0.4 s, the second runs 0.5 ... 0.8 s
+    rec = _record(tmp_path)
+    snaps = rec.snapshots.copy()
+    phi = np.arctan2(snaps[:, 0, 1], snaps[:, 0, 0])
+    i, o = R_INNER, R_OUTER
+    radius = np.array([i, i, i + 1.0, o - 1.0, o, o, o - 1.0, i + 1.0, i, i, i])
+    snaps[:, 0, 0], snaps[:, 0, 1] = radius * np.cos(phi), radius * np.sin(phi)
+
+    def marks(*ts: float) -> ControllerLog:
+        return ControllerLog(events=[{"time_s": t, "vehicle": "SV", "event": "manoeuvre_start"}
+                                     for t in ts])
+
+    # 0.0 marks the first change; 0.35 (during the first) and 0.4 (at its very end) belong to
+    # no change: the second starts where it is seen, 0.5 s
+    rep = build_reports(replace(rec, snapshots=snaps, log=marks(0.0, 0.35, 0.4)))
+    starts = rep.events[rep.events.event == "lane_change_start"]
+    ends = rep.events[rep.events.event == "lane_change_end"]
+    assert list(starts.time_s) == [pytest.approx(0.0), pytest.approx(0.5)]
+    assert list(ends.time_s) == [pytest.approx(0.4), pytest.approx(0.8)]
+    assert list(starts.reason) == ["from lane 2", "from lane 1"]
+    assert list(starts.target_lane) == [1, 2] and list(ends.target_lane) == [1, 2]
+    s = rep.summary
+    assert s["n_lane_changes"] == 2 and s["final_lane"] == 2
+    assert (s["lane_change_start_s"], s["lane_change_end_s"]) == (pytest.approx(0.0),
+                                                                 pytest.approx(0.4))
+    # a mark after the first change's end marks the second
+    rep = build_reports(replace(rec, snapshots=snaps, log=marks(0.0, 0.45)))
+    starts = rep.events[rep.events.event == "lane_change_start"]
+    assert list(starts.time_s) == [pytest.approx(0.0), pytest.approx(0.45)]
+    # a switch at the very last step: the final lane is the new one
+    radius = np.r_[[i] * (N_STEPS - 1), [o]]
+    snaps[:, 0, 0], snaps[:, 0, 1] = radius * np.cos(phi), radius * np.sin(phi)
+    s = build_reports(replace(rec, snapshots=snaps, log=ControllerLog())).summary
+    assert s["final_lane"] == 1 and s["n_lane_changes"] == 1
+    assert (s["lane_change_start_s"], s["lane_change_end_s"]) == (pytest.approx(0.9),
+                                                                 pytest.approx(1.0))
+
+
+def test_planned_headings_wrapped_and_missing_steps_empty(tmp_path: Path) -> None:
+    # the controller's planned heading written in (-pi, pi] like SUMO's; a step the controller
+    # did not log (here the last) leaves the ego's columns empty, as every other vehicle's
+    headings = [4.0, None, -3.5, math.pi, -math.pi, 0.25, 7.0, None, 1.0, -1.0]
+    log = ControllerLog(steps=[{"planned_heading_rad": h, "mode": "lane"} for h in headings])
+    trace = build_reports(replace(_record(tmp_path), log=log)).trace
+    ego = trace[trace.role == "ego"]
+    want = [4.0 - 2 * math.pi, None, 2 * math.pi - 3.5, math.pi, math.pi, 0.25,
+            7.0 - 2 * math.pi, None, 1.0, -1.0, None]
+    got = list(ego.planned_heading_rad)
+    assert [g is None for g in got] == [w is None for w in want]
+    np.testing.assert_allclose([g for g in got if g is not None],
+                               [w for w in want if w is not None], atol=1e-12)
+    assert list(ego["mode"].iloc[:10]) == ["lane"] * 10 and pd.isna(ego["mode"].iloc[10])
+    assert trace[trace.role != "ego"].planned_heading_rad.isna().all()
+    assert (trace.heading_rad > -math.pi).all() and (trace.heading_rad <= math.pi).all()
+
+
+def test_an_ego_left_to_sumo_reports_centreline_units(tmp_path: Path) -> None:
+    # --controller sumo: the ego's speed and acceleration are SUMO's (centreline units) at every
+    # step, as every HDV's; the trace gives ground units
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    snaps = rec.snapshots.copy()
+    snaps[:, 0, 3] = 8.0 * 67.0 / R_INNER
+    snaps[:, 0, 4] = 0.3 * 67.0 / R_INNER
+    rep = build_reports(replace(rec, snapshots=snaps, ego_controlled=False, controller="sumo"))
+    ego = rep.trace[rep.trace.role == "ego"]
+    np.testing.assert_allclose(ego.speed_mps, 8.0, rtol=2e-3)
+    np.testing.assert_allclose(ego.accel_mps2, 0.3, rtol=2e-3)
+    assert rep.summary["mean_speed_mps"] == pytest.approx(8.0, rel=2e-3)
+    assert rep.summary["controller"] == "sumo"
+
+
+def test_controller_step_time_pairs_the_last_steps(tmp_path: Path) -> None:
+    # the observe times start one step late (the runner's first scene): the step times are
+    # paired from the end, 1 + 2 and 3 + 2 us (the first 100 us of setup is not paired)
+    log = ControllerLog(step_times_s=[100e-6, 1e-6, 3e-6], observe_times_s=[2e-6, 2e-6])
+    s = build_reports(_record(tmp_path, log=log)).summary
+    assert s["controller_step_median_us"] == pytest.approx(4.0)
+    log = ControllerLog(step_times_s=[1e-6, 3e-6], observe_times_s=[])
+    assert build_reports(_record(tmp_path, log=log)).summary["controller_step_median_us"] == ""
+
+
+def test_ssm_minimum_ttc_compressed_and_broken_files(tmp_path: Path) -> None:
+    import gzip
+
+    body = b'<SSMLog>\n<conflict><minTTC value="2.75"/></conflict>\n</SSMLog>\n'
+    with gzip.open(tmp_path / "ssm.xml.gz", "wb") as fh:
+        fh.write(body)
+    assert ssm_min_ttc(tmp_path) == 2.75
+    (tmp_path / "ssm.xml").write_text('<SSMLog><conflict><minTTC value="4.5"/></conflict>'
+                                      '</SSMLog>')
+    assert ssm_min_ttc(tmp_path) == 4.5  # the uncompressed file first
+    (tmp_path / "ssm.xml").unlink()
+    (tmp_path / "ssm.xml.gz").write_bytes(b"not gzip at all")
+    assert ssm_min_ttc(tmp_path) == math.inf  # unreadable: no TTC, no exception
+    # a run killed while SUMO wrote: what was read before the cut counts
+    rows = [f'<conflict><minTTC value="{v}"/></conflict>\n' for v in [2.75] + [9.0] * 20000]
+    whole = gzip.compress(("<SSMLog>\n" + "".join(rows) + "</SSMLog>\n").encode())
+    (tmp_path / "ssm.xml.gz").write_bytes(whole[: len(whole) // 2])
+    assert ssm_min_ttc(tmp_path) == 2.75
+
+
+def test_a_crawling_ego_steers_along_the_road(tmp_path: Path) -> None:
+    # below 1 m/s no steering or slip is derived from the path (rounding noise over v^3): the
+    # manoeuvre steering and the slip are 0, the absolute steering the lane's atan(L kappa)
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 0.5, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    rep = build_reports(rec)
+    s = rep.summary
+    assert s["max_abs_steer_manoeuvre_deg"] == 0.0 and s["max_abs_slip_deg"] == 0.0
+    assert s["max_abs_steer_deg"] == pytest.approx(math.degrees(math.atan(2.7 / R_INNER)),
+                                                   rel=3e-3)
+    ego = rep.trace[rep.trace.role == "ego"]
+    assert (ego.steer_manoeuvre_deg == 0.0).all() and (ego.slip_deg == 0.0).all()
+    assert s["limit_violations"] == 0
