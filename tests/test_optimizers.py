@@ -167,7 +167,15 @@ def test_command_with_a_tiny_budget_writes_a_well_formed_csv(tmp_path, capsys):
     probs.mkdir()
     shutil.copy(PROBLEMS / "case3.json", probs / "case3.json")
     out = tmp_path / "bench"
-    assert bo.command(_args(out=out, repeats=4, problems=probs, no_plot=True)) == 0
+    docs = tmp_path / "optimizers.md"
+    docs.write_text(f"# Optimisers\n\nbefore\n{bo.DOCS_BEGIN}\nstale table\n{bo.DOCS_END}\nafter\n")
+    assert bo.command(_args(out=out, repeats=4, problems=probs, no_plot=True,
+                            update_docs=docs)) == 0
+    # the generated section replaces the one between the markers, the rest stays
+    text = docs.read_text()
+    assert "stale table" not in text and text.startswith("# Optimisers\n\nbefore\n")
+    assert text.endswith("after\n") and text.count(bo.DOCS_BEGIN) == 1
+    assert (out / "optimizers_section.md").read_text().strip() in text
     frame = pd.read_csv(out / "optimizers.csv")
     need = ["method", "problem", "repeats", "success_rate", "time_to_target_median_ms",
             "time_to_target_p75_ms", "final_cost_median", "evals_median"]
@@ -194,5 +202,77 @@ def test_command_refuses_bad_input(tmp_path, capsys):
     assert bo.command(_args(methods="ipso,simplex", problems=PROBLEMS)) == 2
     assert bo.command(_args(problems=tmp_path / "missing")) == 2
     assert bo.command(_args(problems=tmp_path)) == 2  # no problems in it
+    assert bo.command(_args(problems=PROBLEMS, repeats=0)) == 2
+    assert bo.command(_args(problems=PROBLEMS, tol=0.0)) == 2
+    assert bo.command(_args(problems=PROBLEMS, tol=float("nan"))) == 2
     err = capsys.readouterr().err
     assert all(line.startswith("afep-sumo: ") for line in err.splitlines()), err
+
+
+def test_update_docs_appends_a_section_when_the_markers_are_missing(tmp_path):
+    docs = tmp_path / "optimizers.md"
+    docs.write_text("# Optimisers\n\n")
+    bo.update_docs(docs, f"{bo.DOCS_BEGIN}\ntable\n{bo.DOCS_END}\n")
+    assert docs.read_text() == f"# Optimisers\n\n{bo.DOCS_BEGIN}\ntable\n{bo.DOCS_END}\n"
+    bo.update_docs(docs, f"{bo.DOCS_BEGIN}\nnew\n{bo.DOCS_END}\n")  # then replaces it
+    assert docs.read_text() == f"# Optimisers\n\n{bo.DOCS_BEGIN}\nnew\n{bo.DOCS_END}\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["optimizers.md"]
+
+
+def test_every_tuning_configuration_applies_to_the_benchmark():
+    grid = bo.tuning_grid()
+    assert {f for f, _, _ in grid} == {"ipso", "pso", "ga", "active_set",
+                                       "differential_evolution"}
+    for _family, method, changes in grid:
+        cfg = bo.replace(bo.BenchConfig(), **changes)  # a misspelt field raises here
+        assert method in bo._RUNNERS, method
+        for key, value in changes.items():
+            assert getattr(cfg, key) == value
+    configs = [(f, repr(sorted(c.items()))) for f, _, c in grid]
+    assert len(set(configs)) == len(configs)  # no configuration twice
+
+
+def test_tune_picks_the_cheapest_among_the_most_successful(tmp_path, monkeypatch, capsys):
+    """The pick rule of tune(): success within 0.01 of the family's best, then the lowest
+    median evaluations (swarms) or time to target (the others)."""
+    grid = [("ipso", "ipso_tuned", {"ipso_tuned": (0.9, 0.4, 2.5, 0.5, 0.5, 2.5)}),
+            ("ipso", "ipso_tuned", {"ipso_tuned": (0.7, 0.3, 2.5, 0.5, 0.5, 2.5)}),
+            ("ipso", "ipso_tuned", {"ipso_tuned": (0.6, 0.4, 2.5, 0.5, 0.5, 2.5)}),
+            ("active_set", "active_set", {"slsqp_starts": 1}),
+            ("active_set", "active_set", {"slsqp_starts": 2})]
+    # (success out of 200, evaluations, time [s]) per configuration
+    plan = {0.9: (200, 500, 1e-3), 0.7: (199, 300, 9e-3), 0.6: (196, 100, 1e-4),
+            1: (200, 10, 5e-3), 2: (200, 1000, 3e-3)}
+    calls: dict[object, int] = {}
+
+    def fake_run(method, problem, rng, cfg):
+        key = cfg.ipso_tuned[0] if method == "ipso_tuned" else cfg.slsqp_starts
+        n_ok, evals, t = plan[key]
+        k = calls[key] = calls.get(key, 0) + 1
+        ok = k <= n_ok
+        return bo.Outcome(ok, t if ok else math.inf, evals if ok else math.inf, evals, 1, t,
+                          1.0)
+
+    monkeypatch.setattr(bo, "tuning_grid", lambda: grid)
+    monkeypatch.setattr(bo, "run_method", fake_run)
+    rows = bo.tune(["p"], bo.BenchConfig(), seeds=200)
+    assert [r["success_rate"] for r in rows] == [1.0, 0.995, 0.98, 1.0, 1.0]
+    # ipso: 0.98 is out (more than 0.01 below 1.0), 0.995 in with fewer evaluations than 1.0;
+    # active_set: the shorter time wins over fewer evaluations
+    assert [r["chosen"] for r in rows] == [False, True, False, False, True]
+    assert rows[3]["config"] == "slsqp_starts=1" and rows[1]["runs"] == 200
+
+    # and through the command line: tuning.csv, its path on stdout
+    from afep_sumo.cli import main
+
+    probs = tmp_path / "problems"
+    probs.mkdir()
+    shutil.copy(PROBLEMS / "case3.json", probs / "case3.json")
+    calls.clear()
+    out = tmp_path / "tune"
+    assert main(["bench-optimizers", "--tune", "--problems", str(probs), "--out", str(out),
+                 "--kernel", "numpy"]) == 0
+    frame = pd.read_csv(out / "tuning.csv")
+    # 4 seeds per configuration: every ipso one succeeds in all 4, the fewest evaluations win
+    assert list(frame["chosen"]) == [False, False, True, False, True]
+    assert capsys.readouterr().out.strip().endswith("tuning.csv")
