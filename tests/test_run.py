@@ -76,12 +76,37 @@ def test_vehicles_start_where_the_scenario_puts_them(case1_sumo: Path) -> None:
 
 
 @pytest.mark.sumo
-def test_same_seed_same_trace(case1_sumo: Path, tmp_path: Path) -> None:
+def test_same_seed_same_trace(case1_sumo: Path, tmp_path: Path,
+                              capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "again"
-    assert main(["run", str(CASE1), "--controller", "sumo", "--out", str(out), "--quiet",
+    assert main(["run", str(CASE1), "--controller", "sumo", "--out", str(out),
                  "--set", "simulation.duration_s=3"]) == 0
     assert (out / "trace.csv").read_bytes() == (case1_sumo / "trace.csv").read_bytes()
     assert (out / "events.csv").read_bytes() == (case1_sumo / "events.csv").read_bytes()
+    # without --quiet: the summary table on stdout, the values of summary.csv
+    lines = capsys.readouterr().out.splitlines()
+    summary = pd.read_csv(out / "summary.csv", keep_default_na=False).iloc[0]
+    assert lines[0] == f"case1 (seed {summary['seed']})"
+    assert lines[-1] == f"reports written to {out}/"
+    table = {row.split("|")[1].strip(): row.split("|")[2].strip() for row in lines[2:-2]}
+    assert table["controller"] == "sumo" and table["plans"] == "0"
+    assert table["collisions (own check)"] == str(summary["collisions"])
+    assert table["min gap [m]"] == f"{summary['min_gap_m']:.3f}"
+    assert table["plan time median [ms]"] == "-"  # no plans: empty in the CSV
+
+
+def test_summary_table_formats() -> None:
+    from afep_sumo.cli import format_summary
+
+    text = format_summary({"controller": "afep", "min_gap_m": 1.23456, "n_plans": 3,
+                           "real_time_factor": 123456.7, "min_ttc_s": ""}, "t")
+    rows = text.splitlines()
+    assert rows[0] == "t" and rows[1] == rows[-1] and set(rows[1]) == {"+", "-"}
+    table = {r.split("|")[1].strip(): r.split("|")[2].strip() for r in rows[2:-1]}
+    assert table["controller"] == "afep" and table["min gap [m]"] == "1.235"
+    assert table["plans"] == "3" and table["real-time factor"] == "1.23e+05"
+    assert table["min TTC [s]"] == "-" and table["lane changes"] == "-"  # empty and missing
+    assert len({len(r) for r in rows[1:]}) == 1  # one width
 
 
 def test_failed_run_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

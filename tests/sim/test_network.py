@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +16,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sumolib.geomhelper import polyLength, positionAtShapeOffset
 
+from afep_sumo.cli import main as cli_main
 from afep_sumo.network import (
     RING,
     RING_WIDE,
     NetconvertError,
     RingSpec,
-    build_all,
     build_network,
     find_sumo_binary,
     main,
@@ -40,8 +43,15 @@ TOL_M = 0.05
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The nets as ``afep-sumo build-net --out DIR`` builds them (it prints their paths)."""
     out = tmp_path_factory.mktemp("nets")
-    return {p.name.removesuffix(".net.xml"): p for p in build_all(out)}
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert cli_main(["build-net", "--out", str(out)]) == 0
+    paths = [Path(line) for line in printed.getvalue().splitlines()]
+    assert paths == [out / "ring.net.xml", out / "ring_wide.net.xml"]
+    assert sorted(out.iterdir()) == sorted(paths)  # nothing else (no temporary file left)
+    return {p.name.removesuffix(".net.xml"): p for p in paths}
 
 
 # The geometry tests read the committed nets (no netconvert needed): that they are what the
@@ -130,7 +140,49 @@ def test_main_builds_into_out(tmp_path, capsys):
     assert "ring.net.xml" in capsys.readouterr().out
 
 
+def test_a_netconvert_failure_is_reported_with_exit_1(tmp_path, monkeypatch, capsys):
+    from afep_sumo import network
+
+    def failing(out_dir):
+        raise NetconvertError("netconvert failed (exit code 1) building 'ring'", "stderr text")
+
+    monkeypatch.setattr(network, "build_all", failing)
+    assert cli_main(["build-net", "--out", str(tmp_path)]) == 1
+    assert main(["--out", str(tmp_path)]) == 1
+    # the message, then netconvert's own diagnostics
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["afep-sumo: run failed: netconvert failed (exit code 1) building 'ring'",
+                   "stderr text",
+                   "afep-sumo build-net: netconvert failed (exit code 1) building 'ring'",
+                   "stderr text"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_missing_netconvert_names_the_fix(tmp_path, monkeypatch, capsys):
+    from afep_sumo import network
+
+    monkeypatch.setattr(network.shutil, "which", lambda name: None)
+    monkeypatch.setattr(network.sys, "executable", str(tmp_path / "python"))
+    monkeypatch.setitem(sys.modules, "sumo", None)  # no eclipse-sumo wheel
+    with pytest.raises(network.SumoBinaryNotFoundError, match="pip install eclipse-sumo"):
+        find_sumo_binary("netconvert")
+    assert cli_main(["build-net", "--out", str(tmp_path / "nets")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("afep-sumo: SUMO binary 'netconvert' not found") and "\n" not in err
+    assert not (tmp_path / "nets").exists()
+
+
 @pytest.mark.parametrize("kwargs, field", [
+    ({"name": "ring/../x"}, "name"),
+    ({"inner_radius_m": math.nan}, "inner_radius_m"),
+    ({"speed_limit_mps": 0.0}, "speed_limit_mps"),
+    ({"n_lanes": 0}, "n_lanes"),
+    ({"exit_turn_radius_m": 3.0}, "exit_turn_radius_m"),
+    ({"exit_length_m": 126.0}, "exit_length_m"),  # >= pi x 40 m
+    ({"exits": (("Exit 9", "exit9"),)}, "exits entries"),
+    ({"exits": (("Exit 8", "exit8", 90.0), ("Exit 9", "exit8", 180.0))}, "edge_id"),
+    ({"exits": (("Exit <9>", "exit9", 90.0),)}, "exits name"),
+    ({"exits": (("Exit 8", "exit8", 90.0), ("Exit 9", "exit9", 450.0))}, "distinct ring nodes"),
     ({"n_arcs": 1}, "n_arcs"),
     ({"lane_width_m": -3.0}, "lane_width_m"),
     ({"exits": (("Exit 9", "exit9", 45.0),)}, "angle_deg"),
