@@ -474,6 +474,10 @@ def parse_scenario(
 
     simr = top.sub("simulation")
     simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
+    if simulation.duration_s < 2.0 * simulation.step_length_s:  # the reports need 3 samples
+        raise simr.error("duration_s", f"must be at least 2 steps of step_length_s "
+                                       f"({2.0 * simulation.step_length_s:g} s), "
+                                       f"got {simulation.duration_s:g}")
     simr.done()
 
     hdvr = top.sub("hdv")

@@ -107,6 +107,7 @@ def test_dump_toml_round_trip() -> None:
 BAD_EDITS = [
     ('duration_s = 1.0', 'duration_s = -1.0', "simulation.duration_s", "must be in"),
     ('duration_s = 1.0', 'duration_s = "long"', "simulation.duration_s", "must be a number"),
+    ('duration_s = 1.0', 'duration_s = 0.15', "simulation.duration_s", "at least 2 steps"),
     ('duration_s = 1.0', 'duration_s = 1.0\nstep = 0.1', "simulation.step", "unknown key"),
     ('network = "ring"', 'network = "nowhere"', "scenario.network", "no network"),
     ('role = "PV"', 'role = "truck"', "vehicles.PV.role", "must be one of"),

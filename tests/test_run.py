@@ -161,3 +161,20 @@ def test_trace_conventions(case1_sumo: Path, tmp_path: Path) -> None:
     ego = pd.read_csv(out / "trace.csv").query("role == 'ego'")
     jump = (ego.planned_heading_rad.to_numpy()[:-1] - ego.heading_rad.to_numpy()[1:])
     assert np.abs(jump).max() < 0.1  # a naive difference never jumps by 2 pi
+
+
+@pytest.mark.sumo
+def test_the_shortest_run_two_steps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the reports need 3 samples (the dynamics are central differences): 2 steps run and
+    # report, one step is refused as bad input before SUMO starts (it was a traceback)
+    out = tmp_path / "two"
+    assert main(["run", str(CASE1), "--controller", "sumo", "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=0.2"]) == 0
+    summary = pd.read_csv(out / "summary.csv").iloc[0]
+    assert summary["sim_time_s"] == pytest.approx(0.2)
+    assert len(pd.read_csv(out / "trace.csv")) == 3 * 4  # 3 samples of the 4 vehicles
+    assert main(["run", str(CASE1), "--out", str(tmp_path / "one"), "--quiet",
+                 "--set", "simulation.duration_s=0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "simulation.duration_s" in err and "at least 2 steps" in err and "\n" not in err
+    assert not (tmp_path / "one").exists()
