@@ -126,10 +126,7 @@ def kinematics(rec: RunRecord) -> Kinematics:
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
-    if T > 1:
-        yaw_rate = np.gradient(heading_u, rec.times, axis=0)
-    else:
-        yaw_rate = np.zeros_like(heading)
+    yaw_rate = np.gradient(heading_u, rec.times, axis=0)  # T >= 3 (see build_reports)
     lane_curv = kappa_r / np.maximum(1.0 - kappa_r * d, 1e-9)
     with np.errstate(divide="ignore", invalid="ignore"):
         curvature = np.where(speed > 0.1, yaw_rate / speed, lane_curv)
@@ -209,6 +206,8 @@ def _first_lane_change_plan(events: list[dict[str, Any]]) -> tuple[float, float]
 
 
 def build_reports(rec: RunRecord) -> Reports:
+    """The reports of a run of at least 3 samples (2 steps: the configuration's minimum; the
+    ego's dynamics are central differences)."""
     scenario = rec.scenario
     params = scenario.planner
     kin = kinematics(rec)

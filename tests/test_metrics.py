@@ -507,3 +507,59 @@ def test_a_crawling_ego_steers_along_the_road(tmp_path: Path) -> None:
     ego = rep.trace[rep.trace.role == "ego"]
     assert (ego.steer_manoeuvre_deg == 0.0).all() and (ego.slip_deg == 0.0).all()
     assert s["limit_violations"] == 0
+
+
+def test_wrap_angle_into_the_half_open_interval() -> None:
+    from afep_sumo.metrics import wrap_angle
+
+    a = np.array([-math.pi, math.pi, 3 * math.pi, -3 * math.pi, 0.5, -0.5, 4.0, -4.0, np.nan])
+    want = [math.pi, math.pi, math.pi, math.pi, 0.5, -0.5, 4.0 - 2 * math.pi,
+            2 * math.pi - 4.0, np.nan]
+    np.testing.assert_allclose(wrap_angle(a), want, atol=1e-12)
+
+
+def test_lane_change_tolerance_edges_and_an_unfinished_change() -> None:
+    times = np.arange(6) * 0.1
+    offsets = np.array([0.0, 3.0])
+    # exactly 0.1 m (the tolerance, exact in binary here) from the old centre counts as on it
+    # (the start), and from the new one too (the end)
+    d = np.array([0.0, 0.1, 1.0, 2.0, 3.0, 3.0])
+    lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.1), pytest.approx(0.4),
+                                                      0, 1)]
+    back = np.array([3.0, 3.0, 2.0, 1.0, 0.1, 0.0])
+    lane = np.argmin(np.abs(back[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, back, offsets) == [(pytest.approx(0.1), pytest.approx(0.4),
+                                                         1, 0)]
+    # never on the old centre before the switch: the start is the first step; never on the
+    # new one: the end is the last step
+    d = np.array([0.5, 1.0, 2.0, 2.5, 2.6, 2.7])
+    lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, d, offsets) == [(pytest.approx(0.0), pytest.approx(0.5),
+                                                      0, 1)]
+
+
+def test_steering_from_the_path_from_1_mps_on(tmp_path: Path) -> None:
+    # 1.5 m/s with a 2 cm lateral wiggle: its curvature (0.08 / 1.5^2 1/m) is steering the
+    # path needs, several degrees of it; only below 1 m/s is it taken as road following
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 1.5, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    snaps = rec.snapshots.copy()
+    phi = np.arctan2(snaps[:, 0, 1], snaps[:, 0, 0])
+    radius = R_INNER - 0.02 * np.sin(2.0 * rec.times)
+    snaps[:, 0, 0], snaps[:, 0, 1] = radius * np.cos(phi), radius * np.sin(phi)
+    s = build_reports(replace(rec, snapshots=snaps)).summary
+    assert s["max_abs_steer_manoeuvre_deg"] > 1.0
+
+
+def test_s_starts_within_half_a_lap_of_the_reference(tmp_path: Path) -> None:
+    # the ego 0.3 deg before the ray to Exit 2 at t = 0: s is -0.3 / 360 of the reference's
+    # lap, not a lap minus that; the PV 90 deg ahead: a quarter lap
+    rec = _record_of(tmp_path, [("SV", "ego", -0.3, R_INNER, 8.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    trace = build_reports(rec).trace
+    first = trace[trace.time_s == 0.0].set_index("vehicle").s_m
+    lap = rec.path.length
+    assert first["SV"] == pytest.approx(-0.3 / 360.0 * lap, abs=0.02)
+    assert first["PV"] == pytest.approx(lap / 4.0, abs=0.05)
+
