@@ -241,7 +241,8 @@ def test_controllers(controller: str, tmp_path: Path) -> None:
 @pytest.mark.sumo
 def test_progress_lines_on_a_non_tty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scenario = _scenario(tmp_path, CASE1, 1.0)
-    assert main(["batch", str(scenario), "--seeds", "0:2", "--controller", "sumo",
+    again = tmp_path / "." / scenario.name  # the same file named twice: its runs once
+    assert main(["batch", str(scenario), str(again), "--seeds", "0:2", "--controller", "sumo",
                  "--jobs", "1", "--out", str(tmp_path / "out")]) == 0
     err = capsys.readouterr().err
     assert "\r" not in err
@@ -254,6 +255,7 @@ BAD_OPTIONS = [
     (["--seeds", "7"], "--seeds"),
     (["--jobs", "0"], "--jobs"),
     (["--controller", "sumo,pilot"], "--controller"),
+    (["--controller", " , "], "--controller"),
     (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
     (["--timeout", "0"], "--timeout"),
 ]
@@ -474,3 +476,158 @@ def test_ctrl_c_during_the_report_write_leaves_both_files_whole(
     assert calls == ["runs.csv", "aggregate.csv"]
     assert len(pd.read_csv(out / "runs.csv")) == 1 and len(pd.read_csv(out / "aggregate.csv")) == 1
     assert not list(out.glob("*.tmp"))
+
+
+# --------------------------------------------------------------------------- pure parts (no SUMO)
+def test_controllers_named_once_each() -> None:
+    assert batch.parse_controllers("sumo, afep,sumo") == ("sumo", "afep")
+
+
+@pytest.mark.parametrize("hook", ["3", "x:raise", "3:explode", "3:sleep=abc", "3:sleep=-1",
+                                  "3:raise,oops"])
+def test_a_bad_test_hook_is_bad_input(hook: str) -> None:
+    with pytest.raises(batch.ConfigError, match=batch.HOOK_ENV):
+        batch.parse_hook(hook)
+
+
+def test_good_test_hooks() -> None:
+    assert batch.parse_hook("3:raise, *:sleep=0.5,0:crash,1:hang") is not None
+    assert batch.parse_hook("") is None and batch.parse_hook(None) is None
+
+
+def _task(tmp_path: Path, seed: int = 0, controller: str = "sumo") -> batch.Task:
+    scenario = load_scenario(CASE1)
+    run_dir = tmp_path / "out" / "runs" / "case1" / controller / f"seed_{seed}"
+    return batch.Task(scenario, scenario.digest(), seed, controller, str(run_dir), 60.0, None,
+                      ("afep-sumo",))
+
+
+def test_resume_takes_only_a_finished_run_of_the_same_task(tmp_path: Path) -> None:
+    import json
+
+    task = _task(tmp_path, seed=3)
+    book = batch.Book(tmp_path / "out", [task])
+    run_dir = Path(task.run_dir)
+    assert not book.resume(task)  # no directory
+    run_dir.mkdir(parents=True)
+    (run_dir / batch.SIDECAR).write_text("{not json")
+    assert not book.resume(task)
+    good = {"base_hash": task.base_hash, "seed": 3, "controller": "sumo", "status": "ok",
+            "summary": {"collisions": 0}}
+    for change in ({"seed": 4}, {"controller": "afep"}, {"base_hash": "other"},
+                   {"status": "failed"}):
+        (run_dir / batch.SIDECAR).write_text(json.dumps({**good, **change}))
+        assert not book.resume(task), change
+    (run_dir / batch.SIDECAR).write_text(json.dumps(good))
+    assert not book.resume(task)  # no summary.csv: not finished
+    (run_dir / "summary.csv").write_text("collisions\n0\n")
+    assert book.resume(task) and book.counts() == {"ok": 1, "failed": 0, "timeout": 0,
+                                                   "done": 1}
+    row = book.rows[task.key]
+    assert row["run_dir"] == "runs/case1/sumo/seed_3" and row["error"] == batch.NO_ERROR
+    assert row["collisions"] == 0
+
+
+def test_leftovers_of_killed_runs_removed_finished_runs_kept(tmp_path: Path) -> None:
+    task = _task(tmp_path, seed=0)
+    parent = Path(task.run_dir).parent
+    parent.mkdir(parents=True)
+    left = [parent / ".seed_0.123.staging", parent / "..seed_0.123.staging.abc.staging",
+            parent / ".seed_0.old-123"]
+    for p in left:
+        (p / "sumo").mkdir(parents=True)
+    (parent / ".seed_1.timeout").write_text("timeout\n")
+    (parent / "seed_0").mkdir()  # a finished run
+    (parent / "seed_0" / "summary.csv").write_text("x\n")
+    (parent / ".seed_2.note").write_text("")  # not one of the run's markers
+    batch._clean_leftovers([task, _task(tmp_path / "missing", seed=1)])
+    assert sorted(p.name for p in parent.iterdir()) == [".seed_2.note", "seed_0"]
+    assert (parent / "seed_0" / "summary.csv").is_file()
+
+
+def test_progress_on_a_terminal_redraws_in_place() -> None:
+    import io
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    now = [0.0]
+    stream = Tty()
+    prog = batch.Progress(4, stream=stream, clock=lambda: now[0])
+    counts = {"ok": 0, "failed": 0, "timeout": 0, "done": 0}
+    prog.update(counts)
+    assert stream.getvalue().startswith("\rbatch [") and "0/4 done" in stream.getvalue()
+    now[0] = 0.05
+    prog.update({**counts, "ok": 1, "done": 1})  # within 0.1 s of the last drawing: skipped
+    assert "1/4" not in stream.getvalue()
+    now[0] = 0.5
+    prog.update({**counts, "ok": 1, "failed": 1, "done": 2})
+    assert stream.getvalue().rsplit("\r", 1)[1].startswith(
+        "batch [############............] 2/4 done, 1 failed, ETA ")
+    now[0] = 0.52
+    prog.update({**counts, "ok": 3, "timeout": 1, "done": 4})  # the last one always drawn
+    assert "4/4 done, 1 failed" in stream.getvalue() and "\n" not in stream.getvalue()
+    prog.close()
+    assert stream.getvalue().endswith("\n")
+    quiet = Tty()
+    prog = batch.Progress(4, stream=quiet, quiet=True)
+    prog.update(counts, force=True)
+    prog.close()
+    assert quiet.getvalue() == ""
+
+
+def test_deferred_signals_arrive_once_after_the_block() -> None:
+    got: list[int] = []
+    old = signal.signal(signal.SIGUSR1, lambda n, _f: got.append(n))
+    try:
+        with batch._deferred(signal.SIGUSR1):
+            os.kill(os.getpid(), signal.SIGUSR1)
+            os.kill(os.getpid(), signal.SIGUSR1)
+            time.sleep(0.01)
+            assert got == []  # held
+        assert got == [signal.SIGUSR1]  # delivered once, right after
+        assert signal.getsignal(signal.SIGUSR1) is not None
+        os.kill(os.getpid(), signal.SIGUSR1)
+        time.sleep(0.01)
+        assert got == [signal.SIGUSR1] * 2  # the handler back in place
+    finally:
+        signal.signal(signal.SIGUSR1, old)
+
+
+def test_signal_guards_outside_the_main_thread() -> None:
+    # signal.signal() raises ValueError outside the main thread: there the guards do nothing
+    import threading
+
+    errors: list[BaseException] = []
+
+    def body() -> None:
+        try:
+            with batch._deferred(signal.SIGINT), batch._sigint_ignored():
+                pass
+        except BaseException as exc:  # noqa: BLE001 - reported to the test
+            errors.append(exc)
+
+    th = threading.Thread(target=body)
+    th.start()
+    th.join()
+    assert errors == []
+
+
+def test_error_lines_and_worker_deaths() -> None:
+    long = RuntimeError("a\n  b " + "x" * 1000)
+    line = batch._one_line(long)
+    assert line.startswith("RuntimeError: a b x") and len(line) == batch.MAX_ERROR_CHARS
+    assert line.endswith("...")
+    assert batch._one_line(batch.ConfigError("--out", "/x", "bad")) == str(
+        batch.ConfigError("--out", "/x", "bad"))
+
+    class Proc:
+        def __init__(self, code: int | None) -> None:
+            self.exitcode = code
+
+    assert batch._death(Proc(-9)).endswith("(killed by SIGKILL)")
+    assert batch._death(Proc(3)).endswith("(exit code 3)")
+    assert batch._death(Proc(-200)).endswith("(exit code -200)")  # no such signal
+    assert batch._plain(np.float64(1.5)) == 1.5 and type(batch._plain(np.int64(2))) is int
+    assert batch._plain(float("inf")) == "" and batch._plain("x") == "x"
