@@ -137,6 +137,18 @@ BAD_EDITS = [
     ('[scenario]', '[scenari]\nx = 1\n[scenario]', "scenari", "unknown key"),
     ('name = "t"', 'name = "a b"', "scenario.name", "without spaces"),
     ('duration_s = 1.0', 'duration_s = 1.0\nseed = -3', "simulation.seed", "must be in"),
+    ('duration_s = 1.0', 'duration_s = 1.0\nseed = 1.5', "simulation.seed", "must be an integer"),
+    ('duration_s = 1.0', 'duration_s = nan', "simulation.duration_s", "must be finite"),
+    ('network = "ring"', 'network = 3', "scenario.network", "must be a string"),
+    ('[simulation]', '[output]\ntrace = "yes"\n[simulation]', "output.trace",
+     "must be true or false"),
+    ('[simulation]', '[hdv]\ncar_following = 3\n[simulation]', "hdv.car_following",
+     "must be a table"),
+    ('id = "PV"', 'id = "P V"', "vehicles[1].id", "without spaces, dots or brackets"),
+    ('[simulation]', '[planner]\nw_min = 0.95\nw_max = 0.9\n[simulation]', "planner.w_min",
+     "must not exceed w_max"),
+    ('[simulation]', '[planner]\nlr_m = 2.7\nwheelbase_m = 2.7\n[simulation]', "planner.lr_m",
+     "shorter than wheelbase_m"),
 ]
 
 
@@ -170,12 +182,20 @@ def test_not_toml_and_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture
     assert code == 2 and "not valid TOML" in err and str(f) in err
     code, err = _run_cli(["run", str(tmp_path / "absent.toml")], capsys)
     assert code == 2 and "no such file" in err
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(GOOD.replace('"t"', '"caf\xe9"').encode("latin-1"))
+    code, err = _run_cli(["run", str(latin)], capsys)
+    assert code == 2 and "cannot read" in err and str(latin) in err
+    assert len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("args,words", [
     (["--set", "planner.alpha"], "expected KEY=VALUE"),
     (["--set", "vehicles.XX.speed_mps=3"], "no vehicle with id"),
     (["--set", "planner.nonsense=3"], "unknown key"),
+    (["--set", "simulation=3"], "expected section.key"),
+    (["--set", "simulation.duration_s.x=3"], "simulation.duration_s is not a table"),
+    (["--set", "nosuch.key=1"], "unknown key"),
     (["--seed", "-1"], "--seed"),
     (["--controller", "magic"], "invalid choice"),
 ])
