@@ -440,3 +440,37 @@ def test_background_traffic_has_one_legend_entry(run: plots.RunData, road) -> No
     ax = plots.plot_trajectories(busy, road, moment).axes[0]
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels.count("other HDVs (2)") == 1 and not any("H1" in t for t in labels)
+
+
+def test_a_batch_table_that_is_not_csv_is_bad_input(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "runs.csv").write_bytes(b"\xff\xfe\x00\x81 not text")
+    assert main(["plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "runs.csv" in err[0] and "cannot be read as CSV" in err[0]
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_a_figure_that_cannot_be_written_names_its_path_and_leaves_no_temp_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    fig = plots._figure("optimizers")
+    target = tmp_path / "fig.png"
+
+    def full(src: str, dst: str) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(plots.os, "replace", full)
+    with pytest.raises(OSError) as info:
+        plots.save_figure(fig, target)
+    assert info.value.filename == str(target) and info.value.errno == errno.ENOSPC
+    assert list(tmp_path.iterdir()) == []
+
+    def interrupted(src: str, dst: str) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        plots.save_figure(fig, target)
+    assert list(tmp_path.iterdir()) == []
