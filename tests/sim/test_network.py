@@ -433,3 +433,30 @@ def test_vehicles_drive_the_ring_through_the_exit_junctions(built, roads):
             assert passes.count(("ring3", "ring0")) >= 5 and passes.count(("ring1", "ring2")) >= 5
     finally:
         traci.close()
+
+
+def test_road_lookups_refuse_what_is_not_on_the_ring(roads):
+    geom = roads["ring"]
+    edge = geom.ring_edges[0]
+    with pytest.raises(ValueError, match="not a ring edge"):
+        edge_pos_to_angle(geom, "exit2", 0, 1.0)
+    with pytest.raises(ValueError, match="pos_m must be finite"):
+        edge_pos_to_angle(geom, edge, 0, math.nan)
+    with pytest.raises(ValueError, match="start_edge"):
+        ring_route(geom, 1, start_edge="exit2")
+    with pytest.raises(ValueError, match="angle_deg must be finite"):
+        angle_to_edge_pos(geom, 0, math.inf)
+
+
+def test_reference_arc_length_extends_beyond_the_loop(roads):
+    # an angle just before 0 or past 360 deg: linear in the angle with the reference radius
+    from afep_sumo.sim.road import _reference_s_at_angle
+
+    geom = roads["ring"]
+    r0 = geom.lane_radii_m[0]
+    s = lambda a: _reference_s_at_angle(geom, a)  # noqa: E731
+    assert s(0.0) == pytest.approx(0.0, abs=1e-9)
+    assert s(-5.0) == pytest.approx(-math.radians(5.0) * r0, rel=1e-9)
+    assert s(365.0) - s(360.0) == pytest.approx(math.radians(5.0) * r0, rel=1e-9)
+    assert s(90.0) == pytest.approx(math.radians(90.0) * r0, rel=2e-3)
+    assert s(359.999) == pytest.approx(s(360.0), abs=0.01)
