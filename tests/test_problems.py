@@ -114,3 +114,33 @@ def test_committed_problems_rebuild_and_match_their_reference():
         assert J == pytest.approx(p.reference["cost"], rel=1e-9), p.name
         assert p.reference["cost"] <= min(v for v in p.reference["sources"].values()
                                           if v is not None) + 1e-12
+
+
+@pytest.mark.parametrize(("edit", "words"), [
+    (lambda d: d["scene"].update(ego=None), "scene.ego must not be null"),
+    (lambda d: d["scene"].update(front=[1, 2]), "scene.front must be an agent object"),
+    (lambda d: d["scene"]["ego"].update(colour="red"), "scene.ego must be an agent object"),
+    (lambda d: d["scene"]["ego"].update(state=3), "scene.ego.state must be an object"),
+    (lambda d: d["scene"]["ego"]["state"].update(wings=2), "unknown keys ['wings']"),
+    (lambda d: d["scene"]["road"].pop("lane_offsets"), "missing key 'lane_offsets'"),
+    (lambda d: d.pop("target_lane"), "missing key 'target_lane'"),
+    (lambda d: d["params"].update(n_particle=30), "params: unknown keys ['n_particle']"),
+])
+def test_malformed_problem_parts_are_refused_naming_them(tmp_path, edit, words):
+    raw = json.loads((PROBLEMS / "case3.json").read_text())
+    edit(raw)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(raw))
+    with pytest.raises(ValueError) as info:
+        load_problem(path)
+    assert str(info.value).startswith(f"{path}: ") and words in str(info.value)
+
+
+def test_a_problem_on_a_network_that_is_not_there(tmp_path):
+    raw = json.loads((PROBLEMS / "case3.json").read_text())
+    raw["network"] = "nowhere.net.xml"
+    problem = problem_from_dict(raw)
+    with pytest.raises(ValueError, match="network 'nowhere.net.xml' not found"):
+        problem.build()
+    raw["network"] = "ring_wide"  # a name without the suffix finds the shipped net
+    assert problem_from_dict(raw).build().lower.size > 0
