@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,3 +128,16 @@ def test_abort_returns_without_swinging_across_the_line() -> None:
     assert intruder_placed and "abort" in events
     # bounded near the cap: the cap is on d_dot / v (tan), the heading is asin of it, one step late
     assert max(deviations) < math.radians(params.abort_heading_max_deg + 1.5)
+
+
+def test_an_unknown_controller_is_refused_by_name() -> None:
+    from afep_sumo.config import load_scenario
+    from afep_sumo.controllers import make_controller
+    from afep_sumo.core.params import PlannerParams
+    from afep_sumo.runner import run
+
+    with pytest.raises(ValueError, match="unknown controller 'magic'"):
+        make_controller("magic", PlannerParams())
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "case1.toml")
+    with pytest.raises(ValueError, match="unknown controller 'magic'"):
+        run(scenario, Path("/nonexistent/never-written"), controller="magic")
