@@ -528,3 +528,50 @@ def test_repulsion_is_finite_over_huge_ranges(dist_sq, gap, v1, v2):
 def test_lane_change_is_finite_over_huge_ranges(v, gaps, lengths):
     u = F.lane_change_field(*v, *gaps, *lengths, r1=R1, params=P)
     assert np.isfinite(u) and u >= 0.0
+
+
+def test_public_field_functions_refuse_bad_arguments_by_name() -> None:
+    ego = agent(0.0, 1, 5.0)
+    sc = scene(ego, front=agent(10.0, 1, 2.0))
+    one = np.ones(3)
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match="r1 must be > 0"):
+            F.attraction(one, one, one, one, one, one, kappa_ref=0.0, r1=bad, params=P)
+        with pytest.raises(ValueError, match="r1 must be > 0"):
+            F.repulsion(one, one, one, one, r1=bad, params=P)
+        with pytest.raises(ValueError, match="r1 must be > 0"):
+            F.repulsion_gradient(one, one, one, one, one, np.ones((3, 2)), metric=one, r1=bad,
+                                 params=P)
+        with pytest.raises(ValueError, match="r1 must be > 0"):
+            F.lane_change_field(one, one, one, one, one, one, one, one, r1=bad, params=P)
+    with pytest.raises(ValueError, match="tangent must have shape"):
+        F.repulsion_gradient(one, one, one, one, one, np.ones((3, 3)), metric=one, r1=R1,
+                             params=P)
+    with pytest.raises(ValueError, match="tau must be finite"):
+        F.propagate_scene(sc, math.inf)
+    for dt in (0.0, -0.1, math.nan):
+        with pytest.raises(ValueError, match="dt must be finite and > 0"):
+            F.total_field_rate(sc, P, dt=dt)
+    with pytest.raises(ValueError, match="s_grid must be a non-empty 1-D array"):
+        F.field_maps(sc, P, np.zeros((2, 2)), np.zeros(3))
+    with pytest.raises(ValueError, match="d_grid must be a non-empty 1-D array"):
+        F.field_maps(sc, P, np.zeros(3), np.zeros(0))
+
+
+def test_heading_error_is_eq_7() -> None:
+    # atan2(d_dot, |s_dot (1 - kappa d)|): the ground speed along the road at offset d
+    kappa = 1.0 / R1
+    got = F.heading_error([5.0, -5.0, 5.0], [1.0, 1.0, -0.5], kappa, [1.5, 1.5, -1.5])
+    want = [math.atan2(1.0, 5.0 * (1 - 1.5 * kappa)), math.atan2(1.0, 5.0 * (1 - 1.5 * kappa)),
+            math.atan2(-0.5, 5.0 * (1 + 1.5 * kappa))]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_attraction_measures_the_arc_at_d_unless_told_otherwise() -> None:
+    args = (np.array([100.0, 50.0]), np.array([1.5, -1.0]), np.array([4.0, 6.0]),
+            np.array([0.01, -0.02]), np.array([1.5, 1.5]), np.array([5.0, 5.0]))
+    kw = {"kappa_ref": 1.0 / R1, "r1": R1, "params": P}
+    np.testing.assert_array_equal(F.attraction(*args, **kw),
+                                  F.attraction(*args, **kw, d_arc=args[1]))
+    assert not np.array_equal(F.attraction(*args, **kw),
+                              F.attraction(*args, **kw, d_arc=np.zeros(2)))
