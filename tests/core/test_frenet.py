@@ -7,6 +7,8 @@ nearest points, and finite differences of trajectories.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -377,3 +379,50 @@ def test_bad_queries_raise(ring: ReferencePath) -> None:
         ReferencePath.circle(-1.0)
     with pytest.raises(ValueError, match="n_points"):
         ReferencePath.circle(10.0, n_points=2)
+
+
+def test_fast_frame_of_an_open_path_continues_straight_beyond_its_ends() -> None:
+    # a quarter circle of radius 50: frame_at agrees with the array methods inside, and
+    # beyond the ends the frame moves straight along the end tangent with kappa 0
+    a = np.linspace(0.0, 0.5 * math.pi, 60)
+    path = ReferencePath(np.column_stack([50.0 * np.cos(a), 50.0 * np.sin(a)]))
+    L = path.length
+    for s in (0.3 * L, 0.8 * L):
+        x, y, psi, kappa = path.frame_at(s)
+        np.testing.assert_allclose([x, y], path.position([s])[0], atol=1e-9)
+        assert psi == pytest.approx(path.heading([s])[0], abs=1e-9)
+        assert kappa == pytest.approx(path.curvature([s])[0], rel=1e-6)
+    x1, y1, psi1, _ = path.frame_at(L)
+    x, y, psi, kappa = path.frame_at(L + 5.0)
+    np.testing.assert_allclose([x, y], [x1 + 5.0 * math.cos(psi1), y1 + 5.0 * math.sin(psi1)],
+                               atol=1e-9)
+    assert (psi, kappa) == (pytest.approx(psi1, abs=1e-12), 0.0)
+    x0, y0, psi0, _ = path.frame_at(0.0)
+    x, y, _, kappa = path.frame_at(-3.0)
+    np.testing.assert_allclose([x, y], [x0 - 3.0 * math.cos(psi0), y0 - 3.0 * math.sin(psi0)],
+                               atol=1e-9)
+    assert kappa == 0.0
+
+
+def test_project_at_falls_back_from_a_poor_hint() -> None:
+    # the hint a quarter lap away: Newton does not converge in 4 steps; the answer is the
+    # global projection's, with s continued near the hint across the seam
+    path = ReferencePath.circle(40.0, n_points=200)
+    phi = 0.3
+    x, y = 41.0 * math.cos(phi), 41.0 * math.sin(phi)
+    s, d, psi, kappa = path.project_at(x, y, s_hint=40.0 * (phi + 0.5 * math.pi) + path.length)
+    assert s == pytest.approx(40.0 * phi + path.length, abs=1e-3)
+    assert d == pytest.approx(-1.0, abs=1e-3)  # outside the counter-clockwise circle: right
+    assert psi == pytest.approx(phi + 0.5 * math.pi, abs=1e-3)
+    assert kappa == pytest.approx(1.0 / 40.0, rel=1e-3)
+
+
+def test_curvature_rate_is_the_derivative_of_the_curvature() -> None:
+    # an ellipse (semi-axes 60 and 40): dkappa/ds against central differences of kappa(s)
+    a = np.linspace(0.0, 2.0 * math.pi, 400, endpoint=False)
+    path = ReferencePath(np.column_stack([60.0 * np.cos(a), 40.0 * np.sin(a)]), closed=True)
+    s = np.linspace(5.0, path.length - 5.0, 37) + 0.0371  # off the knots (where the rate of
+    h = 1e-3                                             # the fitted spline may jump)
+    numeric = (path.curvature(s + h) - path.curvature(s - h)) / (2 * h)
+    np.testing.assert_allclose(path.curvature_rate(s), numeric, atol=1e-6)
+    assert np.max(np.abs(numeric)) > 1e-4  # not a circle: the rate is not trivially 0
