@@ -304,3 +304,50 @@ def test_plot_into_a_read_only_run_directory(tmp_path: Path,
         line = _one_line(capsys.readouterr().err)
         assert line == f"afep-sumo: plot: {run}: cannot write in {run}: Read-only file system"
         assert sorted(p.name for p in run.iterdir()) == ["summary.csv", "trace.csv"]
+
+
+def test_out_that_is_a_file_is_bad_input(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "results"
+    target.write_text("not a directory")
+    assert main(["run", str(CASE1), "--out", str(target), *SHORT]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "--out" in line and str(target) in line and "exists and is not a directory" in line
+    assert target.read_text() == "not a directory"
+
+
+def test_gui_without_a_display_is_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is for Linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["run", str(CASE1), "--gui", "--out", str(tmp_path / "o"), *SHORT]) == 2
+    assert "--gui" in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_random_scenario_that_cannot_be_placed_is_bad_input(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 400 HDVs do not fit on the 2 x 420 m of the ring: refused before SUMO starts
+    f = tmp_path / "crowd.toml"
+    f.write_text(CASE1.read_text() + "\n[random.hdv]\ncount = 400\nspeed_mps = 3.0\n")
+    assert main(["run", str(f), "--out", str(tmp_path / "o"), *SHORT]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"afep-sumo: {f}: random: ") and "no free place" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_main_from_a_thread_other_than_the_main_one(tmp_path: Path) -> None:
+    # a tool calling main() from a worker thread: no SIGTERM handler (signal.signal would
+    # raise there), the command runs
+    import json
+    import threading
+
+    codes: list[object] = []
+    out = tmp_path / "schema.json"
+    th = threading.Thread(target=lambda: codes.append(main(["schema", "--out", str(out)])))
+    th.start()
+    th.join()
+    assert codes == [0]
+    assert json.loads(out.read_text())["type"] == "object"
