@@ -473,3 +473,22 @@ def test_the_generated_section_replaces_only_its_own_text(tmp_path):
     text = doc.read_text()
     assert text.startswith("# Title\n\nhand-written\n") and "first" not in text
     assert text.count(bo.DOCS_BEGIN) == 1 and "second" in text
+
+
+def test_a_cost_with_nan_is_optimised_as_optimise_does():
+    """NaN costs or constraints (a cost evaluated outside its domain) count as +inf in both
+    the numpy kernel and ``optimise``: the same run, the optimum where the cost is defined."""
+    def cost(X):
+        X = np.atleast_2d(X)
+        J = (X[:, 0] - 0.3) ** 2 + (X[:, 1] + 0.2) ** 2
+        J = np.where(X[:, 0] > 0.6, np.nan, J)  # undefined there
+        G = np.stack([X[:, 1] - 0.5, np.where(X[:, 1] < -0.8, np.nan, -1.0)], axis=1)
+        return J, G
+
+    prob = types.SimpleNamespace(cost=cost, lower=np.array([-1.0, -1.0]),
+                                 upper=np.array([1.0, 1.0]), params=P)
+    ref = optimise(cost, prob.lower, prob.upper, np.random.default_rng(5), P)
+    got = K.optimise_problem(prob, np.random.default_rng(5), P, kernel="numpy")
+    assert_same_run(got, ref, tol=0.0)
+    assert np.isfinite(got.cost) and got.x[0] <= 0.6
+    np.testing.assert_allclose(got.x, [0.3, -0.2], atol=0.05)
