@@ -116,3 +116,37 @@ def test_bad_arguments_raise():
         quintic.QuinticBasis.on_grid(1)
     with pytest.raises(ValueError, match="duration"):
         quintic.QuinticBasis.on_grid(5).profiles(np.zeros(6), 0.0)
+
+
+def test_shapes_and_orders_refused_by_name():
+    from afep_sumo.core.quintic import QuinticBasis, evaluate
+
+    a = np.zeros(6)
+    with pytest.raises(ValueError, match=r"a must have shape \(K, 6\)"):
+        evaluate(np.zeros(5), np.linspace(0.0, 1.0, 3))
+    with pytest.raises(ValueError, match=r"t must have shape \(T,\) or \(K, T\)"):
+        evaluate(a, np.zeros((1, 2, 3)))
+    with pytest.raises(ValueError, match="tau must be a non-empty 1-D array"):
+        QuinticBasis.at(np.zeros(0))
+    basis = QuinticBasis.on_grid(5)
+    with pytest.raises(ValueError, match="order must be 0, 1, 2 or 3"):
+        basis.profiles(a, 2.0, order=4)
+    with pytest.raises(ValueError, match=r"b must have shape \(K, 6\)"):
+        basis.profiles(np.zeros(5), 2.0)
+
+
+def test_basis_at_given_times_matches_the_polynomial():
+    # profiles at arbitrary normalised times: position, speed, acceleration and jerk of
+    # x(t) = 1 + 2 t + 3 t^2 + 0.5 t^3 - 0.2 t^4 + 0.01 t^5 over T = 4 s, from its boundary
+    # values (x, x', x'') at 0 and T (eq. 17)
+    from afep_sumo.core.quintic import QuinticBasis
+
+    P = np.polynomial.Polynomial([1.0, 2.0, 3.0, 0.5, -0.2, 0.01])
+    T = 4.0
+    tau = np.array([0.0, 0.13, 0.5, 0.97, 1.0])
+    t = tau * T
+    b = [P(0.0), P.deriv(1)(0.0), P.deriv(2)(0.0), P(T), P.deriv(1)(T), P.deriv(2)(T)]
+    out = QuinticBasis.at(tau).profiles(b, T)
+    for r in range(4):
+        np.testing.assert_allclose(out[r, 0], P.deriv(r)(t) if r else P(t), rtol=1e-10,
+                                   atol=1e-10)
