@@ -3,7 +3,7 @@
 Usage (from the repository root; ``make mutate`` runs the second form over every module)::
 
     python tests/mutation.py planted [NAME ...]           # issue 12's planted changes
-    python tests/mutation.py mutants [MODULE ...] [--max N] [--report FILE]
+    python tests/mutation.py mutants [MODULE ...] [--max N] [--report FILE] [--rerun FILE]
 
 Both work on a copy of the repository in a temporary directory, so the working tree is never
 touched. Each change is applied to the copy, the tests that guard that module run
@@ -249,6 +249,11 @@ class Workspace:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
+def _site_key(name: str) -> str:
+    """A mutant's name without its line number: ``module:line: what: 'source'`` -> what+source."""
+    return name.split(": ", 1)[1] if ": " in name else name
+
+
 def _warm_imports() -> None:
     import hypothesis  # noqa: F401
     import numpy  # noqa: F401
@@ -266,6 +271,10 @@ def main(argv: list[str] | None = None) -> int:
     p2.add_argument("modules", nargs="*", default=list(GUARDS))
     p2.add_argument("--max", type=int, default=0, help="at most this many mutants per module")
     p2.add_argument("--report", type=Path, help="write the survivors here (markdown)")
+    p2.add_argument("--rerun", type=Path, metavar="REPORT",
+                    help="run only the mutants that survived in this earlier --report (matched "
+                         "by operator and source text, as lines move); the others count as "
+                         "killed, so use it only when the tests have grown on the same code")
     ap.add_argument("--timeout", type=float, default=300.0, help="per test session [s]")
     args = ap.parse_args(argv)
 
@@ -293,12 +302,21 @@ def main(argv: list[str] | None = None) -> int:
             return 1 if survived else 0
         survivors: list[tuple[str, str]] = []
         total = killed = 0
+        earlier = None
+        if args.rerun is not None:
+            earlier = {_site_key(ln[2:].strip()) for ln in args.rerun.read_text().splitlines()
+                       if ln.startswith("- ")}
         for module in args.modules:
             mutants = generate(module)
             if args.max:
                 mutants = mutants[: args.max]
             m_killed = 0
             for c in mutants:
+                if earlier is not None and _site_key(c.name) not in earlier:
+                    total += 1  # killed in the earlier run by a subset of today's tests
+                    killed += 1
+                    m_killed += 1
+                    continue
                 result = ws.run(c, GUARDS[module], args.timeout)
                 total += 1
                 if result == "survived":
