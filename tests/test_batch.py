@@ -137,20 +137,20 @@ def test_aggregate_rates_percentiles_and_wilson_interval() -> None:
 @pytest.mark.sumo
 def test_failures_are_recorded_and_resume_reruns_only_them(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    # The limit is wall time: 2 s with runs of 2 s simulated (0.3 s of work) failed the good
-    # runs too at a load of 10 on 2 cores (the flaky protocol, round 9 of 20). Short runs and
-    # a 6 s limit: only the hanging run can reach it.
+    # The limit is wall time: 2 s with runs of 2 s simulated failed the good runs too at a
+    # load of 10 on 2 cores (the flaky protocol, rounds 9 and 10 of 20). Runs of 0.5 s and a
+    # 4 s limit: only the hanging run should reach it (the limit is also the test's cost).
     scenario = _scenario(tmp_path, CASE1, 0.5)
     out = tmp_path / "out"
     args = [str(scenario), "--seeds", "0:5", "--controller", "sumo", "--jobs", "2", "--out",
             str(out)]
     monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "1:raise,2:crash,3:hang")
-    assert _batch(*args, "--timeout", "6") == 1
+    assert _batch(*args, "--timeout", "4") == 1
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False).set_index("seed")
     assert list(runs.status) == ["ok", "failed", "failed", "timeout", "ok"]
     assert "injected failure" in runs.error[1]
     assert "killed by SIGKILL" in runs.error[2]
-    assert "time limit of 6 s" in runs.error[3]
+    assert "time limit of 4 s" in runs.error[3]
     assert runs.run_dir[1] == "" and runs.collisions[1] == ""
     runs_dir = out / "runs" / "case1" / "sumo"
     assert sorted(p.name for p in runs_dir.iterdir()) == ["seed_0", "seed_4"]  # no leftovers
