@@ -329,9 +329,11 @@ def test_the_first_lane_changes_plan(tmp_path: Path) -> None:
                 "shortest_duration_s": shortest}
 
     start = {"time_s": 0.5, "vehicle": "SV", "event": "manoeuvre_start"}
-    # a start before any plan is no lane change's plan; a re-check (no duration) and a plan
-    # without the key leave the last real plan in place; plans after the start do not count
-    events = [{**start, "time_s": 0.0}, plan(0.1, 12.5, 11.0), plan(0.2, 13.0, 12.0),
+    # a start before any plan is no lane change's plan; other events, a re-check (no
+    # duration) and a plan without the key leave the last real plan in place; plans after the
+    # start do not count
+    events = [{**start, "time_s": 0.0}, plan(0.1, 12.5, 11.0),
+              {"time_s": 0.15, "vehicle": "SV", "event": "trigger"}, plan(0.2, 13.0, 12.0),
               plan(0.3, ""), {"time_s": 0.35, "vehicle": "SV", "event": "plan"}, start,
               plan(0.6, 20.0, 19.0), {**start, "time_s": 0.7}]
     s = build_reports(_fast_ego(tmp_path, events)).summary
