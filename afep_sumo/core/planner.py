@@ -92,6 +92,7 @@ __all__ = [
     "BASE_CONSTRAINTS",
     "LaneChangeProblem",
     "expected_duration",
+    "shift_travel",
     "Plan",
     "Trajectory",
     "keep_lane_plan",
@@ -304,14 +305,21 @@ def _neighbours(scene: Scene) -> list[Agent]:
     return out
 
 
+def shift_travel(shift_m: float, params: PlannerParams) -> float:
+    """The travel [m] of a lateral shift whose quintic just meets the manoeuvre-steering limit:
+    a quintic over a length X peaks at 5.7735 shift / X^2 of path curvature, so ``X =
+    sqrt(5.7735 shift wheelbase / tan(delta_max))`` (37 m for 3 m at 2 deg), whatever the
+    speed."""
+    p = params
+    return math.sqrt(5.7735 * max(shift_m, 1e-3) * p.wheelbase_m
+                     / math.tan(math.radians(max(p.delta_max_deg, 1e-3))))
+
+
 def expected_duration(shift_m: float, speed_mps: float, params: PlannerParams) -> float:
-    """The duration [s] of a lateral shift at constant speed whose quintic just meets the
-    manoeuvre-steering limit: a quintic over a length X peaks at 5.7735 shift / X^2 of path
-    curvature, so ``X = sqrt(5.7735 shift wheelbase / tan(delta_max))``, ``T = X / v``;
+    """The duration [s] of that shift at constant speed, ``T = X / v`` (:func:`shift_travel`),
     clipped to ``[lc_duration_min_s, lc_duration_max_s]``."""
     p = params
-    travel = math.sqrt(5.7735 * max(shift_m, 1e-3) * p.wheelbase_m
-                       / math.tan(math.radians(max(p.delta_max_deg, 1e-3))))
+    travel = shift_travel(shift_m, p)
     return min(max(travel / max(speed_mps, 0.5), p.lc_duration_min_s), p.lc_duration_max_s)
 
 
@@ -582,8 +590,10 @@ class LaneChangeProblem:
             if worst > need:
                 continue  # cannot come near within the longest manoeuvre
             sgn = 1.0 if ahead else -1.0
-            rows.append((sgn * fj * ds0 - hl, sgn * fj * vj, sgn * fj, dj, thr,
-                         p.safety_gap_m + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
+            rows.append((sgn * fj * ds0 - hl, sgn * fj * vj - p.plan_gap_growth_mps, sgn * fj,
+                         dj, thr,
+                         p.safety_gap_m + p.plan_gap_buffer_m
+                         + (0.0 if ahead else p.safety_time_gap_s * vj_ground),
                          p.safety_time_gap_s if ahead else 0.0, 1.0 / norm, vj_ground,
                          0.5 * fj * b_j))
             names.append(f"gap[{a.vid or f'#{j}'}]")
@@ -912,6 +922,7 @@ def plan_lane_change(
     limit_tightening: float = 0.02,
     warm_start: ArrayLike | Plan | None = None,
     reoptimise: bool = True,
+    fallback_horizon_s: float | None = None,
 ) -> Plan:
     """Plan a lane change into ``target_lane`` by IPSO, or return the keep-lane fallback.
 
@@ -940,6 +951,11 @@ def plan_lane_change(
         With a ``warm_start``: False keeps it without running the swarm when it is still
         feasible (a periodic re-check of a plan whose situation has not changed; the result's
         status is ``"kept"``), and optimises only when it is not.
+    fallback_horizon_s : float, optional
+        Time covered by the fallback's samples [s] (:func:`keep_lane_plan`'s ``horizon_s``;
+        default ``lc_duration_max_s``). A caller that drives lane keeping itself and only needs
+        to know that no lane change exists (the AFEP controller) passes one step: the samples
+        of a 30 s IDM profile cost more than the optimisation.
 
     Returns
     -------
@@ -982,7 +998,7 @@ def plan_lane_change(
             res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
                           constraints=kept.constraints)
     if not res.feasible:
-        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s,
+        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
                             reason=_violation_reason(prob.constraint_names, res.constraints))
         return replace(fb, optimiser=res)
     plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
@@ -994,7 +1010,8 @@ def plan_lane_change(
         plan = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
                               limit_tightening)
     if isinstance(plan, str):
-        fb = keep_lane_plan(scene, path, params, sample_dt_s=sample_dt_s, reason=plan)
+        fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
+                            reason=plan)
         return replace(fb, optimiser=res)
     return plan
 
@@ -1127,26 +1144,36 @@ def keep_lane_plan(
     f = max(1.0 - kr0 * d_lane, 1e-3)
     v_des = min(p.desired_speed_mps, p.max_speed_mps)
     front = scene.front
-    s = np.empty(tr.size)
-    v = np.empty(tr.size)
-    a = np.zeros(tr.size)
-    s[0] = fr.s
-    v[0] = max(fr.s_dot, 0.0)
-    for k in range(tr.size - 1):
-        vm = v[k] * f
+    # plain floats in the loop (numpy scalars cost about 4x as much per operation); the same
+    # operations in the same order, so the same doubles
+    n_knots = tr.size
+    t_list = tr.tolist()
+    s_k, v_k = float(fr.s), float(max(fr.s_dot, 0.0))
+    s_list, v_list, a_list = [s_k], [v_k], []
+    a_min, a_max = p.accel_min_mps2, p.accel_max_mps2
+    if front is not None:
+        f_s, f_v = float(front.frenet.s), float(front.frenet.s_dot)
+        half_len = 0.5 * (ego.state.length + front.state.length)
+        f_vf = f_v * f
+    for k in range(n_knots - 1):
+        vm = v_k * f
         if front is not None:
-            sf = front.frenet.s + front.frenet.s_dot * tr[k]
-            gap = (sf - s[k]) * f - 0.5 * (ego.state.length + front.state.length)
-            dv = vm - front.frenet.s_dot * f
+            gap = ((f_s + f_v * t_list[k]) - s_k) * f - half_len
+            dv = vm - f_vf
         else:
             gap, dv = math.inf, 0.0
-        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), p.accel_min_mps2), p.accel_max_mps2)
+        acc = min(max(idm_acceleration(vm, v_des, gap, dv, p), a_min), a_max)
         acc /= f
-        if v[k] + acc * dt < 0.0:
-            acc = -v[k] / dt
-        a[k] = acc
-        v[k + 1] = v[k] + acc * dt
-        s[k + 1] = s[k] + v[k] * dt + 0.5 * acc * dt * dt
+        if v_k + acc * dt < 0.0:
+            acc = -v_k / dt
+        a_list.append(acc)
+        s_k, v_k = s_k + v_k * dt + 0.5 * acc * dt * dt, v_k + acc * dt
+        s_list.append(s_k)
+        v_list.append(v_k)
+    a_list.append(0.0)
+    s = np.array(s_list)
+    v = np.array(v_list)
+    a = np.array(a_list)
     knots = np.vstack([tr, s, v, a])
 
     # Samples: d from the quintic (held after T_ret); s from the knots; jerk of s is 0.

@@ -199,7 +199,9 @@ def test_gap_constraint_against_a_hand_computation():
     # A stopped vehicle 20 m ahead in the target lane: the gap shrinks by the ego's travel.
     ego = agent(1, 0.0, 5.0, "sv")
     obst = agent(0, math.degrees(20.0 / R_REF), 0.0, "ob")
-    prob = LaneChangeProblem(scene(ego, leaders={0: obst}, followers={0: None}), 0, PATH, P,
+    # the required gap alone: no planning buffer (tests/core/test_interaction.py has it)
+    bare = replace(P, plan_gap_buffer_m=0.0, plan_gap_growth_mps=0.0)
+    prob = LaneChangeProblem(scene(ego, leaders={0: obst}, followers={0: None}), 0, PATH, bare,
                              limit_tightening=0.0)
     assert prob.constraint_names[-1] == "gap[ob]"
     X = np.array([[8.0, 5.0 / (1 - OFFSETS[1] / R_REF)]])
@@ -236,6 +238,23 @@ def test_fallback_when_the_target_lane_is_blocked_alongside():
     assert plan.target_lane == 1
     np.testing.assert_allclose(plan.trajectory.d, OFFSETS[1], atol=1e-12)
     assert np.all(np.isfinite(plan.trajectory.x))
+
+
+def test_a_short_fallback_horizon_changes_only_the_fallback_samples():
+    """fallback_horizon_s (the controller asks for one step): the same search, reason and
+    optimiser result, and the fallback's samples the first ones of the full fallback."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    sc = scene(ego, front=agent(1, 30.0, 2.0, "pv"), leaders={0: agent(0, 1.0, 5.0, "iv")},
+               followers={0: None})
+    full = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0))
+    short = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0), fallback_horizon_s=0.1)
+    assert full.fallback and short.fallback and short.reason == full.reason
+    assert np.array_equal(short.optimiser.x, full.optimiser.x)
+    assert short.optimiser.cost == full.optimiser.cost
+    assert short.horizon == pytest.approx(0.1) and short.trajectory.t.size == 2
+    for name in ("t", "s", "d", "x", "y", "speed"):
+        np.testing.assert_array_equal(getattr(short.trajectory, name),
+                                      getattr(full.trajectory, name)[:2])
 
 
 def test_fallback_reason_names_the_limit():

@@ -150,3 +150,15 @@ def test_basis_at_given_times_matches_the_polynomial():
     for r in range(4):
         np.testing.assert_allclose(out[r, 0], P.deriv(r)(t) if r else P(t), rtol=1e-10,
                                    atol=1e-10)
+
+
+def test_unbatched_start_at_zero_is_the_batched_result_bit_for_bit():
+    """The t_s = 0 shortcut of solve_coefficients gives the doubles of the general path."""
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        T = float(rng.uniform(0.05, 40.0))
+        b = rng.normal(0.0, float(rng.choice([1e-3, 1.0, 1e3])), 6)
+        b[rng.integers(0, 6)] = -0.0
+        fast = quintic.solve_coefficients(0.0, T, b)
+        general = quintic.solve_coefficients(0.0, T, b[None, :])[0]
+        assert fast.tobytes() == general.tobytes()
