@@ -162,13 +162,10 @@ def _args(**kw) -> argparse.Namespace:
     return ns
 
 
-@pytest.mark.xfail(reason="main 991f393 removed case3.json (to be recaptured); on case1, the "
-                          "one problem left, IPSO misses the target in 4 repeats: ratio NaN",
-                   strict=False)
 def test_command_with_a_tiny_budget_writes_a_well_formed_csv(tmp_path, capsys):
     probs = tmp_path / "problems"
     probs.mkdir()
-    shutil.copy(PROBLEMS / "case1.json", probs / "case1.json")
+    shutil.copy(PROBLEMS / "case3.json", probs / "case3.json")
     out = tmp_path / "bench"
     docs = tmp_path / "optimizers.md"
     docs.write_text(f"# Optimisers\n\nbefore\n{bo.DOCS_BEGIN}\nstale table\n{bo.DOCS_END}\nafter\n")
@@ -184,7 +181,7 @@ def test_command_with_a_tiny_budget_writes_a_well_formed_csv(tmp_path, capsys):
             "time_to_target_p75_ms", "final_cost_median", "evals_median"]
     assert list(frame.columns[:3]) == need[:3] and set(need) <= set(frame.columns)
     assert sorted(frame["method"]) == sorted(bo.METHODS)
-    assert (frame["problem"] == "case1").all() and (frame["repeats"] == 4).all()
+    assert (frame["problem"] == "case3").all() and (frame["repeats"] == 4).all()
     assert frame["success_rate"].between(0.0, 1.0).all()
     ok = frame["success_rate"] > 0
     assert (frame.loc[ok, "time_to_target_median_ms"] > 0).all()
@@ -270,7 +267,7 @@ def test_tune_picks_the_cheapest_among_the_most_successful(tmp_path, monkeypatch
 
     probs = tmp_path / "problems"
     probs.mkdir()
-    shutil.copy(PROBLEMS / "case1.json", probs / "case1.json")
+    shutil.copy(PROBLEMS / "case3.json", probs / "case3.json")
     calls.clear()
     out = tmp_path / "tune"
     assert main(["bench-optimizers", "--tune", "--problems", str(probs), "--out", str(out),

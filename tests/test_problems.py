@@ -97,9 +97,8 @@ def test_malformed_files_are_refused(tmp_path):
 def test_committed_problems_rebuild_and_match_their_reference():
     probs = load_problems(PROBLEMS)
     names = {p.name for p in probs}
-    # main's 991f393 removed all but case1 "to be recaptured (next commit)": restore the
-    # full set (case1-3 and >= 20 traffic problems) when they are back
-    assert "case1" in names
+    assert {"case1", "case2", "case3"} <= names
+    assert sum(n.startswith("traffic") for n in names) >= 20
     paths = {net: reference_path_for(net) for net in {p.network for p in probs}}
     for p in probs:
         assert p.reference is not None and p.reference["feasible"], p.name
@@ -128,7 +127,7 @@ def test_committed_problems_rebuild_and_match_their_reference():
     (lambda d: d["params"].update(n_particle=30), "params: unknown keys ['n_particle']"),
 ])
 def test_malformed_problem_parts_are_refused_naming_them(tmp_path, edit, words):
-    raw = json.loads((PROBLEMS / "case1.json").read_text())
+    raw = json.loads((PROBLEMS / "case3.json").read_text())
     edit(raw)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(raw))
@@ -138,10 +137,10 @@ def test_malformed_problem_parts_are_refused_naming_them(tmp_path, edit, words):
 
 
 def test_a_problem_on_a_network_that_is_not_there(tmp_path):
-    raw = json.loads((PROBLEMS / "case1.json").read_text())
+    raw = json.loads((PROBLEMS / "case3.json").read_text())
     raw["network"] = "nowhere.net.xml"
     problem = problem_from_dict(raw)
     with pytest.raises(ValueError, match="network 'nowhere.net.xml' not found"):
         problem.build()
-    raw["network"] = "ring"  # a name without the suffix finds the shipped net
+    raw["network"] = "ring_wide"  # a name without the suffix finds the shipped net
     assert problem_from_dict(raw).build().lower.size > 0
