@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +172,15 @@ def test_the_loop_drives_several_automated_vehicles_on_one_snapshot() -> None:
     for k in range(1, 20):
         assert rears[k] is not None and rears[k].vid == "SV"
         assert rears[k].state.x == record.snapshots[k, 0, 0]
+
+
+def test_an_unknown_controller_is_refused_by_name() -> None:
+    from afep_sumo.app.runner import run
+    from afep_sumo.control.registry import make_controller
+    from afep_sumo.scenario.config import load_scenario
+
+    with pytest.raises(ValueError, match="unknown controller 'magic'"):
+        make_controller("magic", PlannerParams())
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "case1.toml")
+    with pytest.raises(ValueError, match="unknown controller 'magic'"):
+        run(scenario, Path("/nonexistent/never-written"), controller="magic")

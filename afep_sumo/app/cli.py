@@ -29,8 +29,8 @@ from afep_sumo.report.files import check_writable_dir, write_text_atomic
 from afep_sumo.scenario.config import check_against_road, load_scenario, parse_outputs
 from afep_sumo.scenario.randomize import PlacementError, sample_scenario
 from afep_sumo.scenario.schema import json_schema_text, markdown_reference
+from afep_sumo.sim import network
 from afep_sumo.sim.nets import NETS_DIR
-from afep_sumo.sim.network import NetconvertError, build_all
 from afep_sumo.sim.road import load_ring_road
 
 #: Summary columns shown by ``run`` on the terminal, with their labels.
@@ -239,8 +239,8 @@ def _schema(args: argparse.Namespace) -> int:
 def _build_net(args: argparse.Namespace) -> int:
 
     try:
-        paths = build_all(args.out if args.out is not None else NETS_DIR)
-    except NetconvertError as exc:
+        paths = network.build_all(args.out if args.out is not None else NETS_DIR)
+    except network.NetconvertError as exc:
         raise SimulationError(str(exc)) from exc
     for path in paths:
         print(path)

@@ -127,10 +127,7 @@ def kinematics(rec: RunRecord) -> Kinematics:
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
-    if T > 1:
-        yaw_rate = np.gradient(heading_u, rec.times, axis=0)
-    else:
-        yaw_rate = np.zeros_like(heading)
+    yaw_rate = np.gradient(heading_u, rec.times, axis=0)  # T >= 3 (see build_reports)
     lane_curv = kappa_r / np.maximum(1.0 - kappa_r * d, 1e-9)
     with np.errstate(divide="ignore", invalid="ignore"):
         curvature = np.where(speed > 0.1, yaw_rate / speed, lane_curv)
@@ -241,7 +238,9 @@ class _EgoDynamics:
 
 
 def build_reports(rec: RunRecord) -> Reports:
-    """The trace, events and summary of a run (the module docstring has the definitions)."""
+    """The trace, events and summary of a run of at least 3 samples (2 steps: the
+    configuration's minimum; the ego's dynamics are central differences). The module
+    docstring has the definitions."""
     kin = kinematics(rec)
     ego = _ego(rec)
     events: list[dict[str, Any]] = list(rec.log.events)

@@ -322,9 +322,7 @@ def parse_scenario(
     top = _Reader(source, "", raw)
     name, description, network_name, network = _parse_meta(top.sub("scenario"), default_name,
                                                            base_dir)
-    simr = top.sub("simulation")
-    simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
-    simr.done()
+    simulation = _parse_simulation(top.sub("simulation"))
     hdv = _parse_hdv(top.sub("hdv"))
     vtypes = _parse_vtypes(top.sub("vtypes"))
     vehicles = _parse_vehicles(top, vtypes)
@@ -359,6 +357,17 @@ def _parse_meta(meta: _Reader, default_name: str,
     meta.done()
     return name, description, network_name, network
 
+
+
+def _parse_simulation(simr: _Reader) -> Simulation:
+    """``[simulation]``: at least 2 steps (the reports need 3 samples)."""
+    simulation = Simulation(**{k: _take(simr, key) for k, key in SIMULATION_KEYS.items()})
+    if simulation.duration_s < 2.0 * simulation.step_length_s:
+        raise simr.error("duration_s", f"must be at least 2 steps of step_length_s "
+                                       f"({2.0 * simulation.step_length_s:g} s), "
+                                       f"got {simulation.duration_s:g}")
+    simr.done()
+    return simulation
 
 def _parse_hdv(hdvr: _Reader) -> HdvBehaviour:
     """``[hdv]`` and ``[hdv.car_following]``."""
