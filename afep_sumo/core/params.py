@@ -271,9 +271,11 @@ class PlannerParams:
                                                      doc="after a fallback, the trigger may plan "
                                                          "again")
     run_up_max_m: float = CONTROLLER.param(
-        25.0, "m", doc="after a fallback behind a slower front vehicle, hold back up to this "
-                       "much further from it, so the change can start at the target lane's "
-                       "speed (the run-up, see afep.AfepController); 0 = off")
+        0.0, "m", doc="after a fallback behind a slower front vehicle, hold back up to this "
+                      "much further from it, so the change can start at the target lane's "
+                      "speed (the run-up, see control.afep.AfepController); 0 = off (the "
+                      "default: it slows the ego where the target lane is free, see "
+                      "docs/safety.md)")
     run_up_decel_mps2: float = CONTROLLER.param(
         1.0, "m/s^2", doc="hardest braking used to open the run-up gap")
 
