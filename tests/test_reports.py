@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from afep_sumo import reports
+from afep_sumo import atomic
+from afep_sumo.report import files as reports
 from afep_sumo.report.files import (
     publish_dir,
     remove_stale_staging,
@@ -37,7 +38,7 @@ def test_a_failed_write_names_the_file_and_leaves_no_temp_file(
     def disk_full(fd: int, mode: int) -> None:  # what write() gives on a full disk: no name
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(reports.os, "fchmod", disk_full)
+    monkeypatch.setattr(atomic.os, "fchmod", disk_full)
     with pytest.raises(OSError) as info:
         write_text_atomic(target, "new\n")
     assert info.value.errno == errno.ENOSPC and info.value.filename == str(target)
@@ -53,7 +54,7 @@ def test_an_interrupted_write_leaves_the_old_file_and_no_temp_file(
     def interrupted(src: str, dst: str) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(reports.os, "replace", interrupted)
+    monkeypatch.setattr(atomic.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_text_atomic(target, "new\n")
     assert target.read_text() == "old\n" and _leftovers(tmp_path) == []
@@ -83,7 +84,7 @@ def test_compressed_reports_are_reproducible(tmp_path: Path) -> None:
     data = (tmp_path / "a.csv.gz").read_bytes()
     assert data[4:8] == bytes(4)  # no time stamp in the gzip header: same text, same bytes
     assert gzip.decompress(data) == b"x,y\n1,2\n"
-    assert (tmp_path / "a.csv.gz").stat().st_mode & 0o777 == 0o666 & ~reports._umask()
+    assert (tmp_path / "a.csv.gz").stat().st_mode & 0o777 == 0o666 & ~atomic.current_umask()
 
 
 def _dead_pid() -> int:
