@@ -242,7 +242,7 @@ class AfepController(Controller):
                 if not lane.cond_a:
                     self.run_up = None  # the other lane no longer attracts
                     return None
-                return run_up.target
+                return run_up.target if lane.cond_c else None
         return None
 
     def _run_up_gap(self, scene: Scene) -> float:
@@ -267,7 +267,8 @@ class AfepController(Controller):
         if plan.fallback or plan.kind is not PlanKind.LANE_CHANGE:
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             front = scene.front
-            if self.run_up is None and front is not None and front.vid:
+            if (self.run_up is None and front is not None and front.vid
+                    and self.params.run_up_max_m > 0):
                 self.run_up = RunUp(target, front.vid)
             return elapsed
         self.run_up = None

@@ -359,13 +359,24 @@ class _Prediction(NamedTuple):
     norm: float  # scale of its gap margin [m]
 
 
+def _overlaps_lane(scene: Scene, lane: int) -> bool:
+    """Whether the ego's body reaches into ``lane`` (its centre within half a lane and half
+    its width of that lane's centre)."""
+    offsets = scene.road.lane_offsets
+    if not 0 <= lane < len(offsets):
+        return False
+    reach = 0.5 * (scene.road.lane_width + scene.ego.state.width)
+    return abs(float(scene.ego.frenet.d) - float(offsets[lane])) < reach
+
+
 def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerParams,
              lateral_clearance_m: float, target_lane: int) -> _Prediction:
     """Neighbour ``a`` as the safety constraints see it: constant ``s_dot``, laterally anywhere
     in its band, and, behind the ego and faster, yielding at up to
     ``follower_yield_decel_mps2``, not below the ego's present speed ``v0`` within the
-    manoeuvre's expected duration ``t_yield``; behind the ego and changing into its target
-    lane itself (``Agent.merging_into``), accelerating at ``merging_accel_mps2`` instead."""
+    manoeuvre's expected duration ``t_yield``; behind the ego and changing itself into the
+    target lane or a lane the ego's body reaches into (``Agent.merging_into``), accelerating
+    at ``merging_accel_mps2`` instead."""
     p = params
     ego = scene.ego
     lo_j, hi_j = _lateral_band(scene, a)
@@ -376,9 +387,11 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
     vj_ground = max(float(a.state.speed), 0.0)
     if ahead:
         b_j = 0.0
-    elif a.merging_into == target_lane and a.lane != target_lane:
-        # a vehicle behind that is changing into the ego's target lane itself does not yield:
-        # it is pulling out to pass, accelerating
+    elif a.merging_into is not None and a.merging_into != a.lane and (
+            a.merging_into == target_lane or _overlaps_lane(scene, a.merging_into)):
+        # a vehicle behind that is changing into the ego's target lane, or into a lane the
+        # ego's body reaches into (an aborted change on its way back), does not yield: it is
+        # pulling out to pass, accelerating
         b_j = -p.merging_accel_mps2
     else:
         b_j = min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)

@@ -190,3 +190,22 @@ def test_a_vehicle_behind_pulling_out_into_the_target_lane_is_predicted_to_accel
     assert plan.kind == "lane_change"
     assert plan_conflicts(plan, scene(ego, rear=rear), P) == ()
     assert plan_conflicts(plan, scene(ego, rear=pulling), P) == ("rv",)
+
+
+def test_a_vehicle_pulling_out_into_the_lane_an_aborting_ego_still_reaches_into() -> None:
+    """On the way back from an aborted change (target = the ego's own lane, its body still
+    over the line), a rear vehicle pulling out into the other lane is predicted to accelerate
+    too (safety_slow_target seed 25: it passed and clipped the returning ego); with the ego
+    centred in its lane it is not."""
+    x = np.array([[6.0, 3.0, 0.0]])
+
+    def margin(ego, rv, params=P) -> float:
+        prob = LaneChangeProblem(scene(ego, rear=rv), 1, PATH, params)
+        return float(prob.cost(x)[1][0, prob.constraint_names.index("gap[rv]")])
+
+    still = replace(P, merging_accel_mps2=0.0)
+    rear = replace(agent(1, -math.degrees(9.0 / R_REF), 3.0, "rv"), merging_into=0)
+    straddling = agent(1, 0.0, 3.0, "sv", d_off=-1.2)  # its right edge 0.6 m over the line
+    assert margin(straddling, rear) > margin(straddling, rear, still) + 0.05
+    centred = agent(1, 0.0, 3.0, "sv", d_off=-0.2)
+    assert margin(centred, rear) == pytest.approx(margin(centred, rear, still))
