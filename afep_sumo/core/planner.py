@@ -34,18 +34,21 @@ the four eq. 18 margins of :func:`afep_sumo.core.dynamics.limit_margins`; ``acce
 ``speed_max`` (ground speed <= ``max_speed_mps``); ``speed_min`` (no reversing, ``s_dot >= 0``);
 and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (front, rear, the
 adjacent lanes' leaders and followers and every other observed vehicle, ``scene.others``) are
-predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``),
-laterally anywhere in their band (:func:`_lateral_band`: own offset, lane centre, and the centre
-of the lane they merge into), ``d_j`` the band's middle. While a neighbour shares the ego's
-lateral space, ``|d_ego - d_j| < (w_ego + w_j)/2 + lateral_clearance + band / 2``, the bumper
-gap along the neighbour's lane centre, ``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2``
-(``kappa_0`` the reference curvature at the ego), must stay at least
-``safety_gap_m + safety_time_gap_s * v_behind`` (``v_behind`` the ground speed of whichever is
-behind, fixed by the order at the plan start). The gap margin is
-``(required - gap) / (safety_gap_m + safety_time_gap_s max(v_ego, v_j, 1 m/s))`` (ground
-speeds at the plan start), clipped below at -1 (-1 also when never laterally shared).
-Neighbours that cannot come near within ``lc_duration_max_s`` (bounding the ego's speed by
-``1.2 max(v0, v_end_max)``) or whose lane is laterally far from the manoeuvre are dropped.
+predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``;
+a vehicle behind pulling out into the target lane, or into a lane the ego reaches into,
+accelerating at ``merging_accel_mps2``: :func:`_predict`), laterally anywhere in their band
+(:func:`_lateral_band`: own offset, lane centre, and the centre of the lane they merge into),
+``d_j`` the band's middle. While a neighbour shares the ego's lateral space, ``|d_ego - d_j| <
+(w_ego + w_j)/2 + lateral_clearance + band / 2``, the bumper gap along the neighbour's lane
+centre, ``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2`` (``kappa_0`` the reference
+curvature at the ego), must stay at least ``safety_gap_m + safety_time_gap_s * v_behind``
+(``v_behind`` the ground speed of whichever is behind, fixed by the order at the plan start),
+plus the planning buffer ``plan_gap_buffer_m + plan_gap_growth_mps t`` for a new plan
+(:func:`plan_conflicts`, the re-check of a plan being followed, leaves the buffer out). The gap
+margin is ``(required - gap) / (safety_gap_m + safety_time_gap_s max(v_ego, v_j, 1 m/s))``
+(ground speeds at the plan start), clipped below at -1 (-1 also when never laterally shared).
+Neighbours that cannot come near within ``lc_duration_max_s`` (bounding the ego's speed by ``1.2
+max(v0, v_end_max)``) or whose lane is laterally far from the manoeuvre are dropped.
 
 The optimiser sees the dynamics and acceleration limits tightened by ``limit_tightening``
 (2 % by default) because it checks ``plan_samples`` samples only; the chosen plan is then
