@@ -424,6 +424,15 @@ def _cost_entry(X, coef, cols, gmat, ktab, rows, fpar):  # pragma: no cover
     return J, G
 
 
+def _penalty(G, i, L):  # pragma: no cover
+    """Deb's key of an infeasible particle: its violations weighted by eq. 23's ``L``."""
+    s = 0.0
+    for q in range(G.shape[1]):
+        x = G[i, q]
+        s += (x if x > 0.0 else 0.0) * L[q]
+    return s
+
+
 def _argmin(a):  # pragma: no cover
     """np.argmin: the first minimum, or the first NaN."""
     best = a[0]
@@ -504,14 +513,7 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
     for q in range(m):
         L[q] = col[q] / tot if tot > 0.0 else 0.0
     for i in range(n):
-        if feas[i]:
-            key[i] = J[i]
-        else:
-            s = 0.0
-            for q in range(m):
-                x = G[i, q]
-                s += (x if x > 0.0 else 0.0) * L[q]
-            key[i] = s
+        key[i] = J[i] if feas[i] else _penalty(G, i, L)
         for q in range(d):
             PB[i, q] = X[i, q]
         pJ[i] = J[i]
@@ -578,24 +580,10 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
             for q in range(m):
                 L[q] = col[q] / tot
             for i in range(n):
-                if feas[i]:
-                    key[i] = J[i]
-                else:
-                    s = 0.0
-                    for q in range(m):
-                        x = G[i, q]
-                        s += (x if x > 0.0 else 0.0) * L[q]
-                    key[i] = s
+                key[i] = J[i] if feas[i] else _penalty(G, i, L)
             if n_pfeas < n:
                 for i in range(n):
-                    if pfeas[i]:
-                        pkey[i] = pJ[i]
-                    else:
-                        s = 0.0
-                        for q in range(m):
-                            x = pG[i, q]
-                            s += (x if x > 0.0 else 0.0) * L[q]
-                        pkey[i] = s
+                    pkey[i] = pJ[i] if pfeas[i] else _penalty(pG, i, L)
             for i in range(n):
                 better = (feas[i] and not pfeas[i]) or (feas[i] == pfeas[i] and key[i] < pkey[i])
                 tmp[i] = 1.0 if better else 0.0
@@ -646,7 +634,8 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
 #: The plain Python functions that _compiled() replaces by their numba dispatchers (numba
 #: resolves the globals a compiled function calls when it compiles it).
 _PY_FUNCS: dict[str, Any] = {f.__name__: f for f in (
-    _pmax, _pack_blocks, _swarm_cost, _cost_entry, _argmin, _best_index, _ipso_loop)}
+    _pmax, _pack_blocks, _swarm_cost, _cost_entry, _penalty, _argmin, _best_index,
+    _ipso_loop)}
 
 
 @dataclass(frozen=True)
