@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import math
 import os
 import platform
 import subprocess
@@ -40,32 +39,10 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.ipso import optimise
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import LaneChangeProblem
-from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 
 ROOT = Path(__file__).resolve().parent.parent
-R_REF = 67.0
-OFFSETS = (-1.5, 1.5)
-
-
-def _agent(lane: int, angle_deg: float, speed: float, vid: str) -> Agent:
-    d = OFFSETS[lane]
-    phi = math.radians(angle_deg)
-    r = R_REF - d
-    st = VehicleState(x=r * math.cos(phi), y=r * math.sin(phi), heading=phi + math.pi / 2,
-                      speed=speed, accel=0.0, curvature=1.0 / r, yaw_rate=speed / r)
-    fr = FrenetState(s=phi * R_REF, d=d, s_dot=speed / (1.0 - d / R_REF), d_dot=0.0)
-    return Agent(state=st, frenet=fr, lane=lane, vid=vid)
-
-
-def case1_scene() -> Scene:
-    """Case 1 at the lane-change instant (as in bench_ipso.py)."""
-    length = 2.0 * math.pi * R_REF
-    road = RoadInfo(length=length, closed=True, r1=R_REF, lane_offsets=OFFSETS, lane_width=3.0,
-                    goal_s=length)
-    return Scene(time=0.0, ego=_agent(1, 0.0, 5.0, "sv"), front=_agent(1, 30.0, 2.0, "pv"),
-                 rear=None, adjacent_leaders={0: None},
-                 adjacent_followers={0: _agent(0, -20.0, 1.5, "iv")}, road=road,
-                 ref_curvature=1.0 / R_REF)
+# Case 1's scene is bench_ipso's (this script runs with benchmarks/ on sys.path)
+from bench_ipso import R_REF, case1_scene  # noqa: E402
 
 
 def _stats(x: list[float] | np.ndarray, unit: float) -> dict[str, float]:
