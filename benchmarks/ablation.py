@@ -1,0 +1,65 @@
+"""What each of issue 10's second-round rules does, on the final code: AFEP batches with one
+rule switched (``--set``) against the defaults, on the same seeds.
+
+Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
+[--jobs 2] [--out results/ablation]``. Prints one markdown row per variant: runs, collision
+runs, runs with a completed lane change (and no collision), runs with an emergency return,
+mean speed. The figures in docs/paper_mapping.md come from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = Path(sys.executable).with_name("afep-sumo")
+
+#: name -> the ``--set`` overrides of that variant
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "defaults": (),
+    "no planning buffer": ("planner.plan_gap_buffer_m=0", "planner.plan_gap_growth_mps=0"),
+    "no pull-out prediction": ("planner.merging_accel_mps2=0",),
+    "run-up on (25 m)": ("planner.run_up_max_m=25",),
+}
+
+
+def summarise(batch_dir: Path) -> dict[str, float]:
+    rows = [pd.read_csv(f) for f in sorted(batch_dir.glob("runs/*/afep/seed_*/summary.csv"))]
+    s = pd.concat(rows, ignore_index=True)
+    collided = (s["collisions"] > 0) | (s["collisions_sumo"] > 0)
+    return {"runs": len(s), "collision runs": int(collided.sum()),
+            "completed": float(((s["n_lane_changes"] >= 1) & ~collided).mean()),
+            "emergency runs": float((s["n_emergencies"] > 0).mean()),
+            "mean speed [m/s]": float(s["mean_speed_mps"].mean())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="random_traffic")
+    ap.add_argument("--seeds", default="0:100")
+    ap.add_argument("--jobs", default="2")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "ablation")
+    args = ap.parse_args(argv)
+    print(f"`{args.scenario}`, seeds {args.seeds}, AFEP\n")
+    print("| variant | runs | collision runs | completed | emergency runs | mean speed [m/s] |")
+    print("|---|---|---|---|---|---|")
+    for name, sets in VARIANTS.items():
+        out = args.out / args.scenario / name.replace(" ", "_").replace("(", "").replace(")", "")
+        cmd = [str(CLI), "batch", str(ROOT / "scenarios" / f"{args.scenario}.toml"),
+               "--seeds", args.seeds, "--jobs", args.jobs, "--out", str(out), "--quiet"]
+        for s in sets:
+            cmd += ["--set", s]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        r = summarise(out)
+        print(f"| {name} | {r['runs']} | {r['collision runs']} | {r['completed']:.2f} | "
+              f"{r['emergency runs']:.2f} | {r['mean speed [m/s]']:.2f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

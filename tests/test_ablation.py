@@ -1,0 +1,40 @@
+"""benchmarks/ablation.py: the per-variant figures from the runs' summaries."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("ablation", ROOT / "benchmarks" / "ablation.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["ablation"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_summarise_counts_collisions_completions_and_emergencies(tmp_path: Path) -> None:
+    rows = [  # collisions, SUMO's collisions, lane changes, emergencies, mean speed
+        (0, 0, 1, 0, 4.0),  # completed
+        (1, 0, 1, 1, 3.0),  # collided: not a completion
+        (0, 1, 0, 0, 2.0),  # SUMO's check only: a collision run too
+        (0, 0, 0, 2, 5.0),  # nothing completed, two emergencies
+    ]
+    for k, (c, cs, n, e, v) in enumerate(rows):
+        d = tmp_path / "runs" / "random_traffic" / "afep" / f"seed_{k}"
+        d.mkdir(parents=True)
+        pd.DataFrame([{"collisions": c, "collisions_sumo": cs, "n_lane_changes": n,
+                       "n_emergencies": e, "mean_speed_mps": v}]).to_csv(d / "summary.csv")
+    sumo = tmp_path / "runs" / "random_traffic" / "sumo" / "seed_0"  # not counted
+    sumo.mkdir(parents=True)
+    pd.DataFrame([{"collisions": 5, "collisions_sumo": 0, "n_lane_changes": 0,
+                   "n_emergencies": 0, "mean_speed_mps": 9.0}]).to_csv(sumo / "summary.csv")
+    r = _module().summarise(tmp_path)
+    assert r == {"runs": 4, "collision runs": 2, "completed": 0.25, "emergency runs": 0.5,
+                 "mean speed [m/s]": 3.5}
