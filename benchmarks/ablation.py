@@ -4,7 +4,8 @@ rule switched (``--set``) against the defaults, on the same seeds.
 Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
 [--jobs 2] [--out results/ablation]``. Prints one markdown row per variant: runs, collision
 runs, runs with a completed lane change (and no collision), runs with an emergency return,
-mean speed. The figures in docs/paper_mapping.md come from it.
+mean speed; the last row is SUMO's own model driving the ego on the same seeds. The figures
+in docs/paper_mapping.md come from it.
 """
 
 from __future__ import annotations
@@ -19,17 +20,25 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 CLI = Path(sys.executable).with_name("afep-sumo")
 
-#: name -> the ``--set`` overrides of that variant
+#: name -> the ``--set`` overrides of that variant (AFEP)
 VARIANTS: dict[str, tuple[str, ...]] = {
     "defaults": (),
     "no planning buffer": ("planner.plan_gap_buffer_m=0", "planner.plan_gap_growth_mps=0"),
     "no pull-out prediction": ("planner.merging_accel_mps2=0",),
     "run-up on (25 m)": ("planner.run_up_max_m=25",),
+    "no reconsider": ("planner.reconsider_gain_mps=0",),
+    "no rear car-follower prediction": ("planner.rear_follow_decel_mps2=0",),
+    # not the paper's limit: how much of the gap to SUMO's model the 2 deg steering limit makes
+    "steering limit 4 deg": ("planner.delta_max_deg=4",),
+    "steering limit 8 deg": ("planner.delta_max_deg=8",),
 }
+#: the reference row: SUMO's own model driving the ego on the same seeds
+SUMO_ROW = "SUMO's model"
 
 
-def summarise(batch_dir: Path) -> dict[str, float]:
-    rows = [pd.read_csv(f) for f in sorted(batch_dir.glob("runs/*/afep/seed_*/summary.csv"))]
+def summarise(batch_dir: Path, controller: str = "afep") -> dict[str, float]:
+    rows = [pd.read_csv(f)
+            for f in sorted(batch_dir.glob(f"runs/*/{controller}/seed_*/summary.csv"))]
     s = pd.concat(rows, ignore_index=True)
     collided = (s["collisions"] > 0) | (s["collisions_sumo"] > 0)
     return {"runs": len(s), "collision runs": int(collided.sum()),
@@ -45,17 +54,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", default="2")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "ablation")
     args = ap.parse_args(argv)
-    print(f"`{args.scenario}`, seeds {args.seeds}, AFEP\n")
+    print(f"`{args.scenario}`, seeds {args.seeds}\n")
     print("| variant | runs | collision runs | completed | emergency runs | mean speed [m/s] |")
     print("|---|---|---|---|---|---|")
-    for name, sets in VARIANTS.items():
-        out = args.out / args.scenario / name.replace(" ", "_").replace("(", "").replace(")", "")
+    rows = [(name, "afep", sets) for name, sets in VARIANTS.items()] + [(SUMO_ROW, "sumo", ())]
+    for name, controller, sets in rows:
+        slug = name.replace(" ", "_").replace("(", "").replace(")", "").replace("'", "")
+        out = args.out / args.scenario / slug
         cmd = [str(CLI), "batch", str(ROOT / "scenarios" / f"{args.scenario}.toml"),
-               "--seeds", args.seeds, "--jobs", args.jobs, "--out", str(out), "--quiet"]
+               "--seeds", args.seeds, "--jobs", args.jobs, "--out", str(out), "--quiet",
+               "--controller", controller]
         for s in sets:
             cmd += ["--set", s]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        r = summarise(out)
+        r = summarise(out, controller)
         print(f"| {name} | {r['runs']} | {r['collision runs']} | {r['completed']:.2f} | "
               f"{r['emergency runs']:.2f} | {r['mean speed [m/s]']:.2f} |", flush=True)
     return 0

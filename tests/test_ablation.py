@@ -38,3 +38,14 @@ def test_summarise_counts_collisions_completions_and_emergencies(tmp_path: Path)
     r = _module().summarise(tmp_path)
     assert r == {"runs": 4, "collision runs": 2, "completed": 0.25, "emergency runs": 0.5,
                  "mean speed [m/s]": 3.5}
+
+
+def test_summarise_reads_the_named_controller(tmp_path: Path) -> None:
+    for controller, v in (("afep", 4.0), ("sumo", 6.0)):
+        d = tmp_path / "runs" / "random_traffic" / controller / "seed_0"
+        d.mkdir(parents=True)
+        pd.DataFrame([{"collisions": 0, "collisions_sumo": 0, "n_lane_changes": 1,
+                       "n_emergencies": 0, "mean_speed_mps": v}]).to_csv(d / "summary.csv")
+    m = _module()
+    assert m.summarise(tmp_path)["mean speed [m/s]"] == 4.0
+    assert m.summarise(tmp_path, "sumo")["mean speed [m/s]"] == 6.0

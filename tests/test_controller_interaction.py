@@ -123,3 +123,45 @@ def test_after_a_fallback_the_ego_holds_back_for_a_run_up() -> None:
     # threshold
     reasons = [e.get("reason", "") for e in ctl.log.events if e["event"] == "trigger"]
     assert sum(r.startswith("run-up") for r in reasons) > 0
+
+
+def _reconsider_trial(gain: float) -> AfepController:
+    """The ego (outer lane, 5 m/s) starts a change into the empty inner lane to pass a PV at
+    2 m/s; 1 s into it, with the ego's centre still in its own lane, the PV signals into the
+    inner lane itself."""
+    vehicles = {"SV": (1, 0.0, 5.0), "PV": (1, 25.0, 2.0)}
+    sim = SignallingRing((R_OUT, R_IN), DT, vehicles, "SV", signals={})
+    params = PlannerParams(desired_speed_mps=8.0, reconsider_gain_mps=gain)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    started = None
+    for k in range(200):
+        scene = obs.scene(sim)
+        ctl.step(scene, sim)
+        sim.step()
+        if started is None and ctl.plan is not None:
+            started = k
+            assert ctl.plan.target_lane == 0 and ctl.lane == 1
+        if started is not None and k == started + int(1.0 / DT):
+            assert ctl.plan is not None and scene.ego.lane == 1  # still in its own lane
+            sim.signals = {"PV": -1}
+    assert started is not None
+    return ctl
+
+
+def test_a_change_is_taken_back_when_its_front_vehicle_moves_into_the_target_lane() -> None:
+    ctl = _reconsider_trial(1.0)
+    events = [e for e in ctl.log.events if e["event"] == "reconsider"]
+    assert len(events) == 1
+    # the lane it leaves is free (v_des 8 m/s); the target now has the PV at 2 m/s
+    assert events[0]["target_lane"] == 2 and "8.00 m/s" in events[0]["reason"]
+    v_target = float(events[0]["reason"].split("lane 1 ")[1].split(" m/s")[0])
+    assert v_target == pytest.approx(2.0, abs=0.1)
+    # it went back: the plan (or the lane it ended in) is the outer lane again
+    assert ctl.lane == 1 and (ctl.plan is None or ctl.plan.target_lane == 1)
+    assert ctl.motion.d > 2.9  # back on the outer lane's centre (d = 3 m)
+    # switched off, the change goes on into the inner lane behind the PV
+    plain = _reconsider_trial(0.0)
+    assert not [e for e in plain.log.events if e["event"] == "reconsider"]
+    assert plain.lane == 0 or (plain.plan is not None and plain.plan.target_lane == 0)

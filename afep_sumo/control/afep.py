@@ -13,7 +13,9 @@ Every step, on the scene the observer built:
    holds) and replan when it no longer does, or at once when the situation changes (the target
    lane's leader or follower changes, or a leader brakes hard); a replan that fails aborts the
    change to the nearest lane centre, as a planned change within the limits when one exists,
-   else as an emergency return (an ``emergency`` event);
+   else as an emergency return (an ``emergency`` event); a change whose centre has not left its
+   lane is taken back when that lane now offers clearly more speed than the target (its slow
+   front vehicle moved into the target lane: a ``reconsider`` event);
 4. inject the pose the plan gives for the *next* step with ``moveToXY`` and ``setSpeed``
    (SUMO applies remote poses after the other vehicles have moved in that step).
 
@@ -45,7 +47,7 @@ from afep_sumo.core.planner import (
     plan_lane_change,
     shift_travel,
 )
-from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState
+from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState, nearest
 from afep_sumo.core.trigger import TriggerDecision, evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
@@ -111,6 +113,7 @@ class AfepController(Controller):
         self.ego_id = ""
         self._next_replan = math.inf
         self._retry_after = -math.inf
+        self._reconsider_after = -math.inf
         self._plan_context: tuple[Any, ...] = ()
         #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
         self.run_up: RunUp | None = None
@@ -145,6 +148,8 @@ class AfepController(Controller):
                 self._event(t, "manoeuvre_end", target_lane=paper_lane(self.plan.target_lane))
                 self.lane = self.plan.target_lane
                 self.mode, self.plan = Mode.KEEP_LANE, None
+            elif (why := self._reconsider_reason(scene)) is not None:
+                plan_time += self._reconsider(scene, why)
             elif self._situation_changed(scene):
                 plan_time += self._replan(scene, reoptimise=True)
             elif (t >= self._next_replan
@@ -315,6 +320,45 @@ class AfepController(Controller):
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
+        return elapsed
+
+    def _reconsider_reason(self, scene: Scene) -> str | None:
+        """Why the active change has lost its point, or None: its centre is still in the lane
+        it leaves (:attr:`lane`), and that lane now offers at least ``reconsider_gain_mps``
+        more reference speed (:func:`~afep_sumo.core.fields.lane_reference`) than the target,
+        a vehicle leaving it not counted: typically the slow front vehicle the change was to
+        pass has moved into the target lane itself, ahead of the ego. Looked at no more often
+        than every ``replan_period_s`` once a return was tried."""
+        p = self.params
+        plan = self.plan
+        assert plan is not None
+        origin, target = self.lane, plan.target_lane
+        if (p.reconsider_gain_mps <= 0.0 or origin == target or scene.ego.lane != origin
+                or scene.time < self._reconsider_after):
+            return None
+        staying = [a for a in (scene.front, *scene.others) if a is not None
+                   and not (a.lane == origin and a.merging_into not in (None, origin))]
+        front = nearest(staying, origin, scene.ego, ahead=True)
+        v_origin = lane_reference(replace(scene, front=front), origin, p)[1]
+        v_target = lane_reference(scene, target, p)[1]
+        if v_origin < v_target + p.reconsider_gain_mps:
+            return None
+        return (f"lane {paper_lane(origin)} now offers {v_origin:.2f} m/s, "
+                f"lane {paper_lane(target)} {v_target:.2f} m/s")
+
+    def _reconsider(self, scene: Scene, reason: str) -> float:
+        """Take the active change back: a planned change into the lane it leaves, within the
+        eq. 18 limits and the safety gaps (a ``reconsider`` event, then its ``plan``). When
+        none exists the change goes on (it is still safe; this is not an abort)."""
+        origin = self.lane
+        self._reconsider_after = scene.time + self.params.replan_period_s
+        self._event(scene.time, "reconsider", target_lane=paper_lane(origin), reason=reason)
+        back, elapsed = self._plan(scene, origin)
+        if back.fallback or back.kind is not PlanKind.LANE_CHANGE:
+            return elapsed
+        self.plan = back
+        self._next_replan = scene.time + self.params.replan_period_s
+        self._plan_context = self._context(scene, origin)
         return elapsed
 
     def _abort(self, scene: Scene, reason: str) -> float:

@@ -208,6 +208,11 @@ class PlannerParams:
                                                             "ego's speed (SUMO's followers brake "
                                                             "for a vehicle entering their lane); "
                                                             "0 = followers keep their speed")
+    rear_follow_decel_mps2: float = TRAJECTORY.param(
+        2.0, "m/s^2", doc="the faster follower in the ego's own lane is predicted to brake as "
+                          "a car follower: enough to match the ego's speed within the gap it "
+                          "has beyond the required one, at most this hard (SUMO's Krauss "
+                          "followers brake up to 4.5 m/s^2); 0 = only the yield above")
 
     # --- IPSO (eqs. 19-23) --------------------------------------------------------------------
     kernel: Kernel = IPSO.param(
@@ -278,6 +283,11 @@ class PlannerParams:
                       "docs/safety.md)")
     run_up_decel_mps2: float = CONTROLLER.param(
         1.0, "m/s^2", doc="hardest braking used to open the run-up gap")
+    reconsider_gain_mps: float = CONTROLLER.param(
+        1.0, "m/s", doc="a lane change whose centre has not yet left its lane is taken back "
+                        "when the lane it leaves now offers this much more reference speed "
+                        "than the target (its front vehicle moved into the target lane); "
+                        "0 = never")
 
     def __post_init__(self) -> None:
         check_params(self)

@@ -34,8 +34,9 @@ the four eq. 18 margins of :func:`afep_sumo.core.dynamics.limit_margins`; ``acce
 ``speed_max`` (ground speed <= ``max_speed_mps``); ``speed_min`` (no reversing, ``s_dot >= 0``);
 and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (front, rear, the
 adjacent lanes' leaders and followers and every other observed vehicle, ``scene.others``) are
-predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``;
-a vehicle behind pulling out into the target lane, or into a lane the ego reaches into,
+predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``,
+and the one in the ego's own lane braking as a car follower of the ego,
+``rear_follow_decel_mps2``; a vehicle behind pulling out into the target lane, or into a lane the ego reaches into,
 accelerating at ``merging_accel_mps2``: :func:`_predict`), laterally anywhere in their band
 (:func:`_lateral_band`: own offset, lane centre, and the centre of the lane they merge into),
 ``d_j`` the band's middle. While a neighbour shares the ego's lateral space, ``|d_ego - d_j| <
@@ -397,7 +398,15 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
         # pulling out to pass, accelerating
         b_j = -p.merging_accel_mps2
     else:
-        b_j = min(p.follower_yield_decel_mps2, max(vj - v0, 0.0) / t_yield)
+        closing = max(vj - v0, 0.0)
+        b_j = min(p.follower_yield_decel_mps2, closing / t_yield)
+        if a.lane == ego.lane and p.rear_follow_decel_mps2 > 0.0:
+            # the follower in the ego's own lane follows the ego: it brakes to the ego's speed
+            # within the gap it has beyond the required one (at least 1 m)
+            gap0 = (abs(float(a.frenet.s) - float(ego.frenet.s)) * (1.0 - float(
+                scene.ref_curvature) * dj) - 0.5 * (ego.state.length + a.state.length))
+            room = max(gap0 - p.safety_gap_m - p.safety_time_gap_s * vj_ground, 1.0)
+            b_j = max(b_j, min(closing * closing / (2.0 * room), p.rear_follow_decel_mps2))
     norm = max(p.safety_gap_m + p.safety_time_gap_s
                * max(max(float(ego.state.speed), 0.0), vj_ground, 1.0), 1e-6)
     return _Prediction(dj, thr, 1.0 - float(scene.ref_curvature) * dj, ahead, vj, vj_ground,

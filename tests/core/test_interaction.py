@@ -209,3 +209,37 @@ def test_a_vehicle_pulling_out_into_the_lane_an_aborting_ego_still_reaches_into(
     assert margin(straddling, rear) > margin(straddling, rear, still) + 0.05
     centred = agent(1, 0.0, 3.0, "sv", d_off=-0.2)
     assert margin(centred, rear) == pytest.approx(margin(centred, rear, still))
+
+
+def test_a_faster_follower_in_the_ego_lane_is_predicted_as_a_car_follower() -> None:
+    """The ego's rear vehicle in its own lane follows the ego: it is predicted to brake to the
+    ego's speed within the gap it has beyond the required one, ``dv^2 / (2 room)``, at most
+    ``rear_follow_decel_mps2`` (it was held to the target-lane follower's slow yield, which
+    blocked every change of a slow ego with a vehicle closing behind it). A follower in the
+    target lane keeps the yield alone."""
+    ego = agent(1, 0.0, 3.0, "sv")
+    rear = agent(1, -math.degrees(20.0 / R_REF), 6.0, "rv")
+    x = np.array([[12.0, 3.0, 0.0]])
+
+    def margin(sc, vid, params=P) -> float:
+        prob = LaneChangeProblem(sc, 0, PATH, params)
+        return float(prob.cost(x)[1][0, prob.constraint_names.index(f"gap[{vid}]")])
+
+    own = scene(ego, rear=rear)
+    off = replace(P, rear_follow_decel_mps2=0.0)
+    assert margin(own, "rv") < margin(own, "rv", off) - 0.05  # the follower's braking counts
+    # by hand: the bumper gap along its lane, less the required gap, is the room
+    f = 1.0 - OFFSETS[1] / R_REF
+    room = 20.0 * f - 5.0 - P.safety_gap_m - P.safety_time_gap_s * 6.0
+    dv = rear.frenet.s_dot - ego.frenet.s_dot
+    b = dv * dv / (2.0 * room)
+    assert 0.3 < b < P.rear_follow_decel_mps2
+    assert b > dv / expected_duration(3.0, ego.frenet.s_dot, P)  # more than the yield
+    # the cap stops mattering exactly at b
+    assert margin(own, "rv", replace(P, rear_follow_decel_mps2=b)) == pytest.approx(
+        margin(own, "rv", replace(P, rear_follow_decel_mps2=50.0)), abs=1e-12)
+    assert margin(own, "rv", replace(P, rear_follow_decel_mps2=0.9 * b)) > margin(
+        own, "rv", replace(P, rear_follow_decel_mps2=50.0)) + 1e-4
+    # the same vehicle in the target lane: the yield alone, whatever the rule
+    tgt = scene(ego, followers={0: agent(0, -math.degrees(20.0 / R_REF), 6.0, "tf")})
+    assert margin(tgt, "tf") == pytest.approx(margin(tgt, "tf", off), abs=1e-12)
