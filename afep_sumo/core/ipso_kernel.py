@@ -11,10 +11,12 @@ product: about 1e-16 relative) and the same iteration count.
 
 - **Kernels.** ``kernel="numba"``: the cost and the loop compiled with ``@njit(cache=True,
   error_model="numpy")`` (numpy's error model lets LLVM vectorise the divisions and square
-  roots over the particles). ``kernel="numpy"``: the same loop in numpy on
-  ``LaneChangeProblem.cost``. ``kernel="auto"``: numba when it imports and compiles, else numpy.
-  A missing or broken numba never fails a plan: the first attempt to load it warns once per
-  process (:class:`KernelFallbackWarning`, one line) and numpy is used from then on.
+  roots over the particles); the named parts of the cost and of the loop are inlined into them
+  (``inline="always"``), so that each compiles as one function. ``kernel="numpy"``: the same
+  loop in numpy on ``LaneChangeProblem.cost``. ``kernel="auto"``: numba when it imports and
+  compiles, else numpy. A missing or broken numba never fails a plan: the first attempt to
+  load it warns once per process (:class:`KernelFallbackWarning`, one line) and numpy is used
+  from then on.
 - **Random numbers.** The compiled loop cannot call a ``numpy.random.Generator``; the uniforms
   the loop can need (initial swarm, initial velocities, ``r1, r2`` of every iteration) are
   drawn with the given generator in numpy, in ``optimise``'s order, as one array, and passed
@@ -199,7 +201,8 @@ def pack_problem(prob: Any) -> PackedProblem:
 # Plain Python functions, compiled by numba on first use (_compiled). Written for LLVM's loop
 # vectoriser: the particle index is the innermost loop of every loop nest, without branches
 # (conditional expressions become selects), and the particle count is padded to a multiple of
-# 8 so that no scalar remainder loop runs.
+# 8 so that no scalar remainder loop runs. The swarm cost and the loop are each a short
+# function calling named parts, one job each, which numba inlines (_INLINE).
 
 def _pmax(a: float, b: float) -> float:
     """np.maximum of two floats (NaN propagates)."""
@@ -242,23 +245,11 @@ def _pack_blocks(Bx, nj, coef, cols, C, gmat):  # pragma: no cover - compiled
     return -1
 
 
-def _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, M, J, G):  # pragma: no cover
-    """``J`` (K,), ``G`` (K, 8 + J) of the swarm ``X`` (K, 3); the same values as
-    ``LaneChangeProblem.cost`` (numba; work arrays ``pc`` (14, Kp), ``A`` (6 + 2 J, Kp),
-    ``M`` (8 + J + 2, Kp) with ``Kp >= K`` a multiple of 8)."""
+def _powers(X, pc):  # pragma: no cover
+    """The 14 powers of ``[T, v_end, r]`` of every candidate (planner._powers) into ``pc``
+    (14, Kp); the padding columns ``k >= K`` repeat candidate 0."""
     K = X.shape[0]
-    Kp = pc.shape[1]
-    n = coef.shape[1]
-    nj = gmat.shape[0]
-    nb = 6 + 2 * nj
-    R = 8 + nj
-    const_k = fpar[0] != 0.0
-    imax = fpar[2]
-    vfl = fpar[3]
-    steer_road = fpar[8] != 0.0
-    wb2 = fpar[9]
-    # powers of the candidates (planner._powers); padding columns repeat candidate 0
-    for k in range(Kp):
+    for k in range(pc.shape[1]):
         kk = k if k < K else 0
         T = X[kk, 0]
         v = X[kk, 1]
@@ -278,110 +269,123 @@ def _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, M, J, G):  # pragm
         pc[11, k] = r * pc[5, k]
         pc[12, k] = r * pc[6, k]
         pc[13, k] = r * pc[7, k]
-    for q in range(R):
-        for k in range(Kp):
-            M[q, k] = -np.inf
-    Tr = pc[3]
-    vs = M[R]
-    krs = M[R + 1]
+
+
+def _row_blocks(coef, cols, pc, j, A):  # pragma: no cover
+    """Every row block at sample ``j``: ``A[b] = coef[b, j] . pc[cols[b]]`` (3 terms for the
+    d-type blocks, 6 for the s-type ones; see :class:`PackedProblem`)."""
+    nb = coef.shape[0]
+    nj = (nb - 6) // 2
+    Kp = pc.shape[1]
+    for b in range(nb):
+        c0 = coef[b, j, 0]
+        c1 = coef[b, j, 1]
+        c2 = coef[b, j, 2]
+        p0 = pc[cols[b, 0]]
+        p1 = pc[cols[b, 1]]
+        p2 = pc[cols[b, 2]]
+        ab = A[b]
+        if b < 3 or b >= 6 + nj:
+            for k in range(Kp):
+                ab[k] = c0 * p0[k] + c1 * p1[k] + c2 * p2[k]
+        else:
+            c3 = coef[b, j, 3]
+            c4 = coef[b, j, 4]
+            c5 = coef[b, j, 5]
+            p3 = pc[cols[b, 3]]
+            p4 = pc[cols[b, 4]]
+            p5 = pc[cols[b, 5]]
+            for k in range(Kp):
+                ab[k] = (c0 * p0[k] + c1 * p1[k] + c2 * p2[k] + c3 * p3[k] + c4 * p4[k]
+                         + c5 * p5[k])
+
+
+def _curvature(a5, ktab, imax, krs):  # pragma: no cover
+    """The reference curvature at each candidate's curvature index ``a5`` into ``krs``: a
+    table look-up (a gather, kept out of :func:`_limit_maxima`'s loop, which LLVM then
+    vectorises); constant curvature: one cell of slope 0."""
     dtab = ktab[0]
     icpt = ktab[1]
-    for j in range(n):
-        # every row block at sample j: A[b] = coef[b, j] . pc[cols[b]]
-        for b in range(nb):
-            c0 = coef[b, j, 0]
-            c1 = coef[b, j, 1]
-            c2 = coef[b, j, 2]
-            p0 = pc[cols[b, 0]]
-            p1 = pc[cols[b, 1]]
-            p2 = pc[cols[b, 2]]
-            ab = A[b]
-            if b < 3 or b >= 6 + nj:
-                for k in range(Kp):
-                    ab[k] = c0 * p0[k] + c1 * p1[k] + c2 * p2[k]
-            else:
-                c3 = coef[b, j, 3]
-                c4 = coef[b, j, 4]
-                c5 = coef[b, j, 5]
-                p3 = pc[cols[b, 3]]
-                p4 = pc[cols[b, 4]]
-                p5 = pc[cols[b, 5]]
-                for k in range(Kp):
-                    ab[k] = (c0 * p0[k] + c1 * p1[k] + c2 * p2[k] + c3 * p3[k] + c4 * p4[k]
-                             + c5 * p5[k])
-        ad = A[0]
-        aw = A[1]
-        awd = A[2]
-        asd = A[3]
-        asdd = A[4]
-        a5 = A[5]
-        m0 = M[0]
-        m1 = M[1]
-        m2 = M[2]
-        m3 = M[3]
-        m4 = M[4]
-        m5 = M[5]
-        m6 = M[6]
-        m7 = M[7]
-        # the reference curvature: a table look-up (a gather, kept out of the next loop,
-        # which LLVM then vectorises); constant curvature: one cell of slope 0
-        for k in range(Kp):
-            x5 = a5[k]
-            idx = x5 if x5 <= imax else imax  # NaN -> imax: never outside the table
-            idx = idx if idx >= 0.0 else 0.0
-            i0 = int(idx)
-            krs[k] = dtab[i0] * idx + icpt[i0]
-        for k in range(Kp):
-            # branch-free (selects), so that LLVM vectorises the loop over the particles
-            d = ad[k]
-            w = aw[k]
-            wd = awd[k]
-            sd = asd[k]
-            x5 = a5[k]
-            kr = krs[k]
-            om = x5 if const_k else 1.0 - kr * d
-            u = sd * om
-            krsd = kr * sd
-            u_dot = asdd[k] * om - krsd * w
-            dsq = u * u + w * w
-            dsq = dsq if (dsq >= 1e-12) | (dsq != dsq) else 1e-12
-            v = np.sqrt(dsq)
-            yaw = (u * wd - w * u_dot) / dsq + krsd
-            kap = yaw / v
-            bb = kr / om
-            st = (kap - bb) / (kap * bb * wb2 + 1.0) if steer_road else kap
-            at = (u * u_dot + w * wd) / v
-            x = abs(v * yaw)
-            m0[k] = x if (x >= m0[k]) | (x != x) else m0[k]
-            x = abs(yaw)
-            m1[k] = x if (x >= m1[k]) | (x != x) else m1[k]
-            x = abs(kap)
-            m2[k] = x if (x >= m2[k]) | (x != x) else m2[k]
-            x = abs(st)
-            m3[k] = x if (x >= m3[k]) | (x != x) else m3[k]
-            m4[k] = at if (at >= m4[k]) | (at != at) else m4[k]
-            x = -at
-            m5[k] = x if (x >= m5[k]) | (x != x) else m5[k]
-            m6[k] = v if (v >= m6[k]) | (v != v) else m6[k]
-            x = -sd
-            m7[k] = x if (x >= m7[k]) | (x != x) else m7[k]
-            vs[k] = v
-        for g in range(nj):
-            lead = gmat[g, 0]
-            hv = gmat[g, 1]
-            ht = gmat[g, 2]
-            lin = A[6 + g]
-            lat = A[6 + nj + g]
-            mg = M[8 + g]
-            for k in range(Kp):
-                v = vs[k]
-                T = Tr[k]
-                qv = (lead * v + abs(hv * (v * T) + ht * T)) + lin[k]
-                qv = -1e3 if abs(lat[k]) >= 1.0 else qv
-                mg[k] = qv if (qv >= mg[k]) | (qv != qv) else mg[k]
+    for k in range(krs.size):
+        x5 = a5[k]
+        idx = x5 if x5 <= imax else imax  # NaN -> imax: never outside the table
+        idx = idx if idx >= 0.0 else 0.0
+        i0 = int(idx)
+        krs[k] = dtab[i0] * idx + icpt[i0]
+
+
+def _limit_maxima(A, krs, const_k, steer_road, wb2, M, vs):  # pragma: no cover
+    """One sample of the eight limit rows: from the row blocks ``A`` and the curvature
+    ``krs``, the running maxima ``M[0..7]`` (lateral acceleration, yaw rate, curvature,
+    steer, acceleration, deceleration, speed, reverse ``-s_dot``) and the speed ``vs``."""
+    ad, aw, awd, asd, asdd, a5 = A[0], A[1], A[2], A[3], A[4], A[5]
+    m0, m1, m2, m3, m4, m5, m6, m7 = M[0], M[1], M[2], M[3], M[4], M[5], M[6], M[7]
+    for k in range(vs.size):
+        # branch-free (selects), so that LLVM vectorises the loop over the particles
+        d = ad[k]
+        w = aw[k]
+        wd = awd[k]
+        sd = asd[k]
+        x5 = a5[k]
+        kr = krs[k]
+        om = x5 if const_k else 1.0 - kr * d
+        u = sd * om
+        krsd = kr * sd
+        u_dot = asdd[k] * om - krsd * w
+        dsq = u * u + w * w
+        dsq = dsq if (dsq >= 1e-12) | (dsq != dsq) else 1e-12
+        v = np.sqrt(dsq)
+        yaw = (u * wd - w * u_dot) / dsq + krsd
+        kap = yaw / v
+        bb = kr / om
+        st = (kap - bb) / (kap * bb * wb2 + 1.0) if steer_road else kap
+        at = (u * u_dot + w * wd) / v
+        x = abs(v * yaw)
+        m0[k] = x if (x >= m0[k]) | (x != x) else m0[k]
+        x = abs(yaw)
+        m1[k] = x if (x >= m1[k]) | (x != x) else m1[k]
+        x = abs(kap)
+        m2[k] = x if (x >= m2[k]) | (x != x) else m2[k]
+        x = abs(st)
+        m3[k] = x if (x >= m3[k]) | (x != x) else m3[k]
+        m4[k] = at if (at >= m4[k]) | (at != at) else m4[k]
+        x = -at
+        m5[k] = x if (x >= m5[k]) | (x != x) else m5[k]
+        m6[k] = v if (v >= m6[k]) | (v != v) else m6[k]
+        x = -sd
+        m7[k] = x if (x >= m7[k]) | (x != x) else m7[k]
+        vs[k] = v
+
+
+def _gap_maxima(A, gmat, Tr, vs, M):  # pragma: no cover
+    """One sample of the gap rows: per neighbour ``g``, the running maximum ``M[8 + g]`` of
+    its gap-linear term plus the speed terms ``gmat[g]`` (-1e3 while the ego is not beside
+    the neighbour's lane, ``|lateral offset| >= 1``)."""
+    nj = gmat.shape[0]
+    for g in range(nj):
+        lead = gmat[g, 0]
+        hv = gmat[g, 1]
+        ht = gmat[g, 2]
+        lin = A[6 + g]
+        lat = A[6 + nj + g]
+        mg = M[8 + g]
+        for k in range(vs.size):
+            v = vs[k]
+            T = Tr[k]
+            qv = (lead * v + abs(hv * (v * T) + ht * T)) + lin[k]
+            qv = -1e3 if abs(lat[k]) >= 1.0 else qv
+            mg[k] = qv if (qv >= mg[k]) | (qv != qv) else mg[k]
+
+
+def _objective_rows(X, M, rows, fpar, J, G):  # pragma: no cover
+    """From the maxima ``M``: the eq. 22 objective ``J`` (duration, end speed and the four
+    weighted comfort rows) and the scaled, offset rows ``G`` (the slip and steer rows through
+    their atan, the gap rows floored at -1); NaN becomes +inf."""
+    R = G.shape[1]
+    vfl = fpar[3]
     sc = rows[0]
     off = rows[1]
-    for k in range(K):
+    for k in range(X.shape[0]):
         T = X[k, 0]
         v = X[k, 1]
         r = X[k, 2]
@@ -408,6 +412,31 @@ def _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, M, J, G):  # pragm
         for q in range(R):
             gq = G[k, q]
             G[k, q] = np.inf if gq != gq else gq
+
+
+def _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, M, J, G):  # pragma: no cover
+    """``J`` (K,), ``G`` (K, 8 + J) of the swarm ``X`` (K, 3); the same values as
+    ``LaneChangeProblem.cost`` (numba; work arrays ``pc`` (14, Kp), ``A`` (6 + 2 J, Kp),
+    ``M`` (8 + J + 2, Kp) with ``Kp >= K`` a multiple of 8): the powers of the candidates,
+    then per sample the row blocks, the curvature, the limit and gap maxima, then the
+    objective and the rows."""
+    R = 8 + gmat.shape[0]
+    const_k = fpar[0] != 0.0
+    imax = fpar[2]
+    steer_road = fpar[8] != 0.0
+    wb2 = fpar[9]
+    _powers(X, pc)
+    for q in range(R):
+        for k in range(pc.shape[1]):
+            M[q, k] = -np.inf
+    vs = M[R]
+    krs = M[R + 1]
+    for j in range(coef.shape[1]):
+        _row_blocks(coef, cols, pc, j, A)
+        _curvature(A[5], ktab, imax, krs)
+        _limit_maxima(A, krs, const_k, steer_road, wb2, M, vs)
+        _gap_maxima(A, gmat, pc[3], vs, M)
+    _objective_rows(X, M, rows, fpar, J, G)
 
 
 def _cost_entry(X, coef, cols, gmat, ktab, rows, fpar):  # pragma: no cover
@@ -450,6 +479,8 @@ def _argmin(a):  # pragma: no cover
 
 
 def _best_index(pJ, pkey, pfeas, n_pfeas, tmp):  # pragma: no cover
+    """The global best by Deb's rules: the cheapest feasible personal best, else the least
+    penalised one (``tmp``: work of size n)."""
     n = pJ.size
     if n_pfeas == n:
         return _argmin(pJ)
@@ -458,6 +489,148 @@ def _best_index(pJ, pkey, pfeas, n_pfeas, tmp):  # pragma: no cover
             tmp[i] = pJ[i] if pfeas[i] else np.inf
         return _argmin(tmp)
     return _argmin(pkey)
+
+
+def _init_swarm(lo, hi, vmax, U, X, V):  # pragma: no cover
+    """The initial swarm from the first ``2 n d`` uniforms (``optimise``'s order): positions
+    uniform in the box, velocities uniform in ``[-vmax, vmax]``."""
+    n, d = X.shape
+    nd = n * d
+    for i in range(n):
+        for q in range(d):
+            X[i, q] = lo[q] + (hi[q] - lo[q]) * U[i * d + q]
+            V[i, q] = -vmax[q] + 2.0 * vmax[q] * U[nd + i * d + q]
+
+
+def _move(X, V, PB, gb, U, base, w, c1, c2, vmax, lo, hi):  # pragma: no cover
+    """Velocity and position update: eq. 20 (``r1, r2`` from ``U[base:base + 2 n d]``) with
+    eq. 21's clamp, then the absorbing walls (a particle stopped by a wall loses its speed)."""
+    n, d = X.shape
+    nd = n * d
+    for i in range(n):
+        for q in range(d):
+            x = X[i, q]
+            r1 = U[base + i * d + q] * c1
+            r2 = U[base + nd + i * d + q] * c2
+            v = V[i, q] * w
+            v = v + (PB[i, q] - x) * r1
+            v = v + (gb[q] - x) * r2
+            vm = vmax[q]
+            v = v if v <= vm else vm
+            v = v if v >= -vm else -vm
+            xn = x + v
+            xc = xn if xn <= hi[q] else hi[q]
+            xc = xc if xc >= lo[q] else lo[q]
+            X[i, q] = xc
+            V[i, q] = v * (1.0 if xc == xn else 0.0)
+
+
+def _violations(G, col, feas):  # pragma: no cover
+    """Per row, the swarm's summed violation (``max(G, 0)``) into ``col``; per particle,
+    feasibility (no row violated) into ``feas``. Returns whether any particle violates."""
+    n, m = G.shape
+    any_viol = False
+    for q in range(m):
+        col[q] = 0.0
+    for i in range(n):
+        rs = 0.0
+        for q in range(m):
+            x = G[i, q]
+            x = x if x > 0.0 else 0.0
+            rs += x
+            col[q] += x
+        feas[i] = rs == 0.0
+        if rs > 0.0:
+            any_viol = True
+    return any_viol
+
+
+def _weights(col, L):  # pragma: no cover
+    """Eq. 23's adaptive weights: each row's share of the summed violation (0 without any)."""
+    tot = 0.0
+    for q in range(col.size):
+        tot += col[q]
+    for q in range(col.size):
+        L[q] = col[q] / tot if tot > 0.0 else 0.0
+
+
+def _init_bests(X, J, G, feas, L, key, PB, pJ, pG, pkey, pfeas):  # pragma: no cover
+    """Deb's keys of the initial swarm (``J`` if feasible, else the penalty), which is also
+    its personal bests."""
+    n, d = X.shape
+    for i in range(n):
+        key[i] = J[i] if feas[i] else _penalty(G, i, L)
+        for q in range(d):
+            PB[i, q] = X[i, q]
+        pJ[i] = J[i]
+        pkey[i] = key[i]
+        pfeas[i] = feas[i]
+        for q in range(G.shape[1]):
+            pG[i, q] = G[i, q]
+
+
+def _mark_better(J, G, feas, key, pJ, pG, pfeas, pkey, L, n_pfeas, any_viol,
+                 better):  # pragma: no cover
+    """Deb's rules for the personal bests: ``better[i]`` 1.0 where particle ``i``'s new point
+    replaces its personal best, else 0.0. Sets the new points' keys and, when some point
+    violates (eq. 23's weights ``L`` then changed), re-keys the infeasible personal bests."""
+    n = J.size
+    if any_viol:
+        for i in range(n):
+            key[i] = J[i] if feas[i] else _penalty(G, i, L)
+        if n_pfeas < n:
+            for i in range(n):
+                pkey[i] = pJ[i] if pfeas[i] else _penalty(pG, i, L)
+        for i in range(n):
+            b = (feas[i] and not pfeas[i]) or (feas[i] == pfeas[i] and key[i] < pkey[i])
+            better[i] = 1.0 if b else 0.0
+    else:
+        for i in range(n):
+            feas[i] = True
+            key[i] = J[i]
+            b = J[i] < pkey[i] or not pfeas[i]
+            better[i] = 1.0 if b else 0.0
+
+
+def _replace_bests(X, J, G, feas, key, better, PB, pJ, pG, pkey, pfeas):  # pragma: no cover
+    """Personal best update: the marked particles' new points become their personal bests;
+    returns how many did."""
+    n, d = X.shape
+    n_better = 0
+    for i in range(n):
+        if better[i] != 0.0:
+            n_better += 1
+            for q in range(d):
+                PB[i, q] = X[i, q]
+            for q in range(G.shape[1]):
+                pG[i, q] = G[i, q]
+            pJ[i] = J[i]
+            pkey[i] = key[i]
+            pfeas[i] = feas[i]
+    return n_better
+
+
+def _global_best(PB, pJ, pkey, pfeas, tmp, gb):  # pragma: no cover
+    """Global best update: the best personal best's index (returned) and position (``gb``),
+    and the number of feasible personal bests."""
+    n_pfeas = 0
+    for i in range(pJ.size):
+        if pfeas[i]:
+            n_pfeas += 1
+    g = _best_index(pJ, pkey, pfeas, n_pfeas, tmp)
+    for q in range(gb.size):
+        gb[q] = PB[g, q]
+    return g, n_pfeas
+
+
+def _stall(new, stall, best_feasible, tol):  # pragma: no cover
+    """Early stop's count: the iterations since the best feasible cost last improved by more
+    than ``tol`` (relative); returns the count and the best feasible cost so far."""
+    if best_feasible == np.inf or (best_feasible - new > tol * max(abs(best_feasible), 1e-12)):
+        stall = 0
+    else:
+        stall += 1
+    return stall, min(best_feasible, new)
 
 
 def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_iter,
@@ -489,43 +662,12 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
     col = np.empty(m)
     L = np.empty(m)
     history = np.empty(n_iter + 1)
-    nd = n * d
-    for i in range(n):
-        for q in range(d):
-            X[i, q] = lo[q] + (hi[q] - lo[q]) * U[i * d + q]
-            V[i, q] = -vmax[q] + 2.0 * vmax[q] * U[nd + i * d + q]
+    _init_swarm(lo, hi, vmax, U, X, V)
     _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, Mw, J, G)
-    # Eq. 23 weights and Deb's keys of the initial swarm
-    tot = 0.0
-    for q in range(m):
-        col[q] = 0.0
-    n_pfeas = 0
-    for i in range(n):
-        rs = 0.0
-        for q in range(m):
-            x = G[i, q]
-            x = x if x > 0.0 else 0.0
-            rs += x
-            col[q] += x
-        feas[i] = rs == 0.0
-    for q in range(m):
-        tot += col[q]
-    for q in range(m):
-        L[q] = col[q] / tot if tot > 0.0 else 0.0
-    for i in range(n):
-        key[i] = J[i] if feas[i] else _penalty(G, i, L)
-        for q in range(d):
-            PB[i, q] = X[i, q]
-        pJ[i] = J[i]
-        pkey[i] = key[i]
-        pfeas[i] = feas[i]
-        for q in range(m):
-            pG[i, q] = G[i, q]
-        if feas[i]:
-            n_pfeas += 1
-    g = _best_index(pJ, pkey, pfeas, n_pfeas, tmp)
-    for q in range(d):
-        gb[q] = PB[g, q]
+    _violations(G, col, feas)
+    _weights(col, L)
+    _init_bests(X, J, G, feas, L, key, PB, pJ, pG, pkey, pfeas)
+    g, n_pfeas = _global_best(PB, pJ, pkey, pfeas, tmp, gb)
     history[0] = pJ[g] if pfeas[g] else pJ[g] + scale * pkey[g]
     status = 0
     stall = 0
@@ -536,93 +678,21 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
         status = 2
         n_run = 0
     for it in range(1, n_run + 1):
-        w = sched[it - 1, 0]
-        c1 = sched[it - 1, 1]
-        c2 = sched[it - 1, 2]
-        base = 2 * nd * it
-        # Eq. 20 with eq. 21's clamp; then the absorbing walls
-        for i in range(n):
-            for q in range(d):
-                x = X[i, q]
-                r1 = U[base + i * d + q] * c1
-                r2 = U[base + nd + i * d + q] * c2
-                v = V[i, q] * w
-                v = v + (PB[i, q] - x) * r1
-                v = v + (gb[q] - x) * r2
-                vm = vmax[q]
-                v = v if v <= vm else vm
-                v = v if v >= -vm else -vm
-                xn = x + v
-                xc = xn if xn <= hi[q] else hi[q]
-                xc = xc if xc >= lo[q] else lo[q]
-                X[i, q] = xc
-                V[i, q] = v * (1.0 if xc == xn else 0.0)
+        _move(X, V, PB, gb, U, 2 * n * d * it, sched[it - 1, 0], sched[it - 1, 1],
+              sched[it - 1, 2], vmax, lo, hi)
         _swarm_cost(X, coef, cols, gmat, ktab, rows, fpar, pc, A, Mw, J, G)
-        # Eq. 23 weights from the current swarm; Deb's rules for the personal bests
-        any_viol = False
-        for q in range(m):
-            col[q] = 0.0
-        for i in range(n):
-            rs = 0.0
-            for q in range(m):
-                x = G[i, q]
-                x = x if x > 0.0 else 0.0
-                rs += x
-                col[q] += x
-            feas[i] = rs == 0.0
-            if rs > 0.0:
-                any_viol = True
-        n_better = 0
+        any_viol = _violations(G, col, feas)
         if any_viol:
-            tot = 0.0
-            for q in range(m):
-                tot += col[q]
-            for q in range(m):
-                L[q] = col[q] / tot
-            for i in range(n):
-                key[i] = J[i] if feas[i] else _penalty(G, i, L)
-            if n_pfeas < n:
-                for i in range(n):
-                    pkey[i] = pJ[i] if pfeas[i] else _penalty(pG, i, L)
-            for i in range(n):
-                better = (feas[i] and not pfeas[i]) or (feas[i] == pfeas[i] and key[i] < pkey[i])
-                tmp[i] = 1.0 if better else 0.0
-        else:
-            for i in range(n):
-                feas[i] = True
-                key[i] = J[i]
-                better = J[i] < pkey[i] or not pfeas[i]
-                tmp[i] = 1.0 if better else 0.0
-        for i in range(n):
-            if tmp[i] != 0.0:
-                n_better += 1
-                for q in range(d):
-                    PB[i, q] = X[i, q]
-                for q in range(m):
-                    pG[i, q] = G[i, q]
-                pJ[i] = J[i]
-                pkey[i] = key[i]
-                pfeas[i] = feas[i]
-        if n_better:
-            n_pfeas = 0
-            for i in range(n):
-                if pfeas[i]:
-                    n_pfeas += 1
-            g = _best_index(pJ, pkey, pfeas, n_pfeas, tmp)
-            for q in range(d):
-                gb[q] = PB[g, q]
+            _weights(col, L)  # from the current swarm
+        _mark_better(J, G, feas, key, pJ, pG, pfeas, pkey, L, n_pfeas, any_viol, tmp)
+        if _replace_bests(X, J, G, feas, key, tmp, PB, pJ, pG, pkey, pfeas):
+            g, n_pfeas = _global_best(PB, pJ, pkey, pfeas, tmp, gb)
         history[it] = pJ[g] if pfeas[g] else pJ[g] + scale * pkey[g]
         if pfeas[g] and pJ[g] <= stop_cost:
             status = 2
             break
         if patience > 0 and pfeas[g]:
-            new = pJ[g]
-            if best_feasible == np.inf or (
-                    best_feasible - new > tol * max(abs(best_feasible), 1e-12)):
-                stall = 0
-            else:
-                stall += 1
-            best_feasible = min(best_feasible, new)
+            stall, best_feasible = _stall(pJ[g], stall, best_feasible, tol)
             if stall >= patience:
                 status = 1
                 break
@@ -634,8 +704,19 @@ def _ipso_loop(coef, cols, gmat, ktab, rows, fpar, lo, hi, vmax, U, sched, n, n_
 #: The plain Python functions that _compiled() replaces by their numba dispatchers (numba
 #: resolves the globals a compiled function calls when it compiles it).
 _PY_FUNCS: dict[str, Any] = {f.__name__: f for f in (
-    _pmax, _pack_blocks, _swarm_cost, _cost_entry, _penalty, _argmin, _best_index,
-    _ipso_loop)}
+    _pmax, _pack_blocks, _powers, _row_blocks, _curvature, _limit_maxima, _gap_maxima,
+    _objective_rows, _swarm_cost, _cost_entry, _penalty, _argmin, _best_index, _init_swarm,
+    _move, _violations, _weights, _init_bests, _mark_better, _replace_bests, _global_best,
+    _stall, _ipso_loop)}
+
+#: The named parts of _swarm_cost and _ipso_loop: numba inlines them into their caller (its IR,
+#: before LLVM), so that the caller compiles to the code of one function. Called as separate
+#: functions, LLVM does not vectorise _limit_maxima's loop over the particles (its fourteen
+#: arrays arrive as unrelated pointers) and a 30 x 50 plan takes about 1.6 times as long.
+_INLINE = frozenset({
+    "_powers", "_row_blocks", "_curvature", "_limit_maxima", "_gap_maxima", "_objective_rows",
+    "_init_swarm", "_move", "_violations", "_weights", "_init_bests", "_mark_better",
+    "_replace_bests", "_global_best", "_stall"})
 
 
 @dataclass(frozen=True)
@@ -652,8 +733,11 @@ def _jit_all(numba: Any) -> str:
     cache_dir = ""
     g = globals()
     for name, fn in _PY_FUNCS.items():
+        opts: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+        if name in _INLINE:
+            opts["inline"] = "always"
         try:
-            g[name] = numba.njit(cache=True, error_model="numpy")(fn)
+            g[name] = numba.njit(**opts)(fn)
         except RuntimeError as exc:
             # "cannot cache function ...: no locator available": neither this package's
             # __pycache__ nor numba's user cache directory is writable
@@ -661,7 +745,7 @@ def _jit_all(numba: Any) -> str:
                 raise
             numba.config.CACHE_DIR = os.path.join(tempfile.gettempdir(),
                                                   f"afep-sumo-numba-{os.getuid()}")
-            g[name] = numba.njit(cache=True, error_model="numpy")(fn)
+            g[name] = numba.njit(**opts)(fn)
     try:
         cache_dir = str(g["_ipso_loop"].stats.cache_path)
     except AttributeError:  # pragma: no cover - other numba versions

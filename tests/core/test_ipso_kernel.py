@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
 import subprocess
 import sys
 import textwrap
@@ -153,14 +154,29 @@ PLANTS = {
 }
 
 
+def _source(name: str) -> str:
+    return textwrap.dedent(inspect.getsource(K._PY_FUNCS[name]))
+
+
 def planted_cost(old: str, new: str):
-    """A compiled cost with one line of the kernel's source changed (no cache)."""
-    src = textwrap.dedent(inspect.getsource(K._PY_FUNCS["_swarm_cost"]))
-    assert old in src
-    # a name and module of its own, so that its compiled symbols never meet the kernel's
-    src = src.replace("def _swarm_cost(", "def _planted_swarm_cost(")
+    """A compiled cost with one line of the kernel's source changed (no cache): the line is in
+    ``_swarm_cost`` or in one of the parts it calls; that part and ``_swarm_cost`` are compiled
+    again, the part changed and ``_swarm_cost`` calling it."""
+    assert K.numba_available()  # the kernel's other functions are numba dispatchers
+    top = _source("_swarm_cost")
+    (part,) = [name for name in K._PY_FUNCS if old in _source(name)]
+    assert part == "_swarm_cost" or re.search(rf"\b{part}\(", top)
+    # names and a module of their own, so that their compiled symbols never meet the kernel's
     ns = {**vars(K), "__name__": "planted_ipso_kernel"}
-    exec(compile(src.replace(old, new), "<planted>", "exec"), ns)  # noqa: S102
+    if part != "_swarm_cost":
+        src = _source(part).replace(old, new).replace(f"def {part}(", f"def _planted{part}(")
+        exec(compile(src, "<planted>", "exec"), ns)  # noqa: S102
+        ns[f"_planted{part}"] = numba.njit(error_model="numpy")(ns[f"_planted{part}"])
+        top = re.sub(rf"\b{part}\(", f"_planted{part}(", top)
+    else:
+        top = top.replace(old, new)
+    top = top.replace("def _swarm_cost(", "def _planted_swarm_cost(")
+    exec(compile(top, "<planted>", "exec"), ns)  # noqa: S102
     planted = numba.njit(error_model="numpy")(ns["_planted_swarm_cost"])
 
     def factory(prob):
