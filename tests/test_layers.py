@@ -6,8 +6,14 @@ The floors, bottom up (``LAYERS``): the foundation (``afep_sumo/__init__``, ``er
 module may import its own floor and the floors below; :func:`check_package` walks every import
 with ``ast`` (inside functions too) and lists each upward import, each cycle among the
 package's modules, and each import inside a function that is not the deferral of a heavy
-optional extra with a comment saying so. The tests at the end plant each fault in a small
-package of their own and watch the checker find it.
+optional extra with a comment saying so; :func:`long_functions` lists every function longer
+than ``MAX_FUNCTION_LINES``. The tests at the end plant each fault in a small package of their
+own and watch the checker find it.
+
+The functions' lengths, longest first (the figure of issue 14's goal)::
+
+    python -c "import sys; sys.path[:0] = ['tests']; from test_layers import *; \
+        print(*long_functions(PACKAGE, 60), sep='\n')"
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 #: What may be imported inside a function: heavy optional extras (and SUMO's bindings, which the
 #: simulator opens when a run starts), each with a comment on its line or the line above.
 DEFERRABLE = ("matplotlib", "deap", "dask", "distributed", "numba", "libsumo", "traci", "sumo")
+#: No function of the package is longer than this: its lines from ``def`` to its last line
+#: (decorators left out; a method or a nested function counts on its own, and in its parent).
+MAX_FUNCTION_LINES = 80
 
 
 @dataclass(frozen=True)
@@ -154,6 +163,20 @@ def check_package(root: Path, top: str = "afep_sumo") -> Report:
     return Report(upward=upward, cycles=_cycles(graph), in_function=in_function)
 
 
+def long_functions(root: Path, limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """Every function under ``root`` longer than ``limit`` lines, as ``path:line name: N
+    lines``, longest first."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = (node.end_lineno or node.lineno) - node.lineno + 1
+                if n > limit:
+                    found.append((-n, str(path.relative_to(root.parent)), node.lineno,
+                                  node.name))
+    return [f"{p}:{line} {name}: {-m} lines" for m, p, line, name in sorted(found)]
+
+
 def test_imports_go_down_only() -> None:
     assert check_package(PACKAGE).upward == []
 
@@ -176,6 +199,12 @@ def test_no_module_imports_another_ones_private_names() -> None:
                           for a in node.names if a.name.startswith("_")
                           and not a.name.startswith("__")]
     assert found == []
+
+
+def test_no_function_is_longer_than_80_lines() -> None:
+    # issue 14: a long function mixing jobs is split into named parts (the compiled IPSO
+    # kernel's included: its parts are inlined by numba, see ipso_kernel._INLINE)
+    assert long_functions(PACKAGE) == []
 
 
 def test_every_module_is_on_a_floor() -> None:
@@ -237,3 +266,16 @@ def test_checker_allows_a_commented_heavy_extra_only(tmp_path: Path) -> None:
         "afep_sumo.app.plots:5 imports matplotlib inside a function (no comment)",
         "afep_sumo.app.plots:8 imports json inside a function",
     ]
+
+
+def test_checker_finds_a_long_function(tmp_path: Path) -> None:
+    def body(n: int, indent: str) -> str:
+        return "".join(f"{indent}x{i} = {i}\n" for i in range(n))
+
+    root = _package(tmp_path, {"core/long.py": (
+        "def short():\n" + body(79, "    ")  # lines 1-80: the limit itself
+        + "\n\nclass C:\n    def method(self):\n" + body(80, "        ")  # 84-164
+        + "\n\ndef outer():\n    def inner():\n" + body(80, "        "))})  # 167-248, 168-248
+    assert long_functions(root) == ["afep_sumo/core/long.py:167 outer: 82 lines",
+                                    "afep_sumo/core/long.py:84 method: 81 lines",
+                                    "afep_sumo/core/long.py:168 inner: 81 lines"]
