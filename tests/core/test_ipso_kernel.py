@@ -155,6 +155,9 @@ PLANTS = {
 
 def planted_cost(old: str, new: str):
     """A compiled cost with one line of the kernel's source changed (no cache)."""
+    # the helpers it calls must be numba's dispatchers: load the kernel (the plants failed when
+    # run without a test before them that had)
+    assert K.resolve_kernel("numba") == "numba"
     src = textwrap.dedent(inspect.getsource(K._PY_FUNCS["_swarm_cost"]))
     assert old in src
     # a name and module of its own, so that its compiled symbols never meet the kernel's
@@ -183,7 +186,12 @@ def planted_cost(old: str, new: str):
 def test_a_planted_error_in_the_kernel_cost_is_caught(plant, synthetic):
     old, new = PLANTS[plant]
     assert cost_mismatch(planted_cost(old, new), synthetic) > 1e-6
-    # and the unplanted source through the same path agrees
+
+
+def test_the_unplanted_source_through_the_planting_path_agrees(synthetic):
+    # the control of the plants above: the same path with nothing changed (one compilation;
+    # planted_cost(old, old) is the same source for every plant)
+    old = PLANTS[sorted(PLANTS)[0]][0]
     assert cost_mismatch(planted_cost(old, old), synthetic) < 1e-12
 
 
@@ -367,6 +375,11 @@ def test_broken_numba_falls_back_with_one_warning(monkeypatch, fresh_loader, syn
 def test_unwritable_cache_goes_to_the_temporary_directory(monkeypatch, fresh_loader, tmp_path,
                                                           synthetic):
     real = numba
+    # load the real kernel once first: numba imports parts of itself lazily on its first
+    # compilation or cache load (``from numba import literal_unroll``), which must not meet
+    # the fake module below (the test failed when run alone)
+    assert K.resolve_kernel("numba") == "numba"
+    K._compiled.cache_clear()
     fake = types.ModuleType("numba")
     fake.__version__ = real.__version__
     fake.config = types.SimpleNamespace(CACHE_DIR="")  # type: ignore[attr-defined]
@@ -376,7 +389,9 @@ def test_unwritable_cache_goes_to_the_temporary_directory(monkeypatch, fresh_loa
         if not fake.config.CACHE_DIR:
             raise RuntimeError("cannot cache function 'f': no locator available for file 'x'")
         seen.append(fake.config.CACHE_DIR)
-        return real.njit(**{**opts, "cache": False})
+        # the real numba caches where it always does (the suite has compiled the kernel by
+        # now, so this loads it instead of compiling it again, seconds per run of the suite)
+        return real.njit(**opts)
 
     fake.njit = njit  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "numba", fake)
