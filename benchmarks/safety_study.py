@@ -81,12 +81,13 @@ def families(scenarios_dir: Path = REPO / "scenarios") -> list[Path]:
 
 
 def run_batches(out: Path, seeds_per_family: int, random_traffic_seeds: int, jobs: int, *,
-                resume: bool, files: list[Path]) -> int:
+                resume: bool, files: list[Path], overrides: tuple[str, ...] = ()) -> int:
     """Both batches (families, random traffic) with ``afep-sumo batch`` in a subprocess.
 
     The subprocess is this Python with this repository first on its path, so it runs the same
     afep_sumo as the script. Returns the worst exit code (0 all ok, 1 some run failed); a
-    bad-input exit (2) or an interrupted batch stops the study.
+    bad-input exit (2) or an interrupted batch stops the study. ``overrides`` are passed to
+    both batches as ``--set KEY=VALUE``.
     """
     exe = [sys.executable, "-c",
            "import sys; from afep_sumo.app.cli import main; sys.exit(main(sys.argv[1:]))"]
@@ -101,6 +102,8 @@ def run_batches(out: Path, seeds_per_family: int, random_traffic_seeds: int, job
             continue
         cmd = [*exe, "batch", *scenario_files, "--seeds", f"0:{n}", "--controller",
                ",".join(CONTROLLERS), "--jobs", str(jobs), "--out", str(out / name)]
+        for item in overrides:
+            cmd += ["--set", item]
         if resume:
             cmd.append("--resume")
         print("+ afep-sumo", " ".join(cmd[3:]), file=sys.stderr, flush=True)
@@ -460,6 +463,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--families", default="",
                     help="comma-separated family names (safety_dense,...; default: all)")
     ap.add_argument("--resume", action="store_true", help="keep finished runs in --out")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override passed to both batches (repeatable; e.g. "
+                         "simulation.duration_s=10 for a quick trial, not for the study)")
     ap.add_argument("--no-run", action="store_true", help="only aggregate an existing --out")
     ap.add_argument("--label", default="",
                     help="a line shown above the generated tables (e.g. 'Trial run')")
@@ -491,11 +497,14 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     if not args.no_run:
         code = run_batches(args.out, args.seeds_per_family, args.random_traffic_seeds,
-                           args.jobs, resume=args.resume, files=files)
+                           args.jobs, resume=args.resume, files=files,
+                           overrides=tuple(args.overrides))
     shown = ["benchmarks/safety_study.py", "--seeds-per-family", str(args.seeds_per_family),
              "--random-traffic-seeds", str(args.random_traffic_seeds), "--jobs", str(args.jobs)]
     if args.families:
         shown += ["--families", args.families]
+    for item in args.overrides:
+        shown += ["--set", item]
     _, _, block = report(args.out, label=args.label, command=" ".join(shown),
                          aggregate_csv=args.aggregate_csv, collisions_csv=args.collisions_csv,
                          docs=None if args.no_docs else args.docs)

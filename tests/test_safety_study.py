@@ -181,15 +181,21 @@ def test_markdown_block_and_its_replacement() -> None:
 
 @pytest.mark.sumo
 def test_small_study_end_to_end(tmp_path: Path) -> None:
-    """Two seeds of one family and one of random traffic, both controllers, real SUMO."""
+    """Two seeds of one family and one of random traffic, both controllers, real SUMO; 10 s
+    simulated instead of the scenarios' 60 (the study's plumbing is under test, not the runs)."""
     docs = tmp_path / "safety.md"
     docs.write_text(f"# S\n{study.BEGIN}\n{study.END}\n")
     out = tmp_path / "out"
     code = study.main(["--seeds-per-family", "2", "--random-traffic-seeds", "1", "--jobs", "1",
                        "--families", "safety_sparse", "--out", str(out), "--label", "test",
+                       "--set", "simulation.duration_s=10",
                        "--aggregate-csv", str(tmp_path / "agg.csv"),
                        "--collisions-csv", str(tmp_path / "coll.csv"), "--docs", str(docs)])
     assert code == 0
+    # the override reached every run of both batches
+    for summary in out.glob("*/runs/*/*/seed_*/summary.csv"):
+        assert pd.read_csv(summary)["sim_time_s"].tolist() == [10.0], summary
+    assert len(list(out.glob("*/runs/*/*/seed_*/summary.csv"))) == 6
     agg = pd.read_csv(tmp_path / "agg.csv")
     assert set(zip(agg["scenario"], agg["controller"], strict=True)) == {
         (s, c) for s in ("safety_sparse", "random_traffic") for c in ("afep", "sumo")}
