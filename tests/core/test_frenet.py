@@ -147,8 +147,10 @@ def test_sine_round_trip_and_foot_points(sine: ReferencePath) -> None:
     np.testing.assert_allclose(d_f, d, atol=1e-6)
     assert np.abs(sine.to_global(s_f, d_f) - xy).max() < 1e-3
     # brute-force oracle: |d| is the distance to the nearest of many points of the path
-    dense = sine.position(np.linspace(0.0, sine.length, 200_001))
-    dist = np.sqrt(((xy[:, None, :] - dense[None, ::4, :]) ** 2).sum(-1)).min(axis=1)
+    dense = sine.position(np.linspace(0.0, sine.length, 200_001))[::4]
+    # (x and y apart: one (400, 50001) temporary less at a time, 10x faster than (..., 2))
+    dist = np.sqrt(np.min((xy[:, 0, None] - dense[None, :, 0]) ** 2
+                          + (xy[:, 1, None] - dense[None, :, 1]) ** 2, axis=1))
     assert np.all(np.abs(d_f) <= dist + 1e-9)
     assert np.all(np.abs(d_f) >= dist - 1e-3)
 
