@@ -161,14 +161,15 @@ def test_dask_run_past_its_time_limit(tmp_path, monkeypatch) -> None:
     pytest.importorskip("distributed")
     out = tmp_path / "out"
     # one run, which hangs (a second, normal run could itself exceed so short a limit on a
-    # loaded machine: the worker imports the runner and libsumo inside the limit)
+    # loaded machine: the worker imports the runner and libsumo inside the limit); alone, it
+    # is the only thing that can reach the limit, so 1 s does (the limit is the test's cost)
     monkeypatch.setenv("AFEP_SUMO_BATCH_HOOK", "1:hang")
     assert main(["batch", str(_scenario(tmp_path, 1.0)), "--seeds", "1:2", "--controller",
-                 "sumo", "--jobs", "1", "--executor", "dask", "--timeout", "3", "--out",
+                 "sumo", "--jobs", "1", "--executor", "dask", "--timeout", "1", "--out",
                  str(out), "--quiet"]) == 1
     runs = pd.read_csv(out / "runs.csv", keep_default_na=False)
     assert list(runs.status) == ["timeout"]
-    assert "time limit of 3 s" in runs.error[0]
+    assert "time limit of 1 s" in runs.error[0]
     runs_dir = out / "runs" / "case1" / "sumo"
     assert not runs_dir.exists() or list(runs_dir.iterdir()) == []  # no marker, no staging
 
