@@ -142,6 +142,12 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
     late = ControllerLog(events=[{"time_s": 0.5, "vehicle": "SV", "event": "manoeuvre_start"}])
     assert build_reports(replace(rec, snapshots=snaps, log=late)).summary[
         "lane_change_start_s"] == pytest.approx(0.3)
+    # ... but one a rounding error after it (the controller's clock against the trace's
+    # times[3] = 0.30000000000000004) is: its own time is the start
+    t_mark = times[3] + 5e-10
+    near = ControllerLog(events=[{"time_s": t_mark, "vehicle": "SV", "event": "manoeuvre_start"}])
+    assert build_reports(replace(rec, snapshots=snaps, log=near)).summary[
+        "lane_change_start_s"] == t_mark
 
 
 def test_ssm_minimum_ttc(tmp_path: Path) -> None:
@@ -157,12 +163,12 @@ def test_ssm_minimum_ttc(tmp_path: Path) -> None:
 
 
 def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, float, int, float]],
-               t0: float = 0.0) -> RunRecord:
+               t0: float = 0.0, dt: float = DT) -> RunRecord:
     """vehicles: (id, role, angle at t = 0 [deg], lane radius, ground speed, SUMO lane index,
-    ground acceleration reported) in the order SUMO lists them."""
+    ground acceleration reported) in the order SUMO lists them; samples ``dt`` apart."""
     scenario = load_scenario(CASE1)
     road = load_road_for(scenario)
-    times = np.arange(N_STEPS) * DT
+    times = np.arange(N_STEPS) * dt
     snaps = np.zeros((N_STEPS, len(vehicles), 6))
     for i, (_, role, deg, radius, speed, lane, accel) in enumerate(vehicles):
         snaps[:, i, :3] = _circle(deg, radius, speed, times)
@@ -277,10 +283,15 @@ def test_an_ego_alone(tmp_path: Path) -> None:
 
 
 def test_records_are_frozen(tmp_path: Path) -> None:
-    from afep_sumo.report.metrics import kinematics
+    from afep_sumo.report import metrics as M
 
     rec = _record(tmp_path)
-    for obj, name in ((rec, "times"), (kinematics(rec), "speed")):
+    kin = M.kinematics(rec)
+    ego = M._ego(rec)
+    # the intermediate records of build_reports too: each is computed once and only read
+    for obj, name in ((rec, "times"), (kin, "speed"), (ego, "index"),
+                      (M._Gaps(0, 1.0, 2.0), "contacts"),
+                      (M._ego_dynamics(rec, kin, ego), "violated")):
         with pytest.raises(AttributeError):
             setattr(obj, name, None)
 
@@ -313,6 +324,9 @@ def _emergency_end(t: float) -> dict:
     ([_emergency(0.5, duration_s="")], 6),
     # two emergencies: 0.0 ... 0.2 (0.0 + 2 steps) and 0.8 ... 1.0: 3 + 3 steps
     ([_emergency(0.0), _emergency(1.0)], 5),
+    # an end at the very instant of the emergency ("at or after"): that one, not the later
+    # 0.9; widened 0.3 ... 0.7 s, 5 steps (to 0.9: 0.3 ... 1.1, 8 steps)
+    ([_emergency(0.5, duration_s=3.0), _emergency_end(0.5), _emergency_end(0.9)], 6),
     ([], 11),
 ])
 def test_limit_violations_outside_an_emergency(tmp_path: Path, events: list[dict],
@@ -533,6 +547,16 @@ def test_lane_change_tolerance_edges_and_an_unfinished_change() -> None:
     lane = np.argmin(np.abs(back[:, None] - offsets), axis=1)
     assert lane_changes(times, lane, back, offsets) == [(pytest.approx(0.1), pytest.approx(0.4),
                                                          1, 0)]
+    # a switch at the very first step, from lane 0 (not the final lane, lane[-1]); and two
+    # switches one step apart, each from the lane just before it
+    d = np.array([0.0, 3.0, 3.0, 3.0, 3.0, 3.0])
+    lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, d, offsets) == [(0.0, pytest.approx(0.1), 0, 1)]
+    d = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0])
+    lane = np.argmin(np.abs(d[:, None] - offsets), axis=1)
+    assert lane_changes(times, lane, d, offsets) == [
+        (pytest.approx(0.1), pytest.approx(0.2), 0, 1),
+        (pytest.approx(0.2), pytest.approx(0.3), 1, 0)]
     # never on the old centre before the switch: the start is the first step; never on the
     # new one: the end is the last step
     d = np.array([0.5, 1.0, 2.0, 2.5, 2.6, 2.7])
@@ -565,3 +589,87 @@ def test_s_starts_within_half_a_lap_of_the_reference(tmp_path: Path) -> None:
     assert first["SV"] == pytest.approx(-0.3 / 360.0 * lap, abs=0.02)
     assert first["PV"] == pytest.approx(lap / 4.0, abs=0.05)
 
+
+
+G = 9.81  # PlannerParams.g_mps2
+
+
+@pytest.mark.parametrize("limit", ["lat_accel", "yaw_rate", "slip", "steer"])
+def test_each_eq18_limit_alone_at_and_just_below_the_run(tmp_path: Path, limit: str) -> None:
+    # 8 m/s on the 65.5 m circle, every step alike: a_y = v^2 / R = 0.977 m/s^2 (0.1 g, below
+    # 0.4 g), yaw rate x v the same (below mu g = 0.8 g), slip 1.2 deg (below 10), steering
+    # atan(2.7 / 65.5) = 2.36 deg absolute, about 0 on top of the road's. One limit at a time
+    # is set to the run's own largest value: reached, not exceeded, so no step counts; 1 %
+    # lower, every one of the 11 steps exceeds it, and only it. The comparison allows 1e-9
+    # relative for rounding, no more: 1.5e-9 lower, at least the largest step counts
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 8.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    assert rec.scenario.planner.g_mps2 == G
+    s0 = build_reports(rec).summary
+    assert s0["limit_violations"] == 0
+    assert s0["max_abs_lat_accel_mps2"] == pytest.approx(64.0 / R_INNER, rel=1e-3)
+    assert s0["max_abs_steer_deg"] == pytest.approx(math.degrees(math.atan(2.7 / R_INNER)),
+                                                    rel=2e-3)
+    assert 1.0 < s0["max_abs_slip_deg"] < 1.5
+    at = {"lat_accel": {"a_y_max_g": s0["max_abs_lat_accel_mps2"] / G},
+          # yaw rate x v = v^2 kappa = a_y on the kinematic model
+          "yaw_rate": {"mu": s0["max_abs_lat_accel_mps2"] / G},
+          "slip": {"beta_max_deg": s0["max_abs_slip_deg"]},
+          "steer": {"steer_reference": "absolute", "delta_max_deg": s0["max_abs_steer_deg"]},
+          }[limit]
+    for factor, expected in ((1.0, [0]), (0.99, [N_STEPS]),
+                             (1.0 - 1.5e-9, range(1, N_STEPS + 1))):
+        values = {k: v * factor if isinstance(v, float) else v for k, v in at.items()}
+        planner = replace(rec.scenario.planner, **values)
+        got = build_reports(replace(rec, scenario=replace(rec.scenario, planner=planner)))
+        assert got.summary["limit_violations"] in expected, (limit, factor)
+
+
+def test_the_yaw_rate_limit_of_a_crawling_ego_takes_0_1_mps(tmp_path: Path) -> None:
+    # 0.05 m/s on the 65.5 m circle: yaw rate v / R = 7.63e-4 rad/s; below 0.1 m/s the check
+    # |yaw rate| v_x <= mu g takes v_x = 0.1 m/s: 7.63e-5 m/s^2, under mu g = 1e-4 (no step
+    # counts; a_y = v^2 / R = 3.8e-5 and the steering and slip, 0 below 1 m/s, hold), over
+    # mu g = 5e-5 (every step)
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 0.05, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    s = build_reports(rec).summary
+    assert s["max_abs_yaw_rate_radps"] == pytest.approx(0.05 / R_INNER, rel=1e-3)
+    for mu_g, expected in ((1e-4, 0), (5e-5, N_STEPS)):
+        planner = replace(rec.scenario.planner, mu=mu_g / G)
+        got = build_reports(replace(rec, scenario=replace(rec.scenario, planner=planner)))
+        assert got.summary["limit_violations"] == expected, mu_g
+
+
+def test_steering_from_the_path_at_exactly_1_mps(tmp_path: Path) -> None:
+    # the ego straight along the tangent x = 65.5 m at exactly 1 m/s (0.25 m per 0.25 s, exact
+    # in binary, so the finite-difference speed is exactly 1.0): from 1 m/s on the steering
+    # is the path's, 0 on a straight line, and the manoeuvre steering is minus the road's,
+    # atan(2.7 / 65.5) = 2.36 deg (below 1 m/s both would be road following: 2.36 and 0)
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 1.0, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)], dt=0.25)
+    snaps = rec.snapshots.copy()
+    snaps[:, 0, 0] = R_INNER
+    snaps[:, 0, 1] = 0.25 * np.arange(N_STEPS)
+    snaps[:, 0, 2] = math.pi / 2
+    s = build_reports(replace(rec, snapshots=snaps)).summary
+    assert s["max_abs_steer_deg"] == 0.0
+    assert s["max_abs_steer_manoeuvre_deg"] == pytest.approx(
+        math.degrees(math.atan(2.7 / R_INNER)), rel=3e-3)
+
+
+def test_curvature_of_a_vehicle_standing_at_and_below_0_1_mps(tmp_path: Path) -> None:
+    # the ego creeping with its heading fixed (yaw rate 0): at 0.1 m/s and below it counts as
+    # standing, its curvature the lane's (1 / 65.5 1/m); at 0.15 m/s it moves, and its
+    # curvature is yaw rate / speed = 0
+    rec = _record_of(tmp_path, [("SV", "ego", 0.0, R_INNER, 0.1, 1, 0.0),
+                                ("PV", "PV", 90.0, R_INNER, 2.0, 1, 0.0)])
+    snaps = rec.snapshots.copy()
+    speed = np.r_[0.0, [0.1] * 5, [0.15] * 5]  # the moved ego's speeds are as reported
+    phi = np.r_[0.0, np.cumsum(speed[1:] * DT)] / R_INNER
+    snaps[:, 0, 0], snaps[:, 0, 1] = R_INNER * np.cos(phi), R_INNER * np.sin(phi)
+    snaps[:, 0, 2] = math.pi / 2
+    snaps[:, 0, 3] = speed
+    trace = build_reports(replace(rec, snapshots=snaps)).trace
+    curvature = trace[trace.role == "ego"].curvature_1pm.to_numpy()
+    np.testing.assert_allclose(curvature[:6], 1.0 / R_INNER, rtol=2e-3)
+    np.testing.assert_allclose(curvature[6:], 0.0, atol=1e-12)  # rounding of the times
