@@ -4,6 +4,7 @@ Usage (from the repository root; ``make mutate`` runs the second form over every
 
     python tests/mutation.py planted [NAME ...]           # issue 12's planted changes
     python tests/mutation.py mutants [MODULE ...] [--max N] [--report FILE] [--rerun FILE]
+                                     [--guards TEST ...]
 
 Both work on a copy of the repository in a temporary directory, so the working tree is never
 touched. Each change is applied to the copy, the tests that guard that module run
@@ -276,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only the mutants that survived in this earlier --report (matched "
                          "by operator and source text, as lines move); the others count as "
                          "killed, so use it only when the tests have grown on the same code")
+    p2.add_argument("--guards", nargs="+", metavar="TEST",
+                    help="run these tests instead of the module's GUARDS (a subset can only "
+                         "under-count the kills: its survivors are the ones to --rerun)")
     ap.add_argument("--timeout", type=float, default=300.0, help="per test session [s]")
     args = ap.parse_args(argv)
 
@@ -287,8 +291,10 @@ def main(argv: list[str] | None = None) -> int:
             modules = sorted({c.path for c in chosen})
         else:
             modules = list(args.modules)
+        guards = {m: tuple(args.guards) if getattr(args, "guards", None) else GUARDS[m]
+                  for m in modules}
         for module in modules:  # the unchanged code must pass, or every "kill" means nothing
-            result = ws.run(Change("baseline", module, "", "", count=0), GUARDS[module],
+            result = ws.run(Change("baseline", module, "", "", count=0), guards[module],
                             args.timeout)
             if result != "survived":
                 print(f"baseline: the guards of {module} fail on unchanged code ({result})")
@@ -318,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
                     killed += 1
                     m_killed += 1
                     continue
-                result = ws.run(c, GUARDS[module], args.timeout)
+                result = ws.run(c, guards[module], args.timeout)
                 total += 1
                 if result == "survived":
                     survivors.append((module, c.name))
