@@ -144,10 +144,15 @@ def test_lane_change_start_end_and_the_controllers_mark(tmp_path: Path) -> None:
         "lane_change_start_s"] == pytest.approx(0.3)
     # ... but one a rounding error after it (the controller's clock against the trace's
     # times[3] = 0.30000000000000004) is: its own time is the start
-    t_mark = times[3] + 5e-10
+    t_mark = rec.times[3] + 5e-10
     near = ControllerLog(events=[{"time_s": t_mark, "vehicle": "SV", "event": "manoeuvre_start"}])
     assert build_reports(replace(rec, snapshots=snaps, log=near)).summary[
         "lane_change_start_s"] == t_mark
+    # beyond the 1e-9 s allowed for rounding, it is after the start again
+    after = ControllerLog(events=[{"time_s": rec.times[3] + 1.5e-9, "vehicle": "SV",
+                                   "event": "manoeuvre_start"}])
+    assert build_reports(replace(rec, snapshots=snaps, log=after)).summary[
+        "lane_change_start_s"] == rec.times[3]
 
 
 def test_ssm_minimum_ttc(tmp_path: Path) -> None:
