@@ -6,6 +6,7 @@ No SUMO: a :class:`RunRecord` is built from vehicles driven along their lane cir
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -18,12 +19,22 @@ from afep_sumo.app.runner import load_road_for
 from afep_sumo.control.controller import ControllerLog
 from afep_sumo.report.metrics import RunRecord, build_reports, lane_changes, ssm_min_ttc
 from afep_sumo.scenario.config import load_scenario
+from afep_sumo.scenario.model import Scenario
+from afep_sumo.sim.road import RingRoad
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "scenarios" / "case1.toml"
 R_INNER, R_OUTER = 65.5, 68.5  # lane 2 (SUMO index 1) and lane 1 (index 0) centres [m]
 DT = 0.1
 N_STEPS = 11  # t = 0.0 ... 1.0
+
+
+@functools.cache
+def _case1() -> tuple[Scenario, RingRoad]:
+    """Case 1's scenario and road, read once (both immutable; reading the net is most of a
+    record's cost)."""
+    scenario = load_scenario(CASE1)
+    return scenario, load_road_for(scenario)
 
 
 def _circle(theta0_deg: float, radius: float, speed: float, times: np.ndarray) -> np.ndarray:
@@ -35,8 +46,7 @@ def _circle(theta0_deg: float, radius: float, speed: float, times: np.ndarray) -
 def _record(tmp_path: Path, *, pv_deg: float = 20.0, ego_speed: float = 8.0,
             pv_speed: float = 2.0, log: ControllerLog | None = None,
             wall_time_s: float = 0.5) -> RunRecord:
-    scenario = load_scenario(CASE1)
-    road = load_road_for(scenario)
+    scenario, road = _case1()
     times = np.arange(N_STEPS) * DT
     # (angle at t = 0, lane radius, ground speed, SUMO lane index); SUMO reports the HDVs'
     # speeds in centreline units (x 67 / lane radius on this ring), the moved ego's as set
@@ -171,8 +181,7 @@ def _record_of(tmp_path: Path, vehicles: list[tuple[str, str, float, float, floa
                t0: float = 0.0, dt: float = DT) -> RunRecord:
     """vehicles: (id, role, angle at t = 0 [deg], lane radius, ground speed, SUMO lane index,
     ground acceleration reported) in the order SUMO lists them; samples ``dt`` apart."""
-    scenario = load_scenario(CASE1)
-    road = load_road_for(scenario)
+    scenario, road = _case1()
     times = np.arange(N_STEPS) * dt
     snaps = np.zeros((N_STEPS, len(vehicles), 6))
     for i, (_, role, deg, radius, speed, lane, accel) in enumerate(vehicles):
