@@ -31,8 +31,8 @@ N_STEPS = 11  # t = 0.0 ... 1.0
 
 @functools.cache
 def _case1() -> tuple[Scenario, RingRoad]:
-    """Case 1's scenario and road, read once (both immutable; reading the net is most of a
-    record's cost)."""
+    """Case 1's scenario and road, read once (frozen dataclasses that no test changes: records
+    are derived with ``replace``; reading the net is most of a record's cost)."""
     scenario = load_scenario(CASE1)
     return scenario, load_road_for(scenario)
 
