@@ -36,9 +36,10 @@ and one safety constraint ``gap[<vid>]`` per predicted neighbour. Neighbours (fr
 adjacent lanes' leaders and followers and every other observed vehicle, ``scene.others``) are
 predicted at constant ``s_dot`` (a faster follower yielding, see ``follower_yield_decel_mps2``,
 and the one in the ego's own lane braking as a car follower of the ego,
-``rear_follow_decel_mps2``; a vehicle behind pulling out into the target lane, or into a lane the ego reaches into,
-accelerating at ``merging_accel_mps2``: :func:`_predict`), laterally anywhere in their band
-(:func:`_lateral_band`: own offset, lane centre, and the centre of the lane they merge into),
+``rear_follow_decel_mps2``; a vehicle behind pulling out into the target lane, or into a
+lane the ego reaches into, accelerating at ``merging_accel_mps2``: :func:`_predict`),
+laterally anywhere in their band (:func:`_lateral_band`: own offset, lane centre, and the
+centre of the lane they merge into),
 ``d_j`` the band's middle. While a neighbour shares the ego's lateral space, ``|d_ego - d_j| <
 (w_ego + w_j)/2 + lateral_clearance + band / 2``, the bumper gap along the neighbour's lane
 centre, ``|s_j - s_ego| (1 - kappa_0 d_j) - (l_ego + l_j)/2`` (``kappa_0`` the reference
