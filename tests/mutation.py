@@ -32,6 +32,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: module -> the tests that guard it (the fast ones; SUMO tests where the path needs SUMO)
@@ -256,6 +258,19 @@ def _site_key(name: str) -> str:
     return name.split(": ", 1)[1] if ": " in name else name
 
 
+def _wilson(k: int, n: int) -> tuple[float, float]:
+    """The package's Wilson interval, loaded from its file under another name: importing
+    ``afep_sumo`` here would hand the forked children the parent's unmutated modules."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_mutation_stats",
+                                                  ROOT / "afep_sumo" / "report" / "stats.py")
+    assert spec is not None and spec.loader is not None
+    stats = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stats)
+    return stats.wilson_interval(k, n)
+
+
 def _warm_imports() -> None:
     import hypothesis  # noqa: F401
     import numpy  # noqa: F401
@@ -272,6 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     p2 = sub.add_parser("mutants")
     p2.add_argument("modules", nargs="*", default=list(GUARDS))
     p2.add_argument("--max", type=int, default=0, help="at most this many mutants per module")
+    p2.add_argument("--sample", type=int, default=0, metavar="N",
+                    help="a uniform random sample of N mutants per module (seeded: --seed), "
+                         "for an estimate of a module's score with its Wilson interval")
+    p2.add_argument("--seed", type=int, default=0, help="the --sample's seed")
     p2.add_argument("--report", type=Path, help="write the survivors here (markdown)")
     p2.add_argument("--rerun", type=Path, metavar="REPORT",
                     help="run only the mutants that survived in this earlier --report (matched "
@@ -317,6 +336,10 @@ def main(argv: list[str] | None = None) -> int:
             mutants = generate(module)
             if args.max:
                 mutants = mutants[: args.max]
+            if args.sample and args.sample < len(mutants):
+                pick = np.random.default_rng([args.seed, len(mutants)]).choice(
+                    len(mutants), size=args.sample, replace=False)
+                mutants = [mutants[i] for i in sorted(pick)]
             m_killed = 0
             for c in mutants:
                 if earlier is not None and _site_key(c.name) not in earlier:
@@ -332,7 +355,9 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     killed += 1
                     m_killed += 1
-            print(f"{module}: {m_killed}/{len(mutants)} killed", flush=True)
+            lo, hi = _wilson(m_killed, len(mutants))
+            print(f"{module}: {m_killed}/{len(mutants)} killed (Wilson 95 % {100 * lo:.1f} - "
+                  f"{100 * hi:.1f} %)", flush=True)
         score = killed / total if total else 1.0
         print(f"mutation score: {killed}/{total} killed ({100 * score:.1f} %)")
         if args.report:
