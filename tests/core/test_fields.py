@@ -134,7 +134,8 @@ def test_attraction_heading_term_from_frenet_rates():
 
 @pytest.mark.parametrize(
     ("s", "expected"),
-    [(0.0, 1.0), (0.25, 0.75), (1.0, 1.0), (1.5, 0.5), (-0.25, 0.25), (7.75, 0.25)],
+    [(0.0, 1.0), (0.25, 0.75), (1.0, 1.0), (1.5, 0.5), (-0.25, 0.25), (7.75, 0.25),
+     (1.0 - 1e-3, 1e-3)],  # just before the goal: a few decimetres left, not a lap more
 )
 def test_goal_is_the_next_pass_on_a_closed_road(s, expected):
     L = RING.length
@@ -375,6 +376,33 @@ def test_rate_with_front_vehicle_matches_chain_rule(to_global):
     e = math.exp(-dist_sq / (2 * sig**2))
     du_b = G * e * (-dth / gap**2 * gap_dot - dth / gap * dist_sq_dot / (2 * sig**2))
     assert rate == pytest.approx(du_a + du_b, rel=1e-5)
+
+
+def test_propagate_scene_moves_the_lateral_offset_with_its_rate():
+    """d(tau) = d + d_dot tau + d_ddot tau^2 / 2, at a tau other than 1 (so that a rate
+    divided by tau instead of multiplied shows)."""
+    ego = agent(0.0, 1, 5.0)
+    ego = replace(ego, frenet=replace(ego.frenet, d_dot=0.4, d_ddot=0.2))
+    moved = F.propagate_scene(scene(ego), 0.5).ego.frenet
+    assert moved.d == pytest.approx(1.5 + 0.4 * 0.5 + 0.5 * 0.2 * 0.25, abs=1e-12)
+    assert moved.d_dot == pytest.approx(0.4 + 0.2 * 0.5, abs=1e-12)
+
+
+def test_the_force_takes_the_road_tangent_from_the_heading_less_its_error():
+    """Eq. 11's default tangent: the ego's heading minus its heading error against the road
+    (eq. 7); an ego heading 5 deg off the road with a lateral rate that says so gets the
+    road's own tangent, the same force as with the tangent given explicitly."""
+    front = agent(10.0, 1, 2.0)
+    ego = agent(0.0, 1, 5.0)
+    err = 5.0 * DEG
+    state = replace(ego.state, heading=ego.state.heading + err)
+    # d_dot / (s_dot (1 - kappa d)) = tan(err): the Frenet rates agree with the heading
+    f = ego.frenet
+    fr = replace(f, d_dot=math.tan(err) * f.s_dot * (1.0 - f.d / R1))
+    sc = scene(replace(ego, state=state, frenet=fr), front=front)
+    road_tangent = np.array([-math.sin(0.0), math.cos(0.0)])  # the ring's tangent at 0 deg
+    np.testing.assert_allclose(F.repulsive_force(sc, P),
+                               F.repulsive_force(sc, P, tangent=road_tangent), atol=1e-12)
 
 
 def test_propagate_scene_kinematics():
