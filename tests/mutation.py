@@ -44,8 +44,10 @@ GUARDS: dict[str, tuple[str, ...]] = {
     "afep_sumo/core/quintic.py": ("tests/core/test_quintic.py", "tests/core/test_planner.py"),
     "afep_sumo/core/dynamics.py": ("tests/core/test_dynamics.py", "tests/core/test_planner.py"),
     "afep_sumo/core/frenet.py": ("tests/core/test_frenet.py",),
-    "afep_sumo/core/fields.py": ("tests/core/test_fields.py", "tests/core/test_trigger.py"),
-    "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py"),
+    "afep_sumo/core/fields.py": ("tests/core/test_fields.py", "tests/core/test_trigger.py",
+                                 "tests/core/test_interaction.py"),
+    "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py",
+                                  "tests/core/test_interaction.py"),
     "afep_sumo/report/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
 }
 

@@ -417,3 +417,23 @@ def test_project_at_falls_back_from_a_poor_hint() -> None:
     assert d == pytest.approx(-1.0, abs=1e-3)  # outside the counter-clockwise circle: right
     assert psi == pytest.approx(phi + 0.5 * math.pi, abs=1e-3)
     assert kappa == pytest.approx(1.0 / 40.0, rel=1e-3)
+
+
+@pytest.mark.parametrize("angle_deg", [10.0, 100.0, 215.0])
+def test_pose_at_on_the_ring_is_the_polar_point_and_heading(ring: ReferencePath,
+                                                            angle_deg: float) -> None:
+    """The scalar eq. 7 the controller injects SUMO's poses with: (s, d) -> the point at radius
+    R - d and polar angle s / R, heading the tangent turned by atan(d_dot / ((1 - kappa d)
+    s_dot))."""
+    a = math.radians(angle_deg)
+    s, d = R * a, 1.5
+    x, y, theta = ring.pose_at(s, d, 5.0, 0.0)
+    assert x == pytest.approx((R - d) * math.cos(a), abs=1e-4)
+    assert y == pytest.approx((R - d) * math.sin(a), abs=1e-4)
+    assert _angle_diff(np.array([theta]), np.array([a + math.pi / 2]))[0] == pytest.approx(
+        0.0, abs=1e-5)
+    x, y, theta = ring.pose_at(s, -1.5, 5.0, 0.3)  # outside the path, moving back in (d grows)
+    assert math.hypot(x, y) == pytest.approx(R + 1.5, abs=1e-4)
+    along = (1.0 + 1.5 / R) * 5.0
+    assert _angle_diff(np.array([theta]), np.array([a + math.pi / 2 + math.atan2(0.3, along)]))[
+        0] == pytest.approx(0.0, abs=1e-4)
