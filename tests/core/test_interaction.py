@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from afep_sumo.core import quintic
 from afep_sumo.core.fields import lane_change_risk
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
@@ -243,3 +244,43 @@ def test_a_faster_follower_in_the_ego_lane_is_predicted_as_a_car_follower() -> N
     # the same vehicle in the target lane: the yield alone, whatever the rule
     tgt = scene(ego, followers={0: agent(0, -math.degrees(20.0 / R_REF), 6.0, "tf")})
     assert margin(tgt, "tf") == pytest.approx(margin(tgt, "tf", off), abs=1e-12)
+
+
+@pytest.mark.parametrize("x", [[8.0, 6.0, 0.2], [12.0, 4.0, 0.5], [5.0, 7.0, 0.0]])
+def test_the_gap_margin_is_the_predicted_bumper_gap_against_the_required_one(x) -> None:
+    """An oracle for the optimiser's gap constraint, written from the module docstring with
+    the quintic module's own trajectory (not the problem's basis): a follower in the target
+    lane, 16 m behind and 2 m/s faster, predicted to yield; at every sample the bumper gap
+    along its lane against the required gap with the planning buffer and the between-samples
+    term, over the margin's norm; the worst shared sample, clipped at -1."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    fol = agent(0, -math.degrees(16.0 / R_REF), 7.0, "tf")
+    sc = scene(ego, followers={0: fol})
+    prob = LaneChangeProblem(sc, 0, PATH, P)
+    got = float(prob.cost(np.array([x]))[1][0, prob.constraint_names.index("gap[tf]")])
+
+    T, v_end, ramp = x
+    e = ego.frenet
+    lat = quintic.solve_coefficients(0.0, T, np.array([e.d, e.d_dot, e.d_ddot, OFFSETS[0],
+                                                       0.0, 0.0]))
+    lon = quintic.solve_coefficients(0.0, T, quintic.longitudinal_boundary(
+        e.s, e.s_dot, e.s_ddot, v_end, T, ramp)[0])
+    t = prob.basis.tau * T
+    d, d_dot = (q[0] for q in quintic.evaluate(lat, t)[:2])
+    s, s_dot = (q[0] for q in quintic.evaluate(lon, t)[:2])
+    kappa = 1.0 / R_REF
+    v = np.hypot(s_dot * (1.0 - kappa * d), d_dot)  # the ego's ground speed
+    f = fol.frenet
+    b = min(P.follower_yield_decel_mps2,
+            (f.s_dot - e.s_dot) / expected_duration(3.0, e.s_dot, P))
+    s_j = f.s + f.s_dot * t - 0.5 * b * t * t
+    fj = 1.0 - kappa * OFFSETS[0]
+    gap = (s - s_j) * fj - 5.0
+    v_j = fol.state.speed
+    required = (P.safety_gap_m + P.plan_gap_buffer_m + P.plan_gap_growth_mps * t
+                + P.safety_time_gap_s * v_j + 0.5 / (t.size - 1) * T * np.abs(v - v_j))
+    norm = P.safety_gap_m + P.safety_time_gap_s * max(ego.state.speed, v_j, 1.0)
+    shared = np.abs(d - OFFSETS[0]) < 1.8 + 0.3
+    assert shared.any() and not shared.all()
+    want = max(float(np.max(((required - gap) / norm)[shared])), -1.0)
+    assert got == pytest.approx(want, abs=1e-7)  # two evaluations of the same quintics
