@@ -379,9 +379,10 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
     """Neighbour ``a`` as the safety constraints see it: constant ``s_dot``, laterally anywhere
     in its band, and, behind the ego and faster, yielding at up to
     ``follower_yield_decel_mps2``, not below the ego's present speed ``v0`` within the
-    manoeuvre's expected duration ``t_yield``; behind the ego and changing itself into the
-    target lane or a lane the ego's body reaches into (``Agent.merging_into``), accelerating
-    at ``merging_accel_mps2`` instead."""
+    manoeuvre's expected duration ``t_yield`` (in the ego's own lane at least as hard as a car
+    follower of the ego needs, ``rear_follow_decel_mps2``); behind the ego and changing itself
+    into the target lane or a lane the ego's body reaches into (``Agent.merging_into``),
+    accelerating at ``merging_accel_mps2`` instead."""
     p = params
     ego = scene.ego
     lo_j, hi_j = _lateral_band(scene, a)
