@@ -336,11 +336,13 @@ class AfepController(Controller):
         if (p.reconsider_gain_mps <= 0.0 or origin == target or scene.ego.lane != origin
                 or scene.time < self._reconsider_after):
             return None
+        v_target = lane_reference(scene, target, p)[1]
+        if v_target + p.reconsider_gain_mps > p.desired_speed_mps:
+            return None  # no lane's reference speed exceeds v_des: nothing to gain
         staying = [a for a in (scene.front, *scene.others) if a is not None
                    and not (a.lane == origin and a.merging_into not in (None, origin))]
         front = nearest(staying, origin, scene.ego, ahead=True)
         v_origin = lane_reference(replace(scene, front=front), origin, p)[1]
-        v_target = lane_reference(scene, target, p)[1]
         if v_origin < v_target + p.reconsider_gain_mps:
             return None
         return (f"lane {paper_lane(origin)} now offers {v_origin:.2f} m/s, "

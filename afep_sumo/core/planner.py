@@ -387,6 +387,7 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
     ego = scene.ego
     lo_j, hi_j = _lateral_band(scene, a)
     dj = 0.5 * (lo_j + hi_j)
+    fj = 1.0 - float(scene.ref_curvature) * dj  # arc-length factor on its path
     thr = 0.5 * (ego.state.width + a.state.width) + lateral_clearance_m + 0.5 * (hi_j - lo_j)
     ahead = float(a.frenet.s) - float(ego.frenet.s) >= 0.0
     vj = float(a.frenet.s_dot)
@@ -405,14 +406,13 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
         if a.lane == ego.lane and p.rear_follow_decel_mps2 > 0.0:
             # the follower in the ego's own lane follows the ego: it brakes to the ego's speed
             # within the gap it has beyond the required one (at least 1 m)
-            gap0 = (abs(float(a.frenet.s) - float(ego.frenet.s)) * (1.0 - float(
-                scene.ref_curvature) * dj) - 0.5 * (ego.state.length + a.state.length))
+            gap0 = (abs(float(a.frenet.s) - float(ego.frenet.s)) * fj
+                    - 0.5 * (ego.state.length + a.state.length))
             room = max(gap0 - p.safety_gap_m - p.safety_time_gap_s * vj_ground, 1.0)
             b_j = max(b_j, min(closing * closing / (2.0 * room), p.rear_follow_decel_mps2))
     norm = max(p.safety_gap_m + p.safety_time_gap_s
                * max(max(float(ego.state.speed), 0.0), vj_ground, 1.0), 1e-6)
-    return _Prediction(dj, thr, 1.0 - float(scene.ref_curvature) * dj, ahead, vj, vj_ground,
-                       b_j, norm)
+    return _Prediction(dj, thr, fj, ahead, vj, vj_ground, b_j, norm)
 
 
 def _finite(name: str, *vals: float) -> None:
