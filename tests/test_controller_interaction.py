@@ -165,3 +165,56 @@ def test_a_change_is_taken_back_when_its_front_vehicle_moves_into_the_target_lan
     plain = _reconsider_trial(0.0)
     assert not [e for e in plain.log.events if e["event"] == "reconsider"]
     assert plain.lane == 0 or (plain.plan is not None and plain.plan.target_lane == 0)
+
+
+def _courtesy_trial(m_angle_deg: float, m_speed: float, *, yield_decel: float = 2.0,
+                    m_offset_m: float | None = None) -> list[float]:
+    """The ego (inner lane, 7 m/s, no lane change wanted) and a vehicle M in the outer lane,
+    ``m_angle_deg`` ahead at ``m_speed``, signalling into the ego's lane for the whole trial
+    (``m_offset_m``: M's centre that far from the outer lane's centre towards the ego, else on
+    it). Returns the ego's speeds, one per step over 3 s."""
+    vehicles = {"SV": (1, 0.0, 7.0), "M": (0, m_angle_deg, m_speed)}
+    sim = SignallingRing((R_OUT, R_IN), DT, vehicles, "SV", signals={"M": 1})
+    if m_offset_m is not None:
+        a = math.radians(m_angle_deg)
+        r = R_OUT - m_offset_m
+        sim._state["M"] = [r * math.cos(a), r * math.sin(a), a + math.pi / 2, m_speed]
+    params = PlannerParams(u_b_threshold=1e9, desired_speed_mps=8.0,
+                           merge_yield_decel_mps2=yield_decel)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    speeds = []
+    for _ in range(30):
+        ctl.step(obs.scene(sim), sim)
+        sim.step()
+        speeds.append(ctl.motion.v)
+    return speeds
+
+
+def _hardest_braking(speeds: list[float]) -> float:
+    return -min(np.diff([7.0, *speeds])) / DT
+
+
+def test_a_vehicle_that_only_signals_into_the_ego_lane_gets_a_courtesy_not_a_stop() -> None:
+    # M 7 m ahead (centre to centre, about 2 m bumper to bumper) at 5 m/s: followed like a
+    # leader, it makes the ego brake at about 4 m/s^2 to below half M's speed, for a car that
+    # is still in its own lane
+    plain = _courtesy_trial(6.0, 5.0, yield_decel=0.0)
+    assert _hardest_braking(plain) > 3.5 and min(plain) < 2.5
+    # the courtesy: at most merge_yield_decel_mps2, and not below M's speed
+    polite = _courtesy_trial(6.0, 5.0)
+    assert _hardest_braking(polite) <= 2.0 + 1e-9
+    assert min(polite) >= 5.0 - 2.0 * DT
+    assert polite[-1] < 6.0  # it did ease off
+
+
+def test_a_signalling_vehicle_alongside_is_passed_not_braked_for() -> None:
+    speeds = _courtesy_trial(1.0, 5.0)
+    assert min(np.diff([7.0, *speeds])) >= -1e-9  # no braking at all
+
+
+def test_once_its_body_is_over_the_line_it_is_followed_as_hard_as_safety_needs() -> None:
+    # M's centre 1.0 m towards the ego: its 1.8 m body reaches 0.4 m over the line
+    speeds = _courtesy_trial(6.0, 5.0, m_offset_m=1.0)
+    assert _hardest_braking(speeds) > 3.5 and min(speeds) < 2.5

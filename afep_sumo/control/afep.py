@@ -431,7 +431,30 @@ class AfepController(Controller):
         gap = ((leader.frenet.s - scene.ego.frenet.s) * scale
                - 0.5 * (leader.state.length + scene.ego.state.length)) - extra_gap
         return idm_acceleration(m.v, self.params.desired_speed_mps, gap,
-                                m.v - leader.state.speed, self.params)
+                                m.v - leader.state.speed, self.params, leader.state.accel)
+
+    def _follow(self, m: EgoMotion, leader: Agent | None, scene: Scene) -> float:
+        """Lane keeping's acceleration for one leader: IDM; for a vehicle that only signals
+        into the ego's lane, a courtesy instead: none while it is alongside (it changes behind
+        or in front once there is room), else IDM braking no harder than
+        ``merge_yield_decel_mps2`` and none once the ego is down to its speed (the gap then
+        opens by itself)."""
+        yield_decel = self.params.merge_yield_decel_mps2
+        if leader is None or yield_decel <= 0.0 or not self._only_signals(scene, leader):
+            return self._idm(m, leader, scene)
+        if leader.frenet.s - scene.ego.frenet.s <= 0.5 * (leader.state.length
+                                                          + scene.ego.state.length):
+            return self._idm(m, None, scene)
+        a = max(self._idm(m, leader, scene), -yield_decel)
+        return max(a, 0.0) if m.v <= leader.state.speed else a
+
+    def _only_signals(self, scene: Scene, a: Agent) -> bool:
+        """Whether ``a`` is in another lane and merging into the ego's, its body not yet over
+        the line (SUMO's drivers signal first and change when the gap is safe)."""
+        if a.merging_into != self.lane or a.lane == self.lane:
+            return False
+        edge = abs(float(a.frenet.d) - float(scene.road.lane_offsets[self.lane]))
+        return edge - 0.5 * a.state.width >= 0.5 * scene.road.lane_width
 
     def _leaders_ahead(self, scene: Scene) -> list[Agent | None]:
         """The leader of every lane the ego's body overlaps (two while it straddles a line),
@@ -486,7 +509,7 @@ class AfepController(Controller):
         assert m is not None
         p = self.params
         dt = self.dt
-        a = min(self._idm(m, leader, scene) for leader in self._leaders_ahead(scene))
+        a = min(self._follow(m, leader, scene) for leader in self._leaders_ahead(scene))
         extra = self._run_up_gap(scene)
         if extra > 0.0:
             # the run-up: IDM behind the front vehicle as if it were ``extra`` closer, braking

@@ -267,6 +267,12 @@ class PlannerParams:
     idm_decel_mps2: float = CONTROLLER.param(2.0, "m/s^2", 0.0, 20.0, lo_open=True,
                                              doc="IDM comfortable deceleration b")
     idm_delta: float = CONTROLLER.param(4.0, "-", doc="IDM acceleration exponent delta")
+    idm_coolness: float = CONTROLLER.param(
+        0.99, "-", 0.0, 1.0,
+        doc="coolness c of the ACC model (Kesting, Treiber and Helbing 2010): where IDM "
+            "brakes harder than the constant-acceleration heuristic needs (a gap that is short "
+            "but not closing fast, a cut-in), the two are blended, so the ego does not "
+            "over-brake; 0 = plain IDM")
     jerk_max_mps3: float = CONTROLLER.param(1.5, "m/s^3", 0.0, 100.0, lo_open=True,
                                             doc="lane keeping raises its acceleration at most "
                                                 "this fast")
@@ -283,6 +289,12 @@ class PlannerParams:
                       "docs/safety.md)")
     run_up_decel_mps2: float = CONTROLLER.param(
         1.0, "m/s^2", doc="hardest braking used to open the run-up gap")
+    merge_yield_decel_mps2: float = CONTROLLER.param(
+        2.0, "m/s^2", 0.0, 20.0,
+        doc="a vehicle in the next lane that signals into the ego's lane but does not reach "
+            "into it yet is yielded to braking at most this hard (SUMO's drivers signal, "
+            "then wait for a gap); once its body is over the line it is followed like any "
+            "leader, as hard as safety needs; 0 = followed like any leader from the signal on")
     reconsider_gain_mps: float = CONTROLLER.param(
         1.0, "m/s", doc="a lane change whose centre has not yet left its lane is taken back "
                         "when the lane it leaves now offers this much more reference speed "

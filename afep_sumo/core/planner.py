@@ -1162,15 +1162,41 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     )
 
 
-def idm_acceleration(v: float, v_des: float, gap: float, dv: float, p: PlannerParams) -> float:
-    """IDM acceleration [m/s^2] (``gap`` bumper gap [m], ``dv = v - v_leader`` [m/s])."""
+def idm_acceleration(v: float, v_des: float, gap: float, dv: float, p: PlannerParams,
+                     a_leader: float = 0.0) -> float:
+    """Car-following acceleration [m/s^2] (``gap`` bumper gap [m], ``dv = v - v_leader``
+    [m/s], ``a_leader`` the leader's acceleration [m/s^2]): IDM, and where it brakes harder
+    than the constant-acceleration heuristic (CAH) needs, the ACC model's blend of the two
+    (Kesting, Treiber and Helbing 2010, eq. 2.4), ``(1 - c) a_IDM + c (a_CAH + b tanh((a_IDM
+    - a_CAH) / b))`` with the coolness ``c = idm_coolness`` and ``b = idm_decel_mps2``."""
     free = 1.0 - (max(v, 0.0) / max(v_des, 1e-3)) ** p.idm_delta
     if math.isinf(gap):
         return p.idm_accel_mps2 * free
     s_star = p.idm_min_gap_m + max(
         0.0, v * p.idm_time_gap_s + v * dv / (2.0 * math.sqrt(p.idm_accel_mps2 * p.idm_decel_mps2))
     )
-    return p.idm_accel_mps2 * (free - (s_star / max(gap, 0.1)) ** 2)
+    gap = max(gap, 0.1)
+    a_idm = p.idm_accel_mps2 * (free - (s_star / gap) ** 2)
+    c = p.idm_coolness
+    if c <= 0.0:
+        return a_idm
+    a_cah = _cah_acceleration(max(v, 0.0), max(v - dv, 0.0), gap,
+                              min(a_leader, p.idm_accel_mps2))
+    if a_idm >= a_cah:
+        return a_idm
+    b = p.idm_decel_mps2
+    return (1.0 - c) * a_idm + c * (a_cah + b * math.tanh((a_idm - a_cah) / b))
+
+
+def _cah_acceleration(v: float, v_l: float, gap: float, a_l: float) -> float:
+    """The constant-acceleration heuristic (Kesting et al. 2010, eq. 2.3): the acceleration
+    that avoids a collision if the leader keeps its acceleration ``a_l`` (the effective one,
+    at most the ego's own maximum) and the gap [m] ``gap > 0``."""
+    if v_l * (v - v_l) <= -2.0 * gap * a_l and v_l * v_l - 2.0 * gap * a_l > 0.0:
+        # the leader stops (or is left behind) before the gap closes
+        return v * v * a_l / (v_l * v_l - 2.0 * gap * a_l)
+    closing = max(v - v_l, 0.0)
+    return a_l - closing * closing / (2.0 * gap)
 
 
 def _idm_profile(scene: Scene, d_lane: float, tr: FloatArray,
