@@ -1,9 +1,9 @@
 """SUMO's own model driving the baseline ego: its ground speed against the desired speed.
 
-A known bias (docs/safety.md, "A bias of the baseline"): the desired speed is converted into
-SUMO's centreline units at the start lane only, so in the outer lane the baseline ego drives
-68.5 / 65.5 = 1.046 times too fast. The test is a strict xfail: it passes (and so fails the
-suite) once the bias is fixed, and then its marker must go.
+Lane positions and speeds on the ring are in SUMO's centreline units, which differ by lane: the
+desired speed converted at the start lane only drove the baseline ego 68.5 / 65.5 = 1.046
+times too fast in the outer lane (docs/safety.md). ``SumoSimulator`` sets its maximum speed
+again in the units of every lane it changes into.
 """
 
 from __future__ import annotations
@@ -60,8 +60,6 @@ def _ego(tmp_path: Path) -> pd.DataFrame:
     return trace[trace.role == "ego"]
 
 
-@pytest.mark.xfail(strict=True, reason="known bias: the baseline's desired speed is in the "
-                                       "start lane's centreline units (docs/safety.md)")
 def test_the_baseline_ego_drives_at_the_desired_ground_speed_in_either_lane(
         tmp_path: Path) -> None:
     ego = _ego(tmp_path)

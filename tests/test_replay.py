@@ -43,6 +43,8 @@ def _no_staging_anywhere(run_dir: Path) -> None:
 
 @pytest.mark.parametrize("scenario,controller,args", [
     ("case2.toml", "afep", ["--set", "simulation.duration_s=16"]),  # lane change from 4 s
+    # SUMO's ego changes lanes at 5.5 s, and its maximum speed is set again then (TraCI)
+    ("case2.toml", "sumo", ["--set", "simulation.duration_s=16"]),
     ("random_traffic.toml", "afep", ["--seed", "3", "--set", "simulation.duration_s=15"]),
     ("random_traffic.toml", "sumo", ["--seed", "3", "--set", "simulation.duration_s=15"]),
 ])
@@ -61,7 +63,7 @@ def test_replay_reproduces_every_trajectory(scenario: str, controller: str, args
     n_vehicles = len(pd.read_csv(run_dir / "trace.csv").vehicle.unique())
     assert len(deviation) == n_vehicles
     assert max(deviation.values()) <= TOLERANCE_M, sorted(deviation.items(), key=lambda x: -x[1])
-    if controller == "afep" and scenario == "case2.toml":  # the replayed ego did change lanes
+    if scenario == "case2.toml":  # the replayed ego did change lanes
         trace = pd.read_csv(run_dir / "trace.csv")
         assert trace[trace.role == "ego"].lane.nunique() == 2
 

@@ -86,6 +86,7 @@ class SumoSimulator(Simulator):
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
         self._sumo_driven = np.zeros(0, dtype=bool)
+        self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
 
     # -- lifecycle ------------------------------------------------------------------------
     def files(self) -> dict[str, str]:
@@ -96,8 +97,9 @@ class SumoSimulator(Simulator):
             "net": Path(self.setup.network).name + (".gz" if gz else ""),
             "collisions": replay.output_name("collisions.xml", gz),
             "fcd": replay.output_name("fcd.xml", gz) if o.fcd else "",
-            "ego_fcd": "ego.fcd.xml" if self.ego_controlled and not o.fcd else "",
-            "ego_replay": replay.output_name("ego.replay.xml", gz) if self.ego_controlled else "",
+            # the ego, controlled or SUMO-driven, is replayed from its recorded trajectory
+            "ego_fcd": "ego.fcd.xml" if not o.fcd else "",
+            "ego_replay": replay.output_name("ego.replay.xml", gz),
             "ssm": replay.output_name("ssm.xml", gz) if o.ssm else "",
         }
 
@@ -107,7 +109,7 @@ class SumoSimulator(Simulator):
         f = self.files()
         ego = self.setup.ego.id
         prefix = "" if live else "replay."
-        routes = replay.ROUTES + (f",{replay.EGO_ROUTES}" if live and self.ego_controlled else "")
+        routes = replay.ROUTES + (f",{replay.EGO_ROUTES}" if live else "")
         opts = [
             ("net-file", f["net"]),
             ("additional-files", replay.VTYPES),
@@ -128,8 +130,7 @@ class SumoSimulator(Simulator):
         else:
             opts.append(("fcd-output", "replay." + replay.output_name("fcd.xml",
                                                                       bool(self.output.compress))))
-            if self.ego_controlled:
-                opts.append(("device.fcd-replay.file", f["ego_replay"]))
+            opts.append(("device.fcd-replay.file", f["ego_replay"]))
             opts.append(("end", repr(round(sim.duration_s + 2 * sim.step_length_s, 9))))
         if f["ssm"]:
             opts += [
@@ -171,8 +172,7 @@ class SumoSimulator(Simulator):
         vtypes, routes, ego = self._routes_xml()
         (out / replay.VTYPES).write_text(vtypes, encoding="utf-8")
         (out / replay.ROUTES).write_text(routes, encoding="utf-8")
-        if self.ego_controlled:
-            (out / replay.EGO_ROUTES).write_text(ego, encoding="utf-8")
+        (out / replay.EGO_ROUTES).write_text(ego, encoding="utf-8")
         note = "paths are relative to this file's directory"
         (out / replay.LIVE_CFG).write_text(replay.sumocfg(
             self._options(live=True), f"the live run (driven through TraCI); {note}"),
@@ -183,8 +183,6 @@ class SumoSimulator(Simulator):
 
     def finish_outputs(self) -> None:
         """After the run (SUMO closed): the ego's recorded trajectory for the replay."""
-        if not self.ego_controlled:
-            return
         f = self.files()
         source = self.outputs / (f["fcd"] or f["ego_fcd"])
         if not source.is_file():
@@ -238,6 +236,7 @@ class SumoSimulator(Simulator):
                 t.vehicle.setMaxSpeed(v.id, wanted)
             if v.role != "ego" and not self.setup.hdv.lane_change:
                 t.vehicle.setLaneChangeMode(v.id, 0)
+        self._baseline_lane = self.setup.ego.lane_index  # its maximum speed is in these units
 
     def close(self) -> None:
         if self._traci is not None:
@@ -343,6 +342,8 @@ class SumoSimulator(Simulator):
         self._time = self._state_time()
         collisions = [Collision(self._time, c.collider, c.victim, c.type)
                       for c in t.simulation.getCollisions()]
+        if not self.ego_controlled:
+            self._keep_baseline_speed()
         if t.simulation.getMinExpectedNumber() < len(self._ids) and set(
                 t.vehicle.getIDList()) != set(self._ids):
             gone = sorted(set(self._ids) - set(t.vehicle.getIDList()))
@@ -350,6 +351,19 @@ class SumoSimulator(Simulator):
         return collisions
 
     # -- helpers ----------------------------------------------------------------------------
+    def _keep_baseline_speed(self) -> None:
+        """SUMO's own model drives the baseline ego at the planner's desired *ground* speed:
+        lane positions on the ring are in centreline units, so its maximum speed is set again
+        in the units of the lane it has changed into (the replay needs no TraCI: it replays the
+        ego's recorded trajectory)."""
+        ego = self.setup.ego
+        lane = self._api().vehicle.getLaneIndex(ego.id)
+        if lane == self._baseline_lane or lane < 0:
+            return
+        self._baseline_lane = lane
+        speed = max(self.setup.ego_desired_speed_mps * self.centreline_units(lane), 0.01)
+        self._api().vehicle.setMaxSpeed(ego.id, speed)
+
     def _state_time(self) -> float:
         """Time of the state the vehicles are in: SUMO's clock has already moved on by one step
         (the state after the step at time t is labelled t in SUMO's own outputs)."""
@@ -433,7 +447,7 @@ class SumoSimulator(Simulator):
                 f'departSpeed="{v.speed_mps * self.centreline_units(v.lane_index):.6f}" '
                 f'insertionChecks="none" '
                 f'color="{ego_colour(v.role)}"/>')
-            (ego_routes if v.role == "ego" and self.ego_controlled else routes).append(line)
+            (ego_routes if v.role == "ego" else routes).append(line)
         types.append("</additional>")
         routes.append("</routes>")
         ego_routes.append("</routes>")
