@@ -9,11 +9,12 @@ file names the staging directory the run was assembled in):
   centreline units) and, for HDVs that keep their lane, a lane-change model that never changes
   lanes (``lcStrategic=-1``, ``lcCooperative=-1``, ``lcSpeedGain=0``, ``lcKeepRight=0``,
   ``lcSublane=0``),
-- ``routes.rou.xml``: the ring routes and the vehicles' start states (SUMO-driven vehicles),
-- ``ego.rou.xml``: the controlled ego's start (only the live run loads it),
+- ``routes.rou.xml``: the ring routes and the HDVs' start states,
+- ``ego.rou.xml``: the ego's start (only the live run loads it),
 - ``live.sumocfg``: what the run started SUMO with (through libsumo, or traci for ``--gui``),
 - ``run.sumocfg``: the replay. SUMO drives the HDVs again from the same inputs and seed, and the
-  controlled ego follows its recorded trajectory through SUMO's fcd-replay device
+  ego (controlled, or driven by SUMO's own model with TraCI re-setting its maximum speed)
+  follows its recorded trajectory through SUMO's fcd-replay device
   (``ego.replay.xml``, SUMO's fcd format). ``sumo -c sumo/run.sumocfg`` (or ``sumo-gui``)
   reproduces every trajectory; its outputs are written as ``replay.*.xml`` beside.
 
