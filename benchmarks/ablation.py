@@ -1,4 +1,4 @@
-"""What each of issue 10's second-round rules does, on the final code: AFEP batches with one
+"""What each of issue 10's rules does, on the final code: AFEP batches with one
 rule switched (``--set``) against the defaults, on the same seeds.
 
 Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
@@ -28,6 +28,8 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "run-up on (25 m)": ("planner.run_up_max_m=25",),
     "no reconsider": ("planner.reconsider_gain_mps=0",),
     "no rear car-follower prediction": ("planner.rear_follow_decel_mps2=0",),
+    "no courtesy (a signalling car is a leader)": ("planner.merge_yield_decel_mps2=0",),
+    "plain IDM (no ACC blend)": ("planner.idm_coolness=0",),
     # not the paper's limit: how much of the gap to SUMO's model the 2 deg steering limit makes
     "steering limit 4 deg": ("planner.delta_max_deg=4",),
     "steering limit 8 deg": ("planner.delta_max_deg=8",),
