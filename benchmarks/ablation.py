@@ -2,7 +2,7 @@
 rule switched (``--set``) against the defaults, on the same seeds.
 
 Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
-[--jobs 2] [--out results/ablation]``. Prints one markdown row per variant: runs, collision
+[--jobs 2] [--out results/ablation] [--variants "name,name"]``. Prints one markdown row per variant: runs, collision
 runs, runs with a completed lane change (and no collision), runs with an emergency return,
 mean speed; the last row is SUMO's own model driving the ego on the same seeds. The figures
 in docs/paper_mapping.md come from it.
@@ -55,11 +55,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="0:100")
     ap.add_argument("--jobs", default="2")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "ablation")
+    ap.add_argument("--variants", default="",
+                    help="comma-separated variant names to run (default: all; the defaults' "
+                         "and SUMO's rows always)")
     args = ap.parse_args(argv)
+    wanted = {v.strip() for v in args.variants.split(",") if v.strip()}
+    unknown = wanted - set(VARIANTS)
+    if unknown:
+        ap.error(f"--variants: unknown {', '.join(sorted(unknown))}; known: "
+                 + ", ".join(VARIANTS))
     print(f"`{args.scenario}`, seeds {args.seeds}\n")
     print("| variant | runs | collision runs | completed | emergency runs | mean speed [m/s] |")
     print("|---|---|---|---|---|---|")
-    rows = [(name, "afep", sets) for name, sets in VARIANTS.items()] + [(SUMO_ROW, "sumo", ())]
+    rows = [(name, "afep", sets) for name, sets in VARIANTS.items()
+            if not wanted or name in wanted or name == "defaults"] + [(SUMO_ROW, "sumo", ())]
     for name, controller, sets in rows:
         slug = name.replace(" ", "_").replace("(", "").replace(")", "").replace("'", "")
         out = args.out / args.scenario / slug
