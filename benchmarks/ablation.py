@@ -4,8 +4,8 @@ rule switched (``--set``) against the defaults, on the same seeds.
 Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
 [--jobs 2] [--out results/ablation] [--variants "name,name"]``. Prints one markdown row per
 variant: runs, collision runs, runs with a completed lane change (and no collision), runs with
-an emergency return, mean speed; the last row is SUMO's own model driving the ego on the same seeds. The figures
-in docs/paper_mapping.md come from it.
+an emergency return, mean speed; the last row is SUMO's own model driving the ego on the same
+seeds. The figures in docs/paper_mapping.md come from it.
 """
 
 from __future__ import annotations
