@@ -47,7 +47,7 @@ from afep_sumo.core.planner import (
     plan_lane_change,
     shift_travel,
 )
-from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState, nearest
+from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState, fast_replace, nearest
 from afep_sumo.core.trigger import TriggerDecision, evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
 
@@ -196,7 +196,7 @@ class AfepController(Controller):
         state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
                              e.width)
         ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
-        return replace(scene, ego=ego)
+        return fast_replace(scene, ego=ego)
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: Plan | None = None,
@@ -498,7 +498,7 @@ class AfepController(Controller):
                 left = max(left, short)
         if right > 0 and left > 0:
             return 0.0  # squeezed from both sides: the centre (and the speed) it is
-        return float(np.clip(left - right, -room, room))
+        return min(max(left - right, -room), room)  # np.clip's result, without numpy
 
     def _keep_lane(self, scene: Scene) -> tuple[float, float, float, float]:
         """One step of lane keeping: IDM behind the leaders; laterally on the lane centre, or

@@ -73,29 +73,38 @@ class Observer:
         self._ego_kappa = 0.0
 
     def lane_of(self, d: float) -> int:
-        """Index of the lane whose centre is nearest to offset d."""
+        """Index of the lane whose centre is nearest to offset d (the first of a tie)."""
         offsets = self.road.lane_offsets
-        return min(range(len(offsets)), key=lambda k: abs(offsets[k] - d))
+        best, best_dist = 0, abs(offsets[0] - d)
+        for k in range(1, len(offsets)):
+            dist = abs(offsets[k] - d)
+            if dist < best_dist:
+                best, best_dist = k, dist
+        return best
 
     def scene(self, sim: Simulator, snapshot: np.ndarray | None = None) -> Scene:
         """The scene of the current step; ``snapshot`` is this step's
         :meth:`Simulator.snapshot` when the caller already has it."""
         if snapshot is None:
             snapshot = sim.snapshot()
-        nb = sim.neighbours(self.ego_id, self.sensing_range)
-        near = nb.ids()
-        if self._index is None or any(v not in self._index for v in near):
+        near = sim.neighbour_ids(self.ego_id, self.sensing_range)
+        index = self._index
+        ids_all = sim.vehicle_ids()
+        if index is None or not near <= index.keys():
             # rows of the snapshot by id (rebuilt if a vehicle has entered since)
-            self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
+            index = self._index = {v: i for i, v in enumerate(ids_all)}
         # SUMO's side queries list the vehicle that blocks a side, not the ones beside it:
         # every vehicle within NEAR_RADIUS_M of the ego (alongside, or just ahead or behind in
         # any lane) is taken from the snapshot too
-        e = self._index[self.ego_id]
-        dist = np.hypot(snapshot[:, 0] - snapshot[e, 0], snapshot[:, 1] - snapshot[e, 1])
-        ids_all = sim.vehicle_ids()
-        near |= {ids_all[i] for i in np.flatnonzero(dist < NEAR_RADIUS_M) if i != e}
+        rows = snapshot.tolist()
+        e = index[self.ego_id]
+        xe, ye = rows[e][0], rows[e][1]
+        for i, row in enumerate(rows):
+            # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)
+            if i != e and abs(complex(row[0] - xe, row[1] - ye)) < NEAR_RADIUS_M:
+                near.add(ids_all[i])
         ids = [self.ego_id, *sorted(near)]
-        agents = self._agents(sim, ids, snapshot, sim.time)
+        agents = self._agents(sim, ids, rows, sim.time)
         if len(agents) > 1:
             agents[1:] = self._with_intent(sim, agents[1:])
         # SUMO's neighbour lists say which vehicles are near; which of them leads or follows
@@ -147,16 +156,16 @@ class Observer:
             _, _, psi, kappa = self.path.frame_at(s)
         return s, d, psi, kappa
 
-    def _agents(self, sim: Simulator, ids: list[str], snapshot: np.ndarray,
+    def _agents(self, sim: Simulator, ids: list[str], rows: list[list[float]],
                 time: float) -> list[Agent]:
-        assert self._index is not None
+        """The agents of ``ids`` (the ego first) from the snapshot's ``rows`` (as lists)."""
+        index = self._index
+        assert index is not None
         length = self.path.length
         agents = []
         ego_s = 0.0
-        seen = set()
         for i, vid in enumerate(ids):
-            seen.add(vid)
-            x, y, heading, speed, accel, _ = snapshot[self._index[vid]].tolist()
+            x, y, heading, speed, accel, _ = rows[index[vid]]
             dims = self._dims.get(vid)
             if dims is None:
                 dims = self._dims[vid] = sim.dimensions(vid)
@@ -178,7 +187,7 @@ class Observer:
             frenet = road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
             self._last_s[vid] = (tracked, frenet.s_dot)
             agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
-        for vid in [v for v in self._last_s if v not in seen]:  # lost from sight: forget
+        for vid in self._last_s.keys() - ids:  # lost from sight: forget
             del self._last_s[vid]
         return agents
 

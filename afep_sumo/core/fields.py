@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.scene import Agent, RoadInfo, Scene
+from afep_sumo.core.scene import Agent, RoadInfo, Scene, fast_init
 
 __all__ = [
     "LaneChangeRisk",
@@ -104,6 +104,7 @@ _NUMPY = _Ops(
 )
 
 
+@fast_init
 @dataclass(frozen=True)
 class LaneChangeRisk:
     """U_c of eq. 14 for one target lane, with the parts of its feasibility Phi.

@@ -17,11 +17,65 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, TypeVar
+
+# Frozen records that are cheap to build (the per-step path builds a dozen a step): a frozen
+# dataclass's generated __init__ stores each field through object.__setattr__ (about 0.12 us a
+# field, 1.1 us for a 9-field record); fast_init gives it one with the same signature and
+# defaults that writes the instance's __dict__ directly (0.4 us). Everything else stays: the
+# record is still frozen (assigning a field raises FrozenInstanceError), compares, hashes,
+# prints, pickles and works with dataclasses.replace as before. fast_replace is
+# dataclasses.replace for such a record without the call of __init__.
+T = TypeVar("T")
 
 
+def fast_init(cls: type[T]) -> type[T]:
+    """Give a frozen, non-slotted dataclass without ``__post_init__``, ``default_factory``
+    or keyword-only fields an ``__init__`` that fills ``__dict__`` directly."""
+    params = getattr(cls, "__dataclass_params__", None)
+    if params is None or not params.frozen or "__slots__" in cls.__dict__ \
+            or hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__}: fast_init needs a frozen dataclass without slots "
+                        "and __post_init__")
+    namespace: dict[str, Any] = {}
+    args = []
+    store = "_record_fields_"  # a local name no field has
+    body = [f"    {store} = _record_self_.__dict__"]
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if not f.init or f.kw_only or f.default_factory is not dataclasses.MISSING:
+            raise TypeError(f"{cls.__name__}.{f.name}: fast_init needs plain init fields")
+        if f.default is dataclasses.MISSING:
+            args.append(f.name)
+        else:
+            namespace[f"_default_{f.name}"] = f.default
+            args.append(f"{f.name}=_default_{f.name}")
+        if f.name in (store, "_record_self_"):
+            raise TypeError(f"{cls.__name__}.{f.name}: a name fast_init uses")
+        body.append(f"    {store}[{f.name!r}] = {f.name}")
+    exec(f"def __init__(_record_self_, {', '.join(args)}):\n" + "\n".join(body), namespace)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__module__ = cls.__module__
+    init.__doc__ = cls.__init__.__doc__
+    cls.__init__ = init  # type: ignore[method-assign]
+    return cls
+
+
+def fast_replace(obj: T, **changes: Any) -> T:
+    """``dataclasses.replace(obj, **changes)`` for a record of a :func:`fast_init` class (no
+    ``__post_init__``, every field plain): a copy of its fields with ``changes`` applied."""
+    new = object.__new__(type(obj))
+    fields = new.__dict__
+    fields.update(obj.__dict__)
+    fields.update(changes)
+    return new
+
+
+@fast_init
 @dataclass(frozen=True)
 class VehicleState:
     """Eq. 2: X = [x, y, theta, v, a, kappa, psi_dot] plus the vehicle's footprint."""
@@ -37,6 +91,7 @@ class VehicleState:
     width: float = 1.8  # [m]
 
 
+@fast_init
 @dataclass(frozen=True)
 class FrenetState:
     """A vehicle in the road frame (eqs. 5-8): position, rates and accelerations."""
@@ -49,6 +104,7 @@ class FrenetState:
     d_ddot: float = 0.0  # [m/s^2]
 
 
+@fast_init
 @dataclass(frozen=True)
 class Agent:
     """One vehicle as the planner sees it: global state, road-frame state and lane."""
@@ -86,6 +142,7 @@ class RoadInfo:
     goal_s: float  # [m]
 
 
+@fast_init
 @dataclass(frozen=True)
 class Scene:
     """Eq. 1: Xi = [X_ego, X_front, X_rear, X_adjacent] for one decision instant.
@@ -148,20 +205,40 @@ def nearest(candidates: Sequence[Agent], lane: int, ego: Agent, *, ahead: bool,
     return best
 
 
+_NONE_FOUND: tuple[float, Agent | None] = (math.inf, None)
+
+
 def assemble_scene(time: float, ego: Agent, near: Sequence[Agent], road: RoadInfo,
                    ref_curvature: float, *, sensing_range: float = math.inf,
                    keep_others: bool = True) -> Scene:
     """Eq. 1's scene from the ego and the vehicles near it: which of them leads or follows in
     which lane is decided by the scene's own lanes and arc lengths (:func:`nearest`);
     ``keep_others`` keeps them all in :attr:`Scene.others`."""
+    # one pass over the vehicles for the four roles (what :func:`nearest` finds for each,
+    # tie-breaking included: the first vehicle at the smallest distance)
     lanes = [k for k in range(len(road.lane_offsets)) if k != ego.lane]
+    s_e = ego.frenet.s
+    len_e = ego.state.length
+    best: dict[tuple[int, bool], tuple[float, Agent | None]] = {}
+    for a in near:
+        ds = a.frenet.s - s_e
+        dist = abs(ds)
+        if dist - 0.5 * (a.state.length + len_e) > sensing_range:
+            continue
+        ahead = ds >= 0.0
+        for lane in a.lanes():
+            key = (lane, ahead)
+            if dist < best.get(key, _NONE_FOUND)[0]:
+                best[key] = (dist, a)
+
+    def found(lane: int, ahead: bool) -> Agent | None:
+        return best.get((lane, ahead), _NONE_FOUND)[1]
+
     return Scene(
         time=time, ego=ego,
-        front=nearest(near, ego.lane, ego, ahead=True, sensing_range=sensing_range),
-        rear=nearest(near, ego.lane, ego, ahead=False, sensing_range=sensing_range),
-        adjacent_leaders={k: nearest(near, k, ego, ahead=True, sensing_range=sensing_range)
-                          for k in lanes},
-        adjacent_followers={k: nearest(near, k, ego, ahead=False, sensing_range=sensing_range)
-                            for k in lanes},
+        front=found(ego.lane, True),
+        rear=found(ego.lane, False),
+        adjacent_leaders={k: found(k, True) for k in lanes},
+        adjacent_followers={k: found(k, False) for k in lanes},
         road=road, ref_curvature=ref_curvature, others=tuple(near) if keep_others else (),
     )

@@ -27,11 +27,12 @@ from afep_sumo.core.fields import (
     lane_preference_key,
 )
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.scene import Scene
+from afep_sumo.core.scene import Scene, fast_init
 
 __all__ = ["LaneAssessment", "TriggerDecision", "evaluate_trigger"]
 
 
+@fast_init
 @dataclass(frozen=True)
 class LaneAssessment:
     """The trigger's view of one adjacent lane.
@@ -62,6 +63,7 @@ class LaneAssessment:
         return self.risk.u_c
 
 
+@fast_init
 @dataclass(frozen=True)
 class TriggerDecision:
     """Outcome of eq. 24 for one scene.

@@ -68,6 +68,10 @@ class Simulator(ABC):
     def neighbours(self, vid: str, distance: float) -> Neighbours:
         """Leaders and followers of one vehicle in its lane and the lanes beside it."""
 
+    def neighbour_ids(self, vid: str, distance: float) -> set[str]:
+        """The ids of :meth:`neighbours` (every lane, leaders and followers), as a new set."""
+        return self.neighbours(vid, distance).ids()
+
     def lateral_state(self, vids: list[str]) -> NDArray[np.float64]:
         """Lateral intent of SUMO-driven vehicles, one row each: lateral speed [m/s] (positive
         to the left) and the side of a lane change under way or signalled (+1 left, -1 right,

@@ -85,6 +85,8 @@ class SumoSimulator(Simulator):
         self._prev_raw: np.ndarray | None = None
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
+        self._held_any = False  # whether any heading is held this step
+        self._half_lengths = np.zeros(0)
         self._sumo_driven = np.zeros(0, dtype=bool)
         self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
 
@@ -222,6 +224,7 @@ class SumoSimulator(Simulator):
         self._ids = tuple(sorted(ids, key=lambda v: order.get(v, len(order))))
         self._lengths = np.array([self.setup.vtype_of(self._specs[i]).length_m
                                   for i in self._ids])
+        self._half_lengths = 0.5 * self._lengths
         ego = self.setup.ego.id
         self._sumo_driven = np.array([not (self.ego_controlled and i == ego)
                                       for i in self._ids])
@@ -279,17 +282,25 @@ class SumoSimulator(Simulator):
             # between SUMO's own angles, never with a held value, so holding cannot feed on
             # itself. The controlled ego's angle is the one the controller set, and is kept.
             jump = (raw - self._prev_raw + math.pi) % (2.0 * math.pi) - math.pi
-            spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven & ~self._held
-            heading = np.where(spike, self._prev_heading + self._prev_turn, raw)
-            self._prev_turn = np.where(spike, self._prev_turn,
-                                       np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD))
+            # (np.clip's values; the ufuncs without its Python wrapper)
+            turn = np.minimum(np.maximum(jump, -HEADING_JUMP_RAD), HEADING_JUMP_RAD)
+            if self._held_any:
+                spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven & ~self._held
+            else:
+                spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven
+            self._held_any = bool(spike.any())
+            if self._held_any:
+                heading = np.where(spike, self._prev_heading + self._prev_turn, raw)
+                turn = np.where(spike, self._prev_turn, turn)
+            self._prev_turn = turn
             self._held = spike
         else:
             self._prev_turn = np.zeros_like(heading)
             self._held = np.zeros(heading.shape, dtype=bool)
+            self._held_any = False
         self._prev_raw = raw
         self._prev_heading = heading
-        half = 0.5 * self._lengths
+        half = self._half_lengths
         rows[:, 0] -= half * np.cos(heading)
         rows[:, 1] -= half * np.sin(heading)
         rows[:, 2] = heading
@@ -307,6 +318,22 @@ class SumoSimulator(Simulator):
             leaders[side] = _all_within(get_lead(vid), distance)
             followers[side] = _all_within(get_follow(vid), distance)
         return Neighbours(leaders=leaders, followers=followers)
+
+    def neighbour_ids(self, vid: str, distance: float) -> set[str]:
+        """:meth:`neighbours` as one set of ids, without the ordering: SUMO's neighbour query
+        (``getNeighbors`` with the modes of getLeft/RightLeaders/Followers) called directly."""
+        v = self._api().vehicle
+        leader = v.getLeader(vid, distance)
+        follower = v.getFollower(vid, distance)
+        found = {leader[0]} if leader else set()
+        if follower and follower[0]:
+            found.add(follower[0])
+        get = v.getNeighbors
+        for mode in (2, 0, 3, 1):  # left leaders, left followers, right leaders, right followers
+            for other, gap in get(vid, mode) or ():
+                if other and abs(gap) <= distance:
+                    found.add(other)
+        return found
 
     def lateral_state(self, vids: list[str]) -> np.ndarray:
         v = self._api().vehicle
