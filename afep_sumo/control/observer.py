@@ -22,11 +22,11 @@ import numpy as np
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import (
     Agent,
+    FrenetState,
     RoadInfo,
     Scene,
     VehicleState,
     assemble_scene,
-    road_frame_state,
 )
 from afep_sumo.sim.adapter import Simulator
 
@@ -158,25 +158,36 @@ class Observer:
 
     def _agents(self, sim: Simulator, ids: list[str], rows: list[list[float]],
                 time: float) -> list[Agent]:
-        """The agents of ``ids`` (the ego first) from the snapshot's ``rows`` (as lists)."""
+        """The agents of ``ids`` (the ego first) from the snapshot's ``rows`` (as lists).
+
+        :meth:`_locate` (its tracked case), :meth:`lane_of` and
+        :func:`~afep_sumo.core.scene.road_frame_state` are inlined: the same operations."""
         index = self._index
         assert index is not None
         length = self.path.length
+        project_at = self.path.project_at
+        last_s, dims_of, dt = self._last_s, self._dims, self.dt
+        offsets = self.road.lane_offsets
+        n_lanes = len(offsets)
+        cos, sin = math.cos, math.sin
         agents = []
         ego_s = 0.0
         for i, vid in enumerate(ids):
             x, y, heading, speed, accel, _ = rows[index[vid]]
-            dims = self._dims.get(vid)
+            dims = dims_of.get(vid)
             if dims is None:
-                dims = self._dims[vid] = sim.dimensions(vid)
-            s, d, psi, kappa_r = self._locate(vid, x, y, None if i == 0 else ego_s)
+                dims = dims_of[vid] = sim.dimensions(vid)
+            last = last_s.get(vid)
+            if last is not None:
+                s, d, psi, kappa_r = project_at(x, y, last[0] + last[1] * dt)
+            else:
+                s, d, psi, kappa_r = self._locate(vid, x, y, None if i == 0 else ego_s)
             tracked = s
             if i == 0:
                 ego_s = s
+                self._ego_kappa = kappa_r
             else:  # the arc length of a neighbour as seen from the ego (never across the seam)
                 s += length * round((ego_s - s) / length)
-            if i == 0:
-                self._ego_kappa = kappa_r
             scale = 1.0 - kappa_r * d
             if i > 0 or not self.ego_controlled:
                 ratio = scale / (1.0 - kappa_r * self.centreline_offset)
@@ -184,11 +195,22 @@ class Observer:
             yaw_rate, curvature = self._turning(vid, heading, speed, time,
                                                 kappa_r / scale if scale > 1e-9 else 0.0)
             state = VehicleState(x, y, heading, speed, accel, curvature, yaw_rate, *dims)
-            frenet = road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
-            self._last_s[vid] = (tracked, frenet.s_dot)
-            agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
-        for vid in self._last_s.keys() - ids:  # lost from sight: forget
-            del self._last_s[vid]
+            # road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
+            floored = scale if not 1e-9 > scale else 1e-9
+            err = heading - psi
+            c_err, s_err = cos(err), sin(err)
+            s_dot = speed * c_err / floored
+            frenet = FrenetState(s, d, s_dot, speed * s_err, accel * c_err / floored,
+                                 accel * s_err)
+            last_s[vid] = (tracked, s_dot)
+            lane, lane_dist = 0, abs(offsets[0] - d)  # lane_of(d)
+            for k in range(1, n_lanes):
+                dist = abs(offsets[k] - d)
+                if dist < lane_dist:
+                    lane, lane_dist = k, dist
+            agents.append(Agent(state=state, frenet=frenet, lane=lane, vid=vid))
+        for vid in last_s.keys() - ids:  # lost from sight: forget
+            del last_s[vid]
         return agents
 
     def _turning(self, vid: str, heading: float, speed: float, time: float,

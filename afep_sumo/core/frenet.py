@@ -471,9 +471,18 @@ class ReferencePath:
         in plain Python (a few microseconds, against tens for the array methods on one point):
         the per-step controller calls this.
         """
-        length = self._length
-        sw = s % length if self._closed else min(max(s, 0.0), length)
-        i = min(max(int(sw * self._inv_h), 0), self._n_int - 1)
+        # (comparisons in place of min/max: the same values, a third less time)
+        if self._closed:
+            sw = s % self._length
+        else:
+            sw = 0.0 if 0.0 > s else s
+            if self._length < sw:
+                sw = self._length
+        i = int(sw * self._inv_h)
+        if i > self._n_int - 1:
+            i = self._n_int - 1
+        elif i < 0:
+            i = 0
         t = sw - i * self._h
         c0, c1, c2, c3, b3, b2, b6 = self._tab_py[i]
         p = ((c0 * t + c1) * t + c2) * t + c3
@@ -496,12 +505,15 @@ class ReferencePath:
         (not wrapped), so a tracked vehicle keeps a continuous arc length across the seam.
         """
         s = s_hint
+        frame_at = self.frame_at
+        cos, sin = math.cos, math.sin
         for _ in range(iterations):
-            xp, yp, psi, kappa = self.frame_at(s)
-            c, n = math.cos(psi), math.sin(psi)
+            xp, yp, psi, kappa = frame_at(s)
+            c, n = cos(psi), sin(psi)
             ex, ey = x - xp, y - yp
             d = -ex * n + ey * c
-            step = (ex * c + ey * n) / max(1.0 - kappa * d, 1e-6)
+            scale = 1.0 - kappa * d
+            step = (ex * c + ey * n) / (scale if not scale < 1e-6 else 1e-6)
             if abs(step) < 1e-6:  # 1 um: the frame at s is the foot point's to that accuracy
                 return s, d, psi, kappa
             s += step

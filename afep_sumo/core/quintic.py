@@ -185,7 +185,10 @@ def evaluate_at(a: tuple[float, ...] | FloatArray, t: float) -> tuple[float, flo
     The scalar companion of :func:`evaluate` (a microsecond instead of tens) for the
     controller's per-step pose.
     """
-    c0, c1, c2, c3, c4, c5 = (float(v) for v in a)
+    if type(a) is np.ndarray and a.ndim == 1 and a.dtype == np.float64:
+        c0, c1, c2, c3, c4, c5 = a.tolist()  # the same floats, 1 us sooner
+    else:
+        c0, c1, c2, c3, c4, c5 = (float(v) for v in a)
     pos = ((((c5 * t + c4) * t + c3) * t + c2) * t + c1) * t + c0
     vel = (((5.0 * c5 * t + 4.0 * c4) * t + 3.0 * c3) * t + 2.0 * c2) * t + c1
     acc = ((20.0 * c5 * t + 12.0 * c4) * t + 6.0 * c3) * t + 2.0 * c2
