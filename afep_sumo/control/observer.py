@@ -32,6 +32,8 @@ from afep_sumo.sim.adapter import Simulator
 
 #: Every vehicle whose centre is this close to the ego's is in the scene, listed by SUMO or not [m].
 NEAR_RADIUS_M = 15.0
+#: Snapshots of at most this many vehicles are scanned as plain floats, larger ones with numpy.
+SMALL_SNAPSHOT = 12
 #: A neighbour moving sideways faster than this is taken to be changing lanes [m/s].
 MERGE_LAT_SPEED_MPS = 0.3
 
@@ -96,14 +98,23 @@ class Observer:
         # SUMO's side queries list the vehicle that blocks a side, not the ones beside it:
         # every vehicle within NEAR_RADIUS_M of the ego (alongside, or just ahead or behind in
         # any lane) is taken from the snapshot too
-        rows = snapshot.tolist()
         e = index[self.ego_id]
-        xe, ye = rows[e][0], rows[e][1]
-        for i, row in enumerate(rows):
-            # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)
-            if i != e and abs(complex(row[0] - xe, row[1] - ye)) < NEAR_RADIUS_M:
-                near.add(ids_all[i])
+        rows: list[list[float]] | dict[int, list[float]]
+        if len(ids_all) <= SMALL_SNAPSHOT:  # plain floats: less time than numpy's calls
+            rows = snapshot.tolist()
+            xe, ye = rows[e][0], rows[e][1]
+            for i, row in enumerate(rows):
+                # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)
+                if i != e and abs(complex(row[0] - xe, row[1] - ye)) < NEAR_RADIUS_M:
+                    near.add(ids_all[i])
+        else:
+            xy = snapshot[:, :2]
+            rel = xy - xy[e]
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+            near |= {ids_all[i] for i in np.flatnonzero(dist < NEAR_RADIUS_M).tolist() if i != e}
         ids = [self.ego_id, *sorted(near)]
+        if len(ids_all) > SMALL_SNAPSHOT:  # the rows of the scene's vehicles only
+            rows = {index[v]: snapshot[index[v]].tolist() for v in ids}
         agents = self._agents(sim, ids, rows, sim.time)
         if len(agents) > 1:
             agents[1:] = self._with_intent(sim, agents[1:])
@@ -156,9 +167,11 @@ class Observer:
             _, _, psi, kappa = self.path.frame_at(s)
         return s, d, psi, kappa
 
-    def _agents(self, sim: Simulator, ids: list[str], rows: list[list[float]],
+    def _agents(self, sim: Simulator, ids: list[str],
+                rows: list[list[float]] | dict[int, list[float]],
                 time: float) -> list[Agent]:
-        """The agents of ``ids`` (the ego first) from the snapshot's ``rows`` (as lists).
+        """The agents of ``ids`` (the ego first) from the snapshot's rows as lists (``rows[i]``
+        is row i: a list of all, or a dict of the scene's).
 
         :meth:`_locate` (its tracked case), :meth:`lane_of` and
         :func:`~afep_sumo.core.scene.road_frame_state` are inlined: the same operations."""

@@ -337,16 +337,17 @@ class SumoSimulator(Simulator):
 
     def lateral_state(self, vids: list[str]) -> np.ndarray:
         v = self._api().vehicle
-        out = np.zeros((len(vids), 2))
-        for i, vid in enumerate(vids):
-            signals = v.getSignals(vid)
+        get_signals, get_lateral_speed = v.getSignals, v.getLateralSpeed
+        rows = []
+        for vid in vids:
+            signals = get_signals(vid)
             side = 0.0
             if signals & 2:  # VEH_SIGNAL_BLINKER_LEFT
                 side = 1.0
             elif signals & 1:  # VEH_SIGNAL_BLINKER_RIGHT
                 side = -1.0
-            out[i] = (v.getLateralSpeed(vid), side)
-        return out
+            rows.append((get_lateral_speed(vid), side))
+        return np.array(rows, dtype=float).reshape(len(vids), 2)
 
     # -- actions ----------------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
