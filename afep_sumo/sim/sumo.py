@@ -85,7 +85,8 @@ class SumoSimulator(Simulator):
         self._prev_raw: np.ndarray | None = None
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
-        self._held_any = False  # whether any heading is held this step
+        #: the last step's angle change when it held nothing (its turn not yet clipped)
+        self._prev_jump: np.ndarray | None = None
         self._half_lengths = np.zeros(0)
         self._sumo_driven = np.zeros(0, dtype=bool)
         self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
@@ -282,22 +283,22 @@ class SumoSimulator(Simulator):
             # between SUMO's own angles, never with a held value, so holding cannot feed on
             # itself. The controlled ego's angle is the one the controller set, and is kept.
             jump = (raw - self._prev_raw + math.pi) % (2.0 * math.pi) - math.pi
-            # (np.clip's values; the ufuncs without its Python wrapper)
-            turn = np.minimum(np.maximum(jump, -HEADING_JUMP_RAD), HEADING_JUMP_RAD)
-            if self._held_any:
-                spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven & ~self._held
+            # (most steps hold nothing: the turn, np.clip(jump, -HEADING_JUMP_RAD,
+            # HEADING_JUMP_RAD), is then only computed when a later step needs it)
+            over = np.abs(jump) > HEADING_JUMP_RAD
+            spike = over & self._sumo_driven & ~self._held if over.any() else over
+            if spike.any():
+                last_turn = self._last_turn()
+                heading = np.where(spike, self._prev_heading + last_turn, raw)
+                self._prev_turn = np.where(spike, last_turn, _clipped_turn(jump))
+                self._prev_jump = None
             else:
-                spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven
-            self._held_any = bool(spike.any())
-            if self._held_any:
-                heading = np.where(spike, self._prev_heading + self._prev_turn, raw)
-                turn = np.where(spike, self._prev_turn, turn)
-            self._prev_turn = turn
+                self._prev_jump = jump
             self._held = spike
         else:
             self._prev_turn = np.zeros_like(heading)
+            self._prev_jump = None
             self._held = np.zeros(heading.shape, dtype=bool)
-            self._held_any = False
         self._prev_raw = raw
         self._prev_heading = heading
         half = self._half_lengths
@@ -305,6 +306,12 @@ class SumoSimulator(Simulator):
         rows[:, 1] -= half * np.sin(heading)
         rows[:, 2] = heading
         return rows
+
+    def _last_turn(self) -> np.ndarray:
+        """The turn of the step before, by which a held heading is carried on."""
+        if self._prev_jump is not None:
+            return _clipped_turn(self._prev_jump)
+        return self._prev_turn
 
     def neighbours(self, vid: str, distance: float) -> Neighbours:
         v = self._api().vehicle
@@ -480,6 +487,11 @@ class SumoSimulator(Simulator):
         routes.append("</routes>")
         ego_routes.append("</routes>")
         return ("\n".join(types) + "\n", "\n".join(routes) + "\n", "\n".join(ego_routes) + "\n")
+
+
+def _clipped_turn(jump: np.ndarray) -> np.ndarray:
+    """np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD) (the same values, the ufuncs)."""
+    return np.minimum(np.maximum(jump, -HEADING_JUMP_RAD), HEADING_JUMP_RAD)
 
 
 def _all_within(pairs: object, distance: float) -> tuple[str, ...]:
