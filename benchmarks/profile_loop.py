@@ -41,7 +41,7 @@ PARTS: tuple[tuple[Any, str, str], ...] = (
     (sumo.SumoSimulator, "snapshot", "sumo: snapshot (5 getters a vehicle)"),
     (sumo.SumoSimulator, "move", "sumo: moveToXY + setSpeed"),
     (sumo.SumoSimulator, "neighbour_ids", "sumo: 6 neighbour queries"),
-    (sumo.SumoSimulator, "lateral_state", "sumo: lateral intent getters"),
+    (sumo.SumoSimulator, "lateral_rows", "sumo: lateral intent getters"),
     (observer.Observer, "scene", "observer: scene (all)"),
     (observer.Observer, "_agents", "observer: road frame + records"),
     (afep.AfepController, "step", "controller: step (all, plans included)"),

@@ -133,12 +133,12 @@ class Observer:
         only drifts over the line (SUMO's sublane model lets vans do so by up to 0.55 m) keeps
         its lane: the planner takes its real offset, lane keeping its side clearance.
         """
-        lat = sim.lateral_state([a.vid for a in agents])
+        lat = sim.lateral_rows([a.vid for a in agents])
         offsets = self.road.lane_offsets
         half_lane = 0.5 * self.road.lane_width
         n = len(offsets)
         out = []
-        for a, (v_lat, side) in zip(agents, lat.tolist(), strict=True):
+        for a, (v_lat, side) in zip(agents, lat, strict=True):
             off = a.frenet.d - offsets[a.lane]
             if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS and (v_lat > 0) == (off > 0) \
                     and abs(off) + 0.5 * a.state.width > half_lane:

@@ -79,6 +79,10 @@ class Simulator(ABC):
         A simulator that knows nothing of it returns zeros."""
         return np.zeros((len(vids), 2))
 
+    def lateral_rows(self, vids: list[str]) -> list[tuple[float, float]]:
+        """:meth:`lateral_state` as plain rows ``(lateral speed, side)``, one per vehicle."""
+        return [(v_lat, side) for v_lat, side in self.lateral_state(vids).tolist()]
+
     @abstractmethod
     def take_control(self, vid: str) -> None:
         """Switch off SUMO's own speed and lane-change control of a vehicle."""

@@ -343,6 +343,9 @@ class SumoSimulator(Simulator):
         return found
 
     def lateral_state(self, vids: list[str]) -> np.ndarray:
+        return np.array(self.lateral_rows(vids), dtype=float).reshape(len(vids), 2)
+
+    def lateral_rows(self, vids: list[str]) -> list[tuple[float, float]]:
         v = self._api().vehicle
         get_signals, get_lateral_speed = v.getSignals, v.getLateralSpeed
         rows = []
@@ -353,8 +356,8 @@ class SumoSimulator(Simulator):
                 side = 1.0
             elif signals & 1:  # VEH_SIGNAL_BLINKER_RIGHT
                 side = -1.0
-            rows.append((get_lateral_speed(vid), side))
-        return np.array(rows, dtype=float).reshape(len(vids), 2)
+            rows.append((float(get_lateral_speed(vid)), side))
+        return rows
 
     # -- actions ----------------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
