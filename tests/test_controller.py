@@ -184,3 +184,20 @@ def test_an_unknown_controller_is_refused_by_name() -> None:
     scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "case1.toml")
     with pytest.raises(ValueError, match="unknown controller 'magic'"):
         run(scenario, Path("/nonexistent/never-written"), controller="magic")
+
+
+def test_the_near_vehicle_scan_is_the_same_with_numpy_and_plain_floats(monkeypatch) -> None:
+    # the observer scans small snapshots as plain floats and large ones with numpy
+    # (SMALL_SNAPSHOT): both give the very same scenes, every field of every vehicle
+    import afep_sumo.control.observer as observer
+
+    vehicles = {"SV": (1, 0.0, 5.0), "PV": (1, 14.0, 2.0), "IV": (0, 3.0, 1.5),
+                "RV": (0, -7.0, 3.5), "FAR": (0, 120.0, 2.0), "NEAR": (0, 11.5, 2.5)}
+    scenes = {}
+    for small in (0, len(vehicles)):
+        monkeypatch.setattr(observer, "SMALL_SNAPSHOT", small)
+        scenes[small] = _loop(vehicles, 8.0)[2]
+    assert len(scenes[0]) == 80
+    # NEAR, behind IV in the other lane, is only found by the scan (SUMO's queries list IV)
+    assert any(a.vid == "NEAR" for sc in scenes[0] for a in sc.others)
+    assert scenes[0] == scenes[len(vehicles)]

@@ -32,8 +32,9 @@ from afep_sumo.sim.adapter import Simulator
 
 #: Every vehicle whose centre is this close to the ego's is in the scene, listed by SUMO or not [m].
 NEAR_RADIUS_M = 15.0
-#: Snapshots of at most this many vehicles are scanned as plain floats, larger ones with numpy.
-SMALL_SNAPSHOT = 12
+#: Snapshots of at most this many vehicles are scanned as plain floats, larger ones with numpy
+#: (in the loop the plain scan measured 17 us against numpy's 25 us at 53 vehicles).
+SMALL_SNAPSHOT = 64
 #: A neighbour moving sideways faster than this is taken to be changing lanes [m/s].
 MERGE_LAT_SPEED_MPS = 0.3
 
