@@ -22,16 +22,19 @@ import numpy as np
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.scene import (
     Agent,
+    FrenetState,
     RoadInfo,
     Scene,
     VehicleState,
     assemble_scene,
-    road_frame_state,
 )
 from afep_sumo.sim.adapter import Simulator
 
 #: Every vehicle whose centre is this close to the ego's is in the scene, listed by SUMO or not [m].
 NEAR_RADIUS_M = 15.0
+#: Snapshots of at most this many vehicles are scanned as plain floats, larger ones with numpy
+#: (in the loop the plain scan measured 17 us against numpy's 25 us at 53 vehicles).
+SMALL_SNAPSHOT = 64
 #: A neighbour moving sideways faster than this is taken to be changing lanes [m/s].
 MERGE_LAT_SPEED_MPS = 0.3
 
@@ -73,29 +76,47 @@ class Observer:
         self._ego_kappa = 0.0
 
     def lane_of(self, d: float) -> int:
-        """Index of the lane whose centre is nearest to offset d."""
+        """Index of the lane whose centre is nearest to offset d (the first of a tie)."""
         offsets = self.road.lane_offsets
-        return min(range(len(offsets)), key=lambda k: abs(offsets[k] - d))
+        best, best_dist = 0, abs(offsets[0] - d)
+        for k in range(1, len(offsets)):
+            dist = abs(offsets[k] - d)
+            if dist < best_dist:
+                best, best_dist = k, dist
+        return best
 
     def scene(self, sim: Simulator, snapshot: np.ndarray | None = None) -> Scene:
         """The scene of the current step; ``snapshot`` is this step's
         :meth:`Simulator.snapshot` when the caller already has it."""
         if snapshot is None:
             snapshot = sim.snapshot()
-        nb = sim.neighbours(self.ego_id, self.sensing_range)
-        near = nb.ids()
-        if self._index is None or any(v not in self._index for v in near):
+        near = sim.neighbour_ids(self.ego_id, self.sensing_range)
+        index = self._index
+        ids_all = sim.vehicle_ids()
+        if index is None or not near <= index.keys():
             # rows of the snapshot by id (rebuilt if a vehicle has entered since)
-            self._index = {v: i for i, v in enumerate(sim.vehicle_ids())}
+            index = self._index = {v: i for i, v in enumerate(ids_all)}
         # SUMO's side queries list the vehicle that blocks a side, not the ones beside it:
         # every vehicle within NEAR_RADIUS_M of the ego (alongside, or just ahead or behind in
         # any lane) is taken from the snapshot too
-        e = self._index[self.ego_id]
-        dist = np.hypot(snapshot[:, 0] - snapshot[e, 0], snapshot[:, 1] - snapshot[e, 1])
-        ids_all = sim.vehicle_ids()
-        near |= {ids_all[i] for i in np.flatnonzero(dist < NEAR_RADIUS_M) if i != e}
+        e = index[self.ego_id]
+        rows: list[list[float]] | dict[int, list[float]]
+        if len(ids_all) <= SMALL_SNAPSHOT:  # plain floats: less time than numpy's calls
+            rows = snapshot.tolist()
+            xe, ye = rows[e][0], rows[e][1]
+            for i, row in enumerate(rows):
+                # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)
+                if i != e and abs(complex(row[0] - xe, row[1] - ye)) < NEAR_RADIUS_M:
+                    near.add(ids_all[i])
+        else:
+            xy = snapshot[:, :2]
+            rel = xy - xy[e]
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+            near |= {ids_all[i] for i in np.flatnonzero(dist < NEAR_RADIUS_M).tolist() if i != e}
         ids = [self.ego_id, *sorted(near)]
-        agents = self._agents(sim, ids, snapshot, sim.time)
+        if len(ids_all) > SMALL_SNAPSHOT:  # the rows of the scene's vehicles only
+            rows = {index[v]: snapshot[index[v]].tolist() for v in ids}
+        agents = self._agents(sim, ids, rows, sim.time)
         if len(agents) > 1:
             agents[1:] = self._with_intent(sim, agents[1:])
         # SUMO's neighbour lists say which vehicles are near; which of them leads or follows
@@ -113,12 +134,12 @@ class Observer:
         only drifts over the line (SUMO's sublane model lets vans do so by up to 0.55 m) keeps
         its lane: the planner takes its real offset, lane keeping its side clearance.
         """
-        lat = sim.lateral_state([a.vid for a in agents])
+        lat = sim.lateral_rows([a.vid for a in agents])
         offsets = self.road.lane_offsets
         half_lane = 0.5 * self.road.lane_width
         n = len(offsets)
         out = []
-        for a, (v_lat, side) in zip(agents, lat.tolist(), strict=True):
+        for a, (v_lat, side) in zip(agents, lat, strict=True):
             off = a.frenet.d - offsets[a.lane]
             if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS and (v_lat > 0) == (off > 0) \
                     and abs(off) + 0.5 * a.state.width > half_lane:
@@ -147,27 +168,40 @@ class Observer:
             _, _, psi, kappa = self.path.frame_at(s)
         return s, d, psi, kappa
 
-    def _agents(self, sim: Simulator, ids: list[str], snapshot: np.ndarray,
+    def _agents(self, sim: Simulator, ids: list[str],
+                rows: list[list[float]] | dict[int, list[float]],
                 time: float) -> list[Agent]:
-        assert self._index is not None
+        """The agents of ``ids`` (the ego first) from the snapshot's rows as lists (``rows[i]``
+        is row i: a list of all, or a dict of the scene's).
+
+        :meth:`_locate` (its tracked case), :meth:`lane_of` and
+        :func:`~afep_sumo.core.scene.road_frame_state` are inlined: the same operations."""
+        index = self._index
+        assert index is not None
         length = self.path.length
+        project_at = self.path.project_at
+        last_s, dims_of, dt = self._last_s, self._dims, self.dt
+        offsets = self.road.lane_offsets
+        n_lanes = len(offsets)
+        cos, sin = math.cos, math.sin
         agents = []
         ego_s = 0.0
-        seen = set()
         for i, vid in enumerate(ids):
-            seen.add(vid)
-            x, y, heading, speed, accel, _ = snapshot[self._index[vid]].tolist()
-            dims = self._dims.get(vid)
+            x, y, heading, speed, accel, _ = rows[index[vid]]
+            dims = dims_of.get(vid)
             if dims is None:
-                dims = self._dims[vid] = sim.dimensions(vid)
-            s, d, psi, kappa_r = self._locate(vid, x, y, None if i == 0 else ego_s)
+                dims = dims_of[vid] = sim.dimensions(vid)
+            last = last_s.get(vid)
+            if last is not None:
+                s, d, psi, kappa_r = project_at(x, y, last[0] + last[1] * dt)
+            else:
+                s, d, psi, kappa_r = self._locate(vid, x, y, None if i == 0 else ego_s)
             tracked = s
             if i == 0:
                 ego_s = s
+                self._ego_kappa = kappa_r
             else:  # the arc length of a neighbour as seen from the ego (never across the seam)
                 s += length * round((ego_s - s) / length)
-            if i == 0:
-                self._ego_kappa = kappa_r
             scale = 1.0 - kappa_r * d
             if i > 0 or not self.ego_controlled:
                 ratio = scale / (1.0 - kappa_r * self.centreline_offset)
@@ -175,11 +209,22 @@ class Observer:
             yaw_rate, curvature = self._turning(vid, heading, speed, time,
                                                 kappa_r / scale if scale > 1e-9 else 0.0)
             state = VehicleState(x, y, heading, speed, accel, curvature, yaw_rate, *dims)
-            frenet = road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
-            self._last_s[vid] = (tracked, frenet.s_dot)
-            agents.append(Agent(state=state, frenet=frenet, lane=self.lane_of(d), vid=vid))
-        for vid in [v for v in self._last_s if v not in seen]:  # lost from sight: forget
-            del self._last_s[vid]
+            # road_frame_state(s, d, speed, accel, heading, psi, kappa_r)
+            floored = scale if not 1e-9 > scale else 1e-9
+            err = heading - psi
+            c_err, s_err = cos(err), sin(err)
+            s_dot = speed * c_err / floored
+            frenet = FrenetState(s, d, s_dot, speed * s_err, accel * c_err / floored,
+                                 accel * s_err)
+            last_s[vid] = (tracked, s_dot)
+            lane, lane_dist = 0, abs(offsets[0] - d)  # lane_of(d)
+            for k in range(1, n_lanes):
+                dist = abs(offsets[k] - d)
+                if dist < lane_dist:
+                    lane, lane_dist = k, dist
+            agents.append(Agent(state=state, frenet=frenet, lane=lane, vid=vid))
+        for vid in last_s.keys() - ids:  # lost from sight: forget
+            del last_s[vid]
         return agents
 
     def _turning(self, vid: str, heading: float, speed: float, time: float,

@@ -85,6 +85,9 @@ class SumoSimulator(Simulator):
         self._prev_raw: np.ndarray | None = None
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
+        #: the last step's angle change when it held nothing (its turn not yet clipped)
+        self._prev_jump: np.ndarray | None = None
+        self._half_lengths = np.zeros(0)
         self._sumo_driven = np.zeros(0, dtype=bool)
         self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
 
@@ -222,6 +225,7 @@ class SumoSimulator(Simulator):
         self._ids = tuple(sorted(ids, key=lambda v: order.get(v, len(order))))
         self._lengths = np.array([self.setup.vtype_of(self._specs[i]).length_m
                                   for i in self._ids])
+        self._half_lengths = 0.5 * self._lengths
         ego = self.setup.ego.id
         self._sumo_driven = np.array([not (self.ego_controlled and i == ego)
                                       for i in self._ids])
@@ -279,21 +283,35 @@ class SumoSimulator(Simulator):
             # between SUMO's own angles, never with a held value, so holding cannot feed on
             # itself. The controlled ego's angle is the one the controller set, and is kept.
             jump = (raw - self._prev_raw + math.pi) % (2.0 * math.pi) - math.pi
-            spike = (np.abs(jump) > HEADING_JUMP_RAD) & self._sumo_driven & ~self._held
-            heading = np.where(spike, self._prev_heading + self._prev_turn, raw)
-            self._prev_turn = np.where(spike, self._prev_turn,
-                                       np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD))
+            # (most steps hold nothing: the turn, np.clip(jump, -HEADING_JUMP_RAD,
+            # HEADING_JUMP_RAD), is then only computed when a later step needs it)
+            over = np.abs(jump) > HEADING_JUMP_RAD
+            spike = over & self._sumo_driven & ~self._held if over.any() else over
+            if spike.any():
+                last_turn = self._last_turn()
+                heading = np.where(spike, self._prev_heading + last_turn, raw)
+                self._prev_turn = np.where(spike, last_turn, _clipped_turn(jump))
+                self._prev_jump = None
+            else:
+                self._prev_jump = jump
             self._held = spike
         else:
             self._prev_turn = np.zeros_like(heading)
+            self._prev_jump = None
             self._held = np.zeros(heading.shape, dtype=bool)
         self._prev_raw = raw
         self._prev_heading = heading
-        half = 0.5 * self._lengths
+        half = self._half_lengths
         rows[:, 0] -= half * np.cos(heading)
         rows[:, 1] -= half * np.sin(heading)
         rows[:, 2] = heading
         return rows
+
+    def _last_turn(self) -> np.ndarray:
+        """The turn of the step before, by which a held heading is carried on."""
+        if self._prev_jump is not None:
+            return _clipped_turn(self._prev_jump)
+        return self._prev_turn
 
     def neighbours(self, vid: str, distance: float) -> Neighbours:
         v = self._api().vehicle
@@ -308,18 +326,38 @@ class SumoSimulator(Simulator):
             followers[side] = _all_within(get_follow(vid), distance)
         return Neighbours(leaders=leaders, followers=followers)
 
-    def lateral_state(self, vids: list[str]) -> np.ndarray:
+    def neighbour_ids(self, vid: str, distance: float) -> set[str]:
+        """:meth:`neighbours` as one set of ids, without the ordering: SUMO's neighbour query
+        (``getNeighbors`` with the modes of getLeft/RightLeaders/Followers) called directly."""
         v = self._api().vehicle
-        out = np.zeros((len(vids), 2))
-        for i, vid in enumerate(vids):
-            signals = v.getSignals(vid)
+        leader = v.getLeader(vid, distance)
+        follower = v.getFollower(vid, distance)
+        found = {leader[0]} if leader else set()
+        if follower and follower[0]:
+            found.add(follower[0])
+        get = v.getNeighbors
+        for mode in (2, 0, 3, 1):  # left leaders, left followers, right leaders, right followers
+            for other, gap in get(vid, mode) or ():
+                if other and abs(gap) <= distance:
+                    found.add(other)
+        return found
+
+    def lateral_state(self, vids: list[str]) -> np.ndarray:
+        return np.array(self.lateral_rows(vids), dtype=float).reshape(len(vids), 2)
+
+    def lateral_rows(self, vids: list[str]) -> list[tuple[float, float]]:
+        v = self._api().vehicle
+        get_signals, get_lateral_speed = v.getSignals, v.getLateralSpeed
+        rows = []
+        for vid in vids:
+            signals = get_signals(vid)
             side = 0.0
             if signals & 2:  # VEH_SIGNAL_BLINKER_LEFT
                 side = 1.0
             elif signals & 1:  # VEH_SIGNAL_BLINKER_RIGHT
                 side = -1.0
-            out[i] = (v.getLateralSpeed(vid), side)
-        return out
+            rows.append((float(get_lateral_speed(vid)), side))
+        return rows
 
     # -- actions ----------------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
@@ -452,6 +490,11 @@ class SumoSimulator(Simulator):
         routes.append("</routes>")
         ego_routes.append("</routes>")
         return ("\n".join(types) + "\n", "\n".join(routes) + "\n", "\n".join(ego_routes) + "\n")
+
+
+def _clipped_turn(jump: np.ndarray) -> np.ndarray:
+    """np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD) (the same values, the ufuncs)."""
+    return np.minimum(np.maximum(jump, -HEADING_JUMP_RAD), HEADING_JUMP_RAD)
 
 
 def _all_within(pairs: object, distance: float) -> tuple[str, ...]:
