@@ -49,7 +49,8 @@ GUARDS: dict[str, tuple[str, ...]] = {
     "afep_sumo/core/planner.py": ("tests/core/test_planner.py", "tests/core/test_planner_dense.py",
                                   "tests/core/test_interaction.py",
                                   "tests/core/test_car_following.py",
-                                  "tests/core/test_curvature_table.py"),
+                                  "tests/core/test_curvature_table.py",
+                                  "tests/core/test_planner_rows.py"),
     "afep_sumo/report/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
 }
 

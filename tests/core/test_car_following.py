@@ -41,6 +41,9 @@ def test_the_cah_for_a_leader_at_constant_speed_and_for_one_that_stops_first() -
     # a braking leader that stops before the gap closes (v_l (v - v_l) = 4 <= -2 s a_l = 40):
     # v^2 a_l / (v_l^2 - 2 s a_l) = 25 * -2 / (16 + 40)
     assert _cah_acceleration(5.0, 4.0, 10.0, -2.0) == pytest.approx(-0.8928571, abs=1e-7)
+    # an accelerating leader pulling away from a slow ego (v_l (v - v_l) = -3 <= -2 s a_l = -3;
+    # the effective a_l is min(a_l, a) = 1.5): v^2 a_l / (v_l^2 - 2 s a_l) = 0.25 * 1.5 / (4 - 3)
+    assert _cah_acceleration(0.5, 2.0, 1.0, 1.5) == pytest.approx(0.375, abs=1e-12)
     # a braking leader that does not stop first (v_l (v - v_l) = 4 > -2 s a_l = 2):
     # a_l - (v - v_l)^2 / (2 s) = -0.2 - 1 / 10
     assert _cah_acceleration(5.0, 4.0, 5.0, -0.2) == pytest.approx(-0.3, abs=1e-12)

@@ -17,7 +17,8 @@ from tests.core.test_ipso_kernel import CIRCLE, ELLIPSE, P, agent, scene
 CANDIDATES = ([6.0, 6.0, 0.0], [9.0, 4.0, 0.3], [4.0, 7.5, 0.55], [12.0, 3.0, 0.1])
 
 
-def _limit_rows_via_trajectory(prob: LaneChangeProblem, x: list[float]) -> np.ndarray:
+def _trajectory_profile(prob: LaneChangeProblem, x: list[float]) -> dyn.DynamicsProfile:
+    """The candidate ``x`` at the problem's sample times, through the output trajectory."""
     T, v_end, ramp = x
     tr = T * np.asarray(prob.basis.tau)
     lat = quintic.solve_coefficients(
@@ -26,7 +27,11 @@ def _limit_rows_via_trajectory(prob: LaneChangeProblem, x: list[float]) -> np.nd
         0.0, T, quintic.longitudinal_boundary(prob.s0, prob.v0, prob.a0, v_end, T, ramp)[0])
     d, dd, ddd, dddd = (v[0] for v in quintic.evaluate(lat, tr))
     s, sd, sdd, sddd = (v[0] for v in quintic.evaluate(lon, tr))
-    _, prof = _profiles_to_trajectory(tr, s, sd, sdd, sddd, d, dd, ddd, dddd, prob.path, P)
+    return _profiles_to_trajectory(tr, s, sd, sdd, sddd, d, dd, ddd, dddd, prob.path, P)[1]
+
+
+def _limit_rows_via_trajectory(prob: LaneChangeProblem, x: list[float]) -> np.ndarray:
+    prof = _trajectory_profile(prob, x)
     return np.asarray(dyn.limit_margins(prof, P, v_floor_mps=prob.v_floor))
 
 

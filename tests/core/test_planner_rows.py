@@ -1,0 +1,64 @@
+"""Survivors of the sampled mutation run over ``core/planner.py`` (docs/testing.md), each with
+a test: the optimiser's acceleration rows against the output trajectory with the default 2 %
+tightening, the plan's lateral state after its end, and the re-check's lateral sharing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from afep_sumo.core.planner import (
+    BASE_CONSTRAINTS,
+    LaneChangeProblem,
+    plan_conflicts,
+    plan_lane_change,
+)
+from tests.core.test_curvature_table import _trajectory_profile
+from tests.core.test_ipso_kernel import CIRCLE, P, agent, scene
+
+LONELY = scene(agent(1, 0.0, 6.0, "sv", accel=0.3), leaders={0: None}, followers={0: None})
+
+
+def test_the_acceleration_rows_are_the_trajectory_s_extremes_over_the_tightened_limits() -> None:
+    prob = LaneChangeProblem(LONELY, 0, CIRCLE, P)  # the default tightening: 2 %
+    row = {name: k for k, name in enumerate(BASE_CONSTRAINTS)}
+    for x in ([6.0, 8.0, 0.0], [4.0, 3.5, 0.4], [9.0, 7.0, 0.55]):
+        G = prob.cost(np.array([x]))[1][0]
+        prof = _trajectory_profile(prob, x)
+        assert G[row["accel_max"]] == pytest.approx(
+            prof.accel.max() / (P.accel_max_mps2 * 0.98) - 1.0, abs=1e-5)
+        assert G[row["accel_min"]] == pytest.approx(
+            prof.accel.min() / (P.accel_min_mps2 * 0.98) - 1.0, abs=1e-5)
+
+
+def test_after_its_end_a_plan_holds_the_target_offset_at_rest() -> None:
+    plan = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(0))
+    assert not plan.fallback
+    d, d_dot, d_ddot = plan.lateral_at(plan.t0 + plan.duration + 2.0)
+    assert d == pytest.approx(LONELY.road.lane_offsets[0], abs=1e-9)
+    assert (d_dot, d_ddot) == (0.0, 0.0)
+
+
+def test_the_re_check_reports_a_front_vehicle_too_close_in_the_ego_lane() -> None:
+    # a plan made on a free road; then a faster vehicle (9 m/s) appears 6 m ahead in the ego's
+    # lane (centre to centre: 1 m bumper gap, 5 m required): too close at the plan's start,
+    # where the ego is still in that lane, and pulling away, clear within about 1.5 s
+    plan = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(0))
+    close = scene(LONELY.ego, front=agent(1, np.degrees(6.0 / 67.0), 9.0, "pv"),
+                  leaders={0: None}, followers={0: None})
+    assert plan_conflicts(plan, close, P) == ("pv",)
+    # the same vehicle 60 m ahead: no conflict
+    far = scene(LONELY.ego, front=agent(1, np.degrees(60.0 / 67.0), 9.0, "pv"),
+                leaders={0: None}, followers={0: None})
+    assert plan_conflicts(plan, far, P) == ()
+
+
+def test_a_plan_is_chosen_on_the_limits_tightened_by_2_percent() -> None:
+    # plan_lane_change's optimiser sees the problem with its default 2 % tightening: the chosen
+    # candidate's constraints are those of LaneChangeProblem's default, not of another
+    plan = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(0))
+    res = plan.optimiser
+    assert res is not None and res.feasible
+    expected = LaneChangeProblem(LONELY, 0, CIRCLE, P, limit_tightening=0.02).cost(
+        np.asarray(res.x)[None, :])[1][0]
+    np.testing.assert_allclose(res.constraints, expected, atol=1e-12)
