@@ -162,3 +162,29 @@ def test_unbatched_start_at_zero_is_the_batched_result_bit_for_bit():
         fast = quintic.solve_coefficients(0.0, T, b)
         general = quintic.solve_coefficients(0.0, T, b[None, :])[0]
         assert fast.tobytes() == general.tobytes()
+
+
+def test_unbatched_start_elsewhere_meets_its_boundary_conditions():
+    """An unbatched quintic that starts at t_s != 0 (t_s = 1 s included) takes the general
+    path: it meets y, y', y'' at both ends in absolute time."""
+    rng = np.random.default_rng(11)
+    for t_s in (1.0, 2.5, -0.5):
+        t_e = t_s + float(rng.uniform(1.0, 20.0))
+        b = rng.normal(0.0, 2.0, 6)
+        a = quintic.solve_coefficients(t_s, t_e, b)
+        for t, want in ((t_s, b[:3]), (t_e, b[3:])):
+            np.testing.assert_allclose(quintic.evaluate_at(a, t), want, rtol=1e-9, atol=1e-9)
+
+
+def test_evaluate_at_is_evaluate_at_one_time():
+    """The scalar evaluate_at gives evaluate's position, velocity and acceleration."""
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        a = rng.normal(0.0, 1.0, 6)
+        t = float(rng.uniform(-3.0, 30.0))
+        vec = quintic.evaluate(a, np.array([t]))
+        np.testing.assert_allclose(quintic.evaluate_at(a, t),
+                                   [vec[0][0, 0], vec[1][0, 0], vec[2][0, 0]], rtol=1e-12,
+                                   atol=1e-9)
+        np.testing.assert_allclose(quintic.evaluate_at(tuple(a.tolist()), t),
+                                   quintic.evaluate_at(a, t), rtol=0, atol=0)
