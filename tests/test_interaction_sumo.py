@@ -191,3 +191,23 @@ def test_held_headings_do_not_feed_on_themselves(tmp_path: Path) -> None:
         # kinked it at every step for seconds
         assert np.count_nonzero(np.abs(d[2:] - 2 * d[1:-1] + d[:-2]) > 0.3) <= 3
     assert pd.read_csv(result.run_dir / "summary.csv").iloc[0].collisions == 0
+
+
+def test_the_neighbour_id_set_is_the_one_of_the_ordered_neighbour_lists(tmp_path: Path) -> None:
+    """``SumoSimulator.neighbour_ids`` (the observer's fast path: SUMO's getNeighbors modes
+    called directly) lists exactly the vehicles of ``neighbours`` (getLeft/RightLeaders and
+    Followers, ordered), at every step of dense traffic and at ranges that cut some off."""
+    scenario = _sampled("random_traffic", 3, duration_s=8.0)
+    road = load_road_for(scenario)
+    sim = SumoSimulator(scenario.sim_setup(), road.geometry, tmp_path / "sumo", 0,
+                        ego_controlled=False)
+    sizes = set()
+    with sim:
+        sim.start()
+        for _ in range(60):
+            for distance in (8.0, 30.0, 100.0):
+                ids = sim.neighbour_ids("SV", distance)
+                assert ids == sim.neighbours("SV", distance).ids(), (sim.time, distance)
+                sizes.add(len(ids))
+            sim.step()
+    assert len(sizes) > 2  # the ranges did cut: the sets were not all alike
