@@ -17,8 +17,11 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/afep-sumo run scenarios/case1.toml
 
+# the suite in TEST_JOBS worker processes (pytest-xdist; whole files to a worker, so each
+# module's fixtures are built once); TEST_JOBS=0 runs it in this process
+TEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadfile
 
 # the suite without SUMO (seconds): the numerical core, configuration, pure report logic
 test-fast: $(STAMP)
