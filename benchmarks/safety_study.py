@@ -8,9 +8,9 @@ family on seeds ``0:N`` and ``scenarios/random_traffic.toml`` on seeds ``0:M`` (
 directories under ``--out``, which is outside git: ``results/*`` is ignored), then writes
 
 - ``results/reference/safety_aggregate.csv``: per scenario and controller (and the families
-  pooled): runs, collision runs with their Wilson 95 % interval, lane-change completion, mean
-  speed, the share of runs exceeding an eq. 18 limit (all steps, and outside a recorded
-  emergency), lane-change durations;
+  pooled): runs, collision runs with their Wilson 95 % interval, lane-change completion (all,
+  and within the manoeuvre-steering limit of eq. 18), mean speed, the share of runs exceeding
+  an eq. 18 limit (all steps, and outside a recorded emergency), lane-change durations;
 - ``results/reference/safety_collisions.csv``: every run with a collision, with the time and the
   other vehicle from its ``events.csv``;
 - the generated block of ``docs/safety.md`` (between the markers ``<!-- safety-study:begin -->``
@@ -40,6 +40,7 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from afep_sumo.core.params import PlannerParams  # noqa: E402
 from afep_sumo.report.files import write_csv_atomic  # noqa: E402
 from afep_sumo.report.stats import wilson_interval  # noqa: E402
 
@@ -61,10 +62,14 @@ GOAL_DURATION_RATIO = 1.3
 GOAL_COLLISION_UPPER = 0.004
 #: The completion goal applies where SUMO's own model changes lanes in at least this share.
 SUMO_CHANGES_LANES = 0.5
+#: The paper's steering limit (eq. 18) on the manoeuvre steering, as the study's scenarios use
+#: it: the completion within it counts a run whose ``max_abs_steer_manoeuvre_deg`` stays below.
+STEER_LIMIT_DEG = PlannerParams().delta_max_deg
 
 AGGREGATE_COLUMNS = (
     "scenario", "controller", "runs", "ok", "failed", "collision_runs", "collision_rate",
-    "collision_ci95_lo", "collision_ci95_hi", "lane_change_completion_rate", "mean_speed_mps",
+    "collision_ci95_lo", "collision_ci95_hi", "lane_change_completion_rate",
+    "lane_change_within_steer_limit_rate", "mean_speed_mps",
     "limit_exceeded_share", "limit_exceeded_outside_emergency_share", "emergency_run_share",
     "lc_duration_executed_median_s", "lc_duration_planned_median_s",
     "lc_duration_ratio_median", "min_gap_p05_m", "min_ttc_p05_s")
@@ -203,12 +208,16 @@ def summarise(group: pd.DataFrame, scenario: str, controller: str) -> dict[str, 
     if planned is not None and shortest is not None:
         ratio = planned / shortest.where(shortest > 0)
     mean_speed = _col(ok, "mean_speed_mps")
+    steer = _col(ok, "max_abs_steer_manoeuvre_deg")
+    within = (completed & (steer <= STEER_LIMIT_DEG + 1e-9)
+              if completed is not None and steer is not None else None)
     return {
         "scenario": scenario, "controller": controller, "runs": len(group), "ok": n,
         "failed": len(group) - n, "collision_runs": k,
         "collision_rate": k / n if n else math.nan,
         "collision_ci95_lo": lo, "collision_ci95_hi": hi,
         "lane_change_completion_rate": _share(completed, n),
+        "lane_change_within_steer_limit_rate": _share(within, n),
         "mean_speed_mps": float(mean_speed.mean()) if mean_speed is not None and n
         else math.nan,
         "limit_exceeded_share": _share_positive(violations),
@@ -344,7 +353,9 @@ def markdown_block(agg: pd.DataFrame, goal: pd.DataFrame, crashes: pd.DataFrame,
              f"{int((runs['status'] != 'ok').sum())} not ok. Generated "
              f"{_dt.date.today().isoformat()} by", "", "```", command, "```", ""]
     lines += ["**Per scenario and controller** (rates over the ok runs; collision: own check "
-              "or SUMO's; completion: at least one lane change and no collision; limits: "
+              "or SUMO's; completion: at least one lane change and no collision, and of those "
+              f"the runs whose manoeuvre steering never exceeded eq. 18's {STEER_LIMIT_DEG:g} "
+              "deg; limits: "
               "eq. 18, any step / outside a recorded emergency; duration: executed "
               "lane change, end - start, and AFEP's planned T / shortest feasible T)", ""]
     rows = []
@@ -355,7 +366,8 @@ def markdown_block(agg: pd.DataFrame, goal: pd.DataFrame, crashes: pd.DataFrame,
                                                   if r["failed"] else ""),
             f"{int(r['collision_runs'])} ({_pct(r['collision_ci95_lo'], 2)} - "
             f"{_pct(r['collision_ci95_hi'], 2)})",
-            _pct(r["lane_change_completion_rate"]), _num(r["mean_speed_mps"], ".2f"),
+            _pct(r["lane_change_completion_rate"]),
+            _pct(r["lane_change_within_steer_limit_rate"]), _num(r["mean_speed_mps"], ".2f"),
             f"{_pct(r['limit_exceeded_share'])} / "
             f"{_pct(r['limit_exceeded_outside_emergency_share'])}",
             _pct(r["emergency_run_share"]),
@@ -364,7 +376,9 @@ def markdown_block(agg: pd.DataFrame, goal: pd.DataFrame, crashes: pd.DataFrame,
             _num(r["min_gap_p05_m"], ".2f"), _num(r["min_ttc_p05_s"], ".2f"),
         ])
     lines += _table(["scenario", "controller", "ok runs", "collision runs (Wilson 95 %)",
-                     "lane change completed", "mean speed [m/s]",
+                     "lane change completed",
+                     f"completed, manoeuvre steering ≤ {STEER_LIMIT_DEG:g} deg",
+                     "mean speed [m/s]",
                      "runs exceeding eq. 18: any / outside emergency", "runs with emergency",
                      "executed LC duration, median [s]", "T / T_shortest, median",
                      "min gap p5 [m]", "min TTC p5 [s]"], rows)

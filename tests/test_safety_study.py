@@ -46,11 +46,14 @@ def _synthetic(new_columns: bool) -> pd.DataFrame:
         if new_columns:
             extra = {"n_emergencies": 1 if seed == 5 else 0,
                      "limit_violations_outside_emergency": 4 if seed == 6 else 0,
-                     "lc_duration_planned_s": 6.0 + seed, "lc_duration_shortest_s": 5.0}
+                     "lc_duration_planned_s": 6.0 + seed, "lc_duration_shortest_s": 5.0,
+                     # at the limit in seeds 2-7 (counted within), over it in 8, 9
+                     "max_abs_steer_manoeuvre_deg": 2.0 if seed < 8 else 2.01}
         rows.append(_run("safety_a", seed, "afep", n_lane_changes=0 if seed in (0, 1) else 1,
                          collisions=1 if seed == 3 else 0, mean_speed_mps=4.8,
                          limit_violations=7 if seed in (5, 6) else 0, **extra))
         sumo_extra = ({"n_emergencies": 0, "limit_violations_outside_emergency": 3,
+                       "max_abs_steer_manoeuvre_deg": 1.5 if seed == 4 else 12.0,
                        "lc_duration_planned_s": float("nan"),
                        "lc_duration_shortest_s": float("nan")} if new_columns else {})
         rows.append(_run("safety_a", seed, "sumo", limit_violations=3, mean_speed_mps=5.0,
@@ -110,12 +113,16 @@ def test_aggregate_rates_intervals_and_ratios(new_columns: bool) -> None:
         # planned / shortest = (6 + seed) / 5 for seeds 0..9: median (10.5 / 5)
         assert a["lc_duration_ratio_median"] == pytest.approx(10.5 / 5.0)
         assert a["lc_duration_planned_median_s"] == pytest.approx(10.5)
+        # completed (2, 4-9: seed 3 collided) and within 2 deg (not 8, 9): 2, 4, 5, 6, 7
+        assert a["lane_change_within_steer_limit_rate"] == pytest.approx(0.5)
+        assert s["lane_change_within_steer_limit_rate"] == pytest.approx(0.1)
         assert math.isnan(s["lc_duration_ratio_median"])
         # the figure is over the runs that have the column; n/a where none has it
         assert b["emergency_run_share"] == 0.0
         assert math.isnan(_row(agg, "safety_b", "sumo")["emergency_run_share"])
     else:
         for col in ("limit_exceeded_outside_emergency_share", "emergency_run_share",
+                    "lane_change_within_steer_limit_rate",
                     "lc_duration_ratio_median", "lc_duration_planned_median_s"):
             assert math.isnan(a[col])
 
