@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import afep_sumo.core.planner as planner
 from afep_sumo.core.planner import (
     BASE_CONSTRAINTS,
     LaneChangeProblem,
@@ -62,3 +63,27 @@ def test_a_plan_is_chosen_on_the_limits_tightened_by_2_percent() -> None:
     expected = LaneChangeProblem(LONELY, 0, CIRCLE, P, limit_tightening=0.02).cost(
         np.asarray(res.x)[None, :])[1][0]
     np.testing.assert_allclose(res.constraints, expected, atol=1e-12)
+
+
+def test_a_swarm_candidate_failing_between_samples_gives_way_to_the_plan_being_replaced(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # a replan warm-started from the plan being followed: the swarm's best is rejected by the
+    # dense check (forced here: the first candidate verified fails), and the plan being
+    # replaced, still feasible, is verified and taken instead of a fallback
+    plan = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(0))
+    kept_x = LaneChangeProblem(LONELY, 0, CIRCLE, P).warm_start_for(plan)
+    real = planner._verified_plan
+    checked: list[np.ndarray] = []
+
+    def first_fails(*args, **kwargs):
+        res = args[5]
+        checked.append(np.array(res.x))
+        return "limits violated between samples: steer" if len(checked) == 1 else real(
+            *args, **kwargs)
+
+    monkeypatch.setattr(planner, "_verified_plan", first_fails)
+    again = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(1), warm_start=plan)
+    assert len(checked) == 2
+    assert not again.fallback
+    np.testing.assert_allclose(again.optimiser.x, kept_x)
+    np.testing.assert_allclose(checked[1], kept_x)
