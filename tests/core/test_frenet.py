@@ -14,6 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
+from scipy.interpolate import splev, splprep
+from scipy.spatial import cKDTree
 
 from afep_sumo.core.frenet import ReferencePath, unwrap_s
 
@@ -437,3 +439,18 @@ def test_pose_at_on_the_ring_is_the_polar_point_and_heading(ring: ReferencePath,
     along = (1.0 + 1.5 / R) * 5.0
     assert _angle_diff(np.array([theta]), np.array([a + math.pi / 2 + math.atan2(0.3, along)]))[
         0] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_a_smoothed_path_is_fitpack_s_cubic_smoothing_spline_of_its_points() -> None:
+    # noisy points of a 67 m arc: with smoothing > 0 the path is FITPACK's smoothing *cubic*
+    # spline through them by chord length, residual N * smoothing^2 (the documented reading);
+    # a quartic (k = 4) of the same residual lies up to about 9 mm away
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.2, 60)
+    pts = np.c_[67.0 * np.sin(t), 67.0 * (1.0 - np.cos(t))] + rng.normal(0.0, 0.05, (60, 2))
+    path = ReferencePath(pts, smoothing=0.05)
+    u = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+    tck, _ = splprep([pts[:, 0], pts[:, 1]], u=u, k=3, s=60 * 0.05**2, quiet=2)
+    oracle = cKDTree(np.stack(splev(np.linspace(u[0], u[-1], 400_001), tck), axis=-1))
+    dist, _ = oracle.query(path.position(np.linspace(0.0, path.length, 300)))
+    assert dist.max() < 5e-4  # the oracle's own spacing is 0.2 mm
