@@ -570,8 +570,7 @@ class AfepController(Controller):
     def _follow_plan(self, t: float) -> tuple[float, float, float, float]:
         plan = self.plan
         assert plan is not None
-        x, y, heading, speed, accel = plan.pose_at(t)
-        s, s_dot, s_ddot, d, d_dot, d_ddot = plan.frenet_at(t)
+        (x, y, heading, speed, accel), (s, s_dot, s_ddot, d, d_dot, d_ddot) = plan.state_at(t)
         self.motion = EgoMotion(s=s, d=d, v=speed, a=accel, d_dot=d_dot, d_ddot=d_ddot,
                                 s_dot=s_dot, s_ddot=s_ddot)
         return x, y, heading, speed

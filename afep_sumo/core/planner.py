@@ -76,6 +76,7 @@ steering relative to the road uses ``atan a - atan b = atan((a - b) / (1 + a b))
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -287,9 +288,17 @@ class Plan:
         accel : float
             Tangential acceleration [m/s^2].
         """
+        return self.state_at(t)[0]
+
+    def state_at(self, t: float) -> tuple[tuple[float, float, float, float, float],
+                                          tuple[float, float, float, float, float, float]]:
+        """:meth:`pose_at` and :meth:`frenet_at` of absolute time ``t`` from one evaluation of
+        the plan: ``((x, y, heading, speed, accel), (s, s_dot, s_ddot, d, d_dot, d_ddot))``
+        (the controller follows a plan with both every step)."""
         if not math.isfinite(t) or t < self.t0 - 1e-9:
             raise ValueError(f"t must be finite and >= t0 = {self.t0}, got {t!r}")
-        s, sd, sdd, d, dd, ddd = self.frenet_at(t)
+        frenet = self.frenet_at(t)
+        s, sd, sdd, d, dd, ddd = frenet
         xp, yp, psi, kr = self.path.frame_at(s)
         om = 1.0 - kr * d
         u = sd * om
@@ -298,7 +307,7 @@ class Plan:
         acc = (u * u_dot + dd * ddd) / v if v > 1e-9 else sdd
         heading = psi + math.atan2(dd, u) if v > 1e-3 else psi  # standstill: the road's
         heading = math.atan2(math.sin(heading), math.cos(heading))
-        return xp - d * math.sin(psi), yp + d * math.cos(psi), heading, v, acc
+        return (xp - d * math.sin(psi), yp + d * math.cos(psi), heading, v, acc), frenet
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -558,7 +567,7 @@ class LaneChangeProblem:
         self.lat_state = (self.d0, float(fr.d_dot), float(fr.d_ddot))
         self.v_floor = float(v_floor_mps)
         self._set_box()
-        self._set_basis()
+        self._set_basis(p.plan_samples)
         self._set_curvature_table()
         keep = 1.0 - limit_tightening
         lim = dyn.limits(p)
@@ -579,10 +588,23 @@ class LaneChangeProblem:
         self.lower = np.array([p.lc_duration_min_s, v_lo, 0.0])
         self.upper = np.array([p.lc_duration_max_s, v_hi, p.lc_speed_delay_max])
 
-    def _set_basis(self) -> None:
-        """The quintic basis on the sample grid and the (14, 3 * 2 * n) matrix giving
+    def resampled(self, n_samples: int) -> LaneChangeProblem:
+        """This problem on a grid of ``n_samples`` samples (the dense check's): the same
+        arrays as a problem built anew with ``plan_samples = n_samples``, but only what
+        depends on the grid is built again (the basis, the neighbours' slopes, the fast
+        path); the box, the curvature table, the limits, the neighbour predictions, the rows
+        and the objective are this problem's. :attr:`params` stays this problem's."""
+        fine = copy.copy(self)
+        fine._set_basis(n_samples)
+        if fine.n_neighbours:
+            fine._set_neighbour_grid()
+        fine._prepare_fast_path()
+        return fine
+
+    def _set_basis(self, n_samples: int) -> None:
+        """The quintic basis on a grid of ``n_samples`` and the (14, 3 * 2 * n) matrix giving
         ``d, d_dot, d_ddot, s - s0, s_dot, s_ddot`` from the powers of a candidate."""
-        basis = quintic.QuinticBasis.on_grid(self.params.plan_samples)
+        basis = quintic.QuinticBasis.on_grid(n_samples)
         self.basis = basis
         n = basis.n_samples
         self.n_samples = n
@@ -678,7 +700,7 @@ class LaneChangeProblem:
         if nj:
             arr = np.array(rows).T[:, :, None]  # (10, J, 1): broadcast as (n, J, K)
             self._g_base = arr[0]
-            self._g_slope = arr[1][None] * self.basis.tau[:, None, None]  # (n, J, 1)
+            self._g_vrel = arr[1]
             self._g_c = arr[2]
             self._g_d = arr[3]
             self._g_thr = arr[4]
@@ -687,9 +709,14 @@ class LaneChangeProblem:
             self._g_inv = arr[7]
             self._g_vj = arr[8]
             self._g_yield = arr[9]
-            # between two samples the gap may shrink by up to |v - v_j| dt / 2 more than the
-            # samples show: the required gap carries that margin (dt = T / (n - 1))
-            self._g_half_dt = 0.5 / (self.n_samples - 1)
+            self._set_neighbour_grid()
+
+    def _set_neighbour_grid(self) -> None:
+        """The parts of the gap constraints that depend on the sample grid."""
+        self._g_slope = self._g_vrel[None] * self.basis.tau[:, None, None]  # (n, J, 1)
+        # between two samples the gap may shrink by up to |v - v_j| dt / 2 more than the
+        # samples show: the required gap carries that margin (dt = T / (n - 1))
+        self._g_half_dt = 0.5 / (self.n_samples - 1)
 
     def _set_rows(self, lim: dyn.Limits, keep: float) -> None:
         """Scale and offset mapping each row's maximum to its constraint value (<= 0
@@ -1071,14 +1098,12 @@ def plan_lane_change(
     if not res.feasible:
         outcome: Plan | str = _violation_reason(prob.constraint_names, res.constraints)
     else:
-        outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
-                                limit_tightening)
+        outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
         if isinstance(outcome, str) and kept is not None and res is not kept:
             # the swarm's candidate fails between its samples: the plan being replaced holds
             res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
                           constraints=kept.constraints)
-            outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s,
-                                    limit_tightening)
+            outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
     if isinstance(outcome, Plan):
         return outcome
     fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
@@ -1111,8 +1136,8 @@ def _kept_warm_start(prob: LaneChangeProblem, warm_start: ArrayLike | Plan,
 
 
 def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: PlannerParams,
-                   prob: LaneChangeProblem, res: OptimiseResult, sample_dt_s: float,
-                   limit_tightening: float) -> Plan | str:
+                   prob: LaneChangeProblem, res: OptimiseResult,
+                   sample_dt_s: float) -> Plan | str:
     """The lane-change plan of candidate ``res.x`` checked on the dense output grid against the
     untightened limits and the safety gaps, or the reason it fails there."""
     T, v_end = float(res.x[0]), float(res.x[1])
@@ -1140,9 +1165,7 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
         return "limits violated between samples: " + ", ".join(bad)
     # ... and the safety gaps on the same dense grid (the swarm saw plan_samples points only)
     if prob.n_neighbours:
-        fine = LaneChangeProblem(scene, target_lane, path,
-                                 replace(params, plan_samples=max(params.plan_samples, tr.size)),
-                                 limit_tightening=limit_tightening)
+        fine = prob.resampled(max(params.plan_samples, tr.size))
         g_fine = fine.cost(res.x[None, :])[1][0]
         gaps = [nm for nm, g in zip(fine.constraint_names, g_fine, strict=True)
                 if nm.startswith("gap[") and not g <= DENSE_GAP_TOLERANCE]

@@ -28,6 +28,7 @@ Units: time [s]; ``y`` in whatever unit the boundary values carry ([m] for ``d``
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -256,7 +257,9 @@ class QuinticBasis:
         """The basis on ``n_samples`` equally spaced ``tau`` in [0, 1] (ends included)."""
         if not isinstance(n_samples, (int, np.integer)) or n_samples < 2:
             raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
-        return cls.at(np.linspace(0.0, 1.0, int(n_samples)))
+        if cls is not QuinticBasis:
+            return cls.at(np.linspace(0.0, 1.0, int(n_samples)))
+        return _grid_basis(int(n_samples))
 
     @classmethod
     def at(cls, tau: ArrayLike) -> QuinticBasis:
@@ -279,6 +282,7 @@ class QuinticBasis:
     @property
     def n_samples(self) -> int:
         return int(self.tau.size)
+
 
     def profiles(self, b: ArrayLike, duration: ArrayLike, order: int = 3) -> FloatArray:
         """Value and derivatives of a batch of quintics on the grid.
@@ -314,3 +318,10 @@ class QuinticBasis:
         """The sample times ``tau T`` [s], shape (K, n)."""
         dur = np.atleast_1d(np.asarray(duration, dtype=float))
         return dur[:, None] * self.tau[None, :]
+
+
+@functools.lru_cache(maxsize=256)
+def _grid_basis(n_samples: int) -> QuinticBasis:
+    """:meth:`QuinticBasis.on_grid`, built once per grid (its arrays are read-only, so every
+    problem on that grid shares them: a plan builds two, the search's and the dense check's)."""
+    return QuinticBasis.at(np.linspace(0.0, 1.0, n_samples))

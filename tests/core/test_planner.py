@@ -124,6 +124,40 @@ def test_pose_at_matches_the_samples():
         plan.pose_at(plan.t0 - 1.0)
 
 
+def test_state_at_is_pose_at_and_frenet_at_in_one():
+    plan = plan_lane_change(case1_scene(), 0, PATH, P, np.random.default_rng(1))
+    for t in (plan.t0, plan.t0 + 0.37, plan.t0 + 0.5 * plan.duration, plan.t0 + plan.duration,
+              plan.t0 + plan.duration + 3.0):
+        assert plan.state_at(t) == (plan.pose_at(t), plan.frenet_at(t))  # the same floats
+    with pytest.raises(ValueError, match="t must"):
+        plan.state_at(plan.t0 - 1.0)
+
+
+@pytest.mark.parametrize("n_samples", [3, 25, 26, 185])
+def test_a_resampled_problem_is_the_problem_built_on_that_grid(n_samples):
+    """The dense check's problem (LaneChangeProblem.resampled) gives the very floats of a
+    problem built anew with plan_samples = n_samples, gaps included (planted: the neighbours'
+    grid left the coarse one's, or the fast path not rebuilt; both fail)."""
+    sc = case1_scene()
+    rv = agent(0, 12.0, 3.5, "rv")
+    sc = replace(sc, adjacent_leaders={0: rv}, others=(sc.front, sc.adjacent_followers[0], rv))
+    for target, tightening in ((0, 0.02), (1, 0.0)):
+        prob = LaneChangeProblem(sc, target, PATH, P, limit_tightening=tightening)
+        fresh = LaneChangeProblem(sc, target, PATH, replace(P, plan_samples=n_samples),
+                                  limit_tightening=tightening)
+        fine = prob.resampled(n_samples)
+        assert fine.n_samples == fresh.n_samples == n_samples
+        assert fine.n_neighbours == fresh.n_neighbours and fine.n_neighbours > 0
+        assert fine.constraint_names == fresh.constraint_names
+        X = np.random.default_rng(3).uniform(prob.lower, prob.upper, (40, 3))
+        for a, b in zip(fine.cost(X), fresh.cost(X), strict=True):
+            assert np.array_equal(a, b)
+        assert prob.n_samples == P.plan_samples  # the coarse problem is left as it was
+        assert np.array_equal(prob.cost(X)[1],
+                              LaneChangeProblem(sc, target, PATH, P,
+                                                limit_tightening=tightening).cost(X)[1])
+
+
 def test_swarm_cost_equals_the_per_candidate_cost_and_the_dynamics_module():
     prob = LaneChangeProblem(case1_scene(), 0, PATH, P, limit_tightening=0.0)
     assert prob.lower.shape == prob.upper.shape == (3,)
