@@ -115,6 +115,10 @@ class AfepController(Controller):
         self._retry_after = -math.inf
         self._reconsider_after = -math.inf
         self._plan_context: tuple[Any, ...] = ()
+        #: (s, path.frame_at(s)) of the last lane-keeping step's new s (its frame is the next
+        #: step's at the ego's s when that step keeps the lane too)
+        self._last_frame: tuple[float, tuple[float, float, float, float]] = (
+            math.nan, (0.0, 0.0, 0.0, 0.0))
         #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
         self.run_up: RunUp | None = None
         #: Called as ``on_plan(scene, target_lane, params, plan)`` after every plan; used to
@@ -165,38 +169,42 @@ class AfepController(Controller):
                                f"u_a={decision.u_a_current:.3g}>{decision.u_a_adjacent:.3g}")
             plan_time += self._start_lane_change(scene, target)
 
-        if self.mode is Mode.LANE_CHANGE and self.plan is not None:
-            pose = self._follow_plan(t + self.dt)
+        plan = self.plan
+        if self.mode is Mode.LANE_CHANGE and plan is not None:
+            x, y, heading, speed = self._follow_plan(t + self.dt)
         else:
-            pose = self._keep_lane(scene)
-        x, y, heading, speed = pose
+            x, y, heading, speed = self._keep_lane(scene)
         own = time.perf_counter() - started - plan_time
         sim.move(self.ego_id, x, y, heading, speed)
-        self.log.step_times_s.append(own)
-        row.update({"mode": self.mode, "target_lane": (paper_lane(self.plan.target_lane)
-                                                       if self.plan is not None else ""),
-                    "planned_x_m": x, "planned_y_m": y, "planned_heading_rad": heading,
-                    "planned_speed_mps": speed})
-        self.log.steps.append(row)
+        log = self.log
+        log.step_times_s.append(own)
+        row["mode"] = self.mode
+        row["target_lane"] = paper_lane(plan.target_lane) if plan is not None else ""
+        row["planned_x_m"] = x
+        row["planned_y_m"] = y
+        row["planned_heading_rad"] = heading
+        row["planned_speed_mps"] = speed
+        log.steps.append(row)
 
     # ------------------------------------------------------------------------------------
     def _with_own_state(self, scene: Scene) -> Scene:
         """The scene with the ego's rates from the controller's own state (exact continuity)."""
         m = self.motion
         assert m is not None
-        f = scene.ego.frenet
-        kappa = scene.ref_curvature
-        scale = max(1.0 - kappa * m.d, 1e-9)
-        along = math.sqrt(max(m.v * m.v - m.d_dot * m.d_dot, 0.0))
-        s_dot = along / scale if m.s_dot is None else m.s_dot
-        s_ddot = m.a / scale if m.s_ddot is None else m.s_ddot
-        frenet = FrenetState(s=f.s, d=f.d, s_dot=s_dot, d_dot=m.d_dot, s_ddot=s_ddot,
-                             d_ddot=m.d_ddot)
-        e = scene.ego.state
+        ego = scene.ego
+        f = ego.frenet
+        s_dot, s_ddot = m.s_dot, m.s_ddot
+        if s_dot is None or s_ddot is None:  # lane keeping: from the speed and the offset
+            scale = max(1.0 - scene.ref_curvature * m.d, 1e-9)
+            if s_dot is None:
+                s_dot = math.sqrt(max(m.v * m.v - m.d_dot * m.d_dot, 0.0)) / scale
+            if s_ddot is None:
+                s_ddot = m.a / scale
+        frenet = FrenetState(f.s, f.d, s_dot, m.d_dot, s_ddot, m.d_ddot)
+        e = ego.state
         state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
                              e.width)
-        ego = Agent(state=state, frenet=frenet, lane=scene.ego.lane, vid=scene.ego.vid)
-        return fast_replace(scene, ego=ego)
+        return fast_replace(scene, ego=Agent(state, frenet, ego.lane, ego.vid))
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: Plan | None = None,
@@ -509,7 +517,7 @@ class AfepController(Controller):
         assert m is not None
         p = self.params
         dt = self.dt
-        a = min(self._follow(m, leader, scene) for leader in self._leaders_ahead(scene))
+        a = min([self._follow(m, leader, scene) for leader in self._leaders_ahead(scene)])
         extra = self._run_up_gap(scene)
         if extra > 0.0:
             # the run-up: IDM behind the front vehicle as if it were ``extra`` closer, braking
@@ -540,11 +548,15 @@ class AfepController(Controller):
             d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new)
         d_step = d_new - m.d
         along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
-        kappa = self.path.frame_at(m.s)[3]
+        # the road's frame at m.s: the previous step's at its s_new when it kept the lane too
+        last_s, frame = self._last_frame
+        kappa = (frame if last_s == m.s else self.path.frame_at(m.s))[3]
         s_new = m.s + along / max(1.0 - kappa * 0.5 * (m.d + d_new), 1e-9)
-        self.motion = EgoMotion(s=s_new, d=d_new, v=v_new, a=a, d_dot=d_dot, d_ddot=d_ddot)
+        self.motion = EgoMotion(s_new, d_new, v_new, a, d_dot, d_ddot)
         along_rate = math.sqrt(max(v_new * v_new - d_dot * d_dot, 0.0))
-        x, y, heading = self.path.pose_at(s_new, d_new, along_rate, d_dot)
+        frame = self.path.frame_at(s_new)
+        self._last_frame = (s_new, frame)
+        x, y, heading = self.path.pose_in_frame(frame, d_new, along_rate, d_dot)
         return x, y, heading, v_new
 
     def _lateral_keep(self, scene: Scene, m: EgoMotion,

@@ -530,7 +530,14 @@ class ReferencePath:
 
         Below 1 mm/s the heading is the path's (the velocity's direction is undefined there).
         """
-        xp, yp, psi, kappa = self.frame_at(s)
+        return self.pose_in_frame(self.frame_at(s), d, s_dot, d_dot)
+
+    @staticmethod
+    def pose_in_frame(frame: tuple[float, float, float, float], d: float, s_dot: float = 1.0,
+                      d_dot: float = 0.0) -> tuple[float, float, float]:
+        """:meth:`pose_at` from the :meth:`frame_at` of its ``s`` (a caller that needs that
+        frame too computes it once)."""
+        xp, yp, psi, kappa = frame
         sin_p, cos_p = math.sin(psi), math.cos(psi)
         along = (1.0 - kappa * d) * s_dot
         # at (near) standstill the direction of a vanishing velocity is noise: keep psi

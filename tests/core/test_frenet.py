@@ -439,6 +439,9 @@ def test_pose_at_on_the_ring_is_the_polar_point_and_heading(ring: ReferencePath,
     along = (1.0 + 1.5 / R) * 5.0
     assert _angle_diff(np.array([theta]), np.array([a + math.pi / 2 + math.atan2(0.3, along)]))[
         0] == pytest.approx(0.0, abs=1e-4)
+    # pose_in_frame: pose_at from the frame the caller already has, the same floats
+    for args in ((s, d, 5.0, 0.0), (s, -1.5, 5.0, 0.3), (s + 1.0, 0.2, 0.0, 0.0)):
+        assert ring.pose_in_frame(ring.frame_at(args[0]), *args[1:]) == ring.pose_at(*args)
 
 
 def test_a_smoothed_path_is_fitpack_s_cubic_smoothing_spline_of_its_points() -> None:
