@@ -31,6 +31,8 @@ ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,1
 #: A one-step change of a SUMO-reported heading by more than this is held for a step: it may be
 #: an artefact of SUMO's angle output, not a turn [rad].
 HEADING_JUMP_RAD = math.radians(5.0)
+#: np.radians's factor (the same product, on plain floats)
+_DEG_TO_RAD = math.pi / 180.0
 
 
 def sumo_version() -> str:
@@ -82,11 +84,13 @@ class SumoSimulator(Simulator):
         self._specs = {v.id: v for v in setup.vehicles}
         self._lengths = np.zeros(0)
         self._prev_heading: np.ndarray | None = None
-        self._prev_raw: np.ndarray | None = None
+        #: SUMO's headings of the step before (its raw angles in radians), plain floats
+        self._prev_raw_list: list[float] | None = None
         self._prev_turn = np.zeros(0)
         self._held = np.zeros(0, dtype=bool)
+        self._none_held = self._held  # the all-False ``_held`` of a step that held nothing
         #: the last step's angle change when it held nothing (its turn not yet clipped)
-        self._prev_jump: np.ndarray | None = None
+        self._prev_jump: np.ndarray | list[float] | None = None
         self._half_lengths = np.zeros(0)
         self._sumo_driven = np.zeros(0, dtype=bool)
         self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
@@ -266,13 +270,15 @@ class SumoSimulator(Simulator):
         v = self._api().vehicle
         position, angle, speed, accel, lane = (v.getPosition, v.getAngle, v.getSpeed,
                                                v.getAcceleration, v.getLaneIndex)
-        # one array from plain tuples (a row assignment per vehicle costs about 1 us); libsumo's
-        # subscriptions were measured no faster than these getters and add 15-60 us to a step
-        rows = np.array([(*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
-                         for vid in self._ids], dtype=float).reshape(len(self._ids), 6)
-        heading = np.radians(90.0 - rows[:, 2])
-        raw = heading
-        if self._prev_raw is not None and self._prev_raw.shape == raw.shape:
+        # plain tuples (libsumo's subscriptions were measured no faster than these getters and
+        # add 15-60 us to a step), worked on as plain floats where numpy's calls would cost
+        # more than its arithmetic: the same operations, the same doubles; one array at the end
+        table = [(*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
+                 for vid in self._ids]
+        raw_list = [(90.0 - row[2]) * _DEG_TO_RAD for row in table]  # np.radians(90 - angle)
+        raw = heading = np.array(raw_list, dtype=float)
+        prev_list = self._prev_raw_list
+        if prev_list is not None and len(prev_list) == len(raw_list):
             # SUMO's reported angle of a vehicle it drives can spike for a single step (25 deg
             # during a sublane lane change in random_traffic seed 0); converted to a centre
             # along that angle the body jumps sideways by a metre and back. A step in which the
@@ -282,35 +288,51 @@ class SumoSimulator(Simulator):
             # starts a lane change, costs one step of lag and nothing else). The comparison is
             # between SUMO's own angles, never with a held value, so holding cannot feed on
             # itself. The controlled ego's angle is the one the controller set, and is kept.
-            jump = (raw - self._prev_raw + math.pi) % (2.0 * math.pi) - math.pi
-            # (most steps hold nothing: the turn, np.clip(jump, -HEADING_JUMP_RAD,
-            # HEADING_JUMP_RAD), is then only computed when a later step needs it)
-            over = np.abs(jump) > HEADING_JUMP_RAD
-            spike = over & self._sumo_driven & ~self._held if over.any() else over
-            if spike.any():
-                last_turn = self._last_turn()
-                heading = np.where(spike, self._prev_heading + last_turn, raw)
-                self._prev_turn = np.where(spike, last_turn, _clipped_turn(jump))
-                self._prev_jump = None
+            # Most steps hold nothing, which the angle changes show on plain floats (the same
+            # operations as numpy's on the arrays, the same doubles, fewer calls); the turn,
+            # np.clip(jump, -HEADING_JUMP_RAD, HEADING_JUMP_RAD), is then only computed when
+            # a later step needs it.
+            two_pi, pi = 2.0 * math.pi, math.pi
+            jump = [(r - q + pi) % two_pi - pi for r, q in zip(raw_list, prev_list, strict=True)]
+            if any(abs(j) > HEADING_JUMP_RAD for j in jump):
+                heading = self._hold_spikes(raw, np.array(jump))
             else:
                 self._prev_jump = jump
-            self._held = spike
+                self._held = self._none_held
         else:
             self._prev_turn = np.zeros_like(heading)
             self._prev_jump = None
-            self._held = np.zeros(heading.shape, dtype=bool)
-        self._prev_raw = raw
+            self._none_held = self._held = np.zeros(heading.shape, dtype=bool)
+        self._prev_raw_list = raw_list
         self._prev_heading = heading
-        half = self._half_lengths
-        rows[:, 0] -= half * np.cos(heading)
-        rows[:, 1] -= half * np.sin(heading)
-        rows[:, 2] = heading
-        return rows
+        # the centre: the front bumper SUMO reports moved back by half the length
+        cos, sin = np.cos(heading).tolist(), np.sin(heading).tolist()
+        rows = [(x - h * c, y - h * s, th, sp, ac, ln) for (x, y, _, sp, ac, ln), h, c, s, th
+                in zip(table, self._half_lengths.tolist(), cos, sin,
+                       raw_list if heading is raw else heading.tolist(), strict=True)]
+        return np.array(rows, dtype=float).reshape(len(rows), 6)
+
+    def _hold_spikes(self, raw: np.ndarray, jump: np.ndarray) -> np.ndarray:
+        """The headings of a step in which some reported angle moved by more than
+        ``HEADING_JUMP_RAD`` (``jump``: the changes from SUMO's angles of the step before):
+        SUMO-driven vehicles not held the step before are held (see :meth:`snapshot`)."""
+        over = np.abs(jump) > HEADING_JUMP_RAD
+        spike = over & self._sumo_driven & ~self._held
+        heading = raw
+        if spike.any():
+            last_turn = self._last_turn()
+            heading = np.where(spike, self._prev_heading + last_turn, raw)
+            self._prev_turn = np.where(spike, last_turn, _clipped_turn(jump))
+            self._prev_jump = None
+        else:
+            self._prev_jump = jump
+        self._held = spike
+        return heading
 
     def _last_turn(self) -> np.ndarray:
         """The turn of the step before, by which a held heading is carried on."""
         if self._prev_jump is not None:
-            return _clipped_turn(self._prev_jump)
+            return _clipped_turn(np.asarray(self._prev_jump))
         return self._prev_turn
 
     def neighbours(self, vid: str, distance: float) -> Neighbours:
