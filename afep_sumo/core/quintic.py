@@ -283,7 +283,6 @@ class QuinticBasis:
     def n_samples(self) -> int:
         return int(self.tau.size)
 
-
     def profiles(self, b: ArrayLike, duration: ArrayLike, order: int = 3) -> FloatArray:
         """Value and derivatives of a batch of quintics on the grid.
 
