@@ -457,3 +457,36 @@ def test_a_smoothed_path_is_fitpack_s_cubic_smoothing_spline_of_its_points() -> 
     oracle = cKDTree(np.stack(splev(np.linspace(u[0], u[-1], 400_001), tck), axis=-1))
     dist, _ = oracle.query(path.position(np.linspace(0.0, path.length, 300)))
     assert dist.max() < 5e-4  # the oracle's own spacing is 0.2 mm
+
+
+@pytest.mark.parametrize("dense", [True, False], ids=["dense-table", "sparse-keys"])
+def test_the_grid_serves_every_point_within_the_lookup_margin(
+        monkeypatch: pytest.MonkeyPatch, dense: bool) -> None:
+    """The look-up grid's contract (``to_frenet``'s notes): a point within ``lookup_margin``
+    (10 m) of the path gets its first guess from the grid, never from the k-d tree, and that
+    guess is a few mm off, so one Newton step lands on the foot point to 1e-7 m."""
+    import afep_sumo.core.frenet as frenet
+
+    if not dense:
+        monkeypatch.setattr(frenet, "_DENSE_GRID_MAX_CELLS", 0)
+    x = np.arange(0.0, 101.0)
+    paths = {"ring": ReferencePath(_ring_points(), closed=True),
+             "sine": ReferencePath(np.column_stack([x, AMP * np.sin(2 * np.pi * x / WAVE)]))}
+    rng = np.random.default_rng(4)
+    cases = []
+    for name, path in paths.items():
+        s = rng.uniform(0.0, path.length, 2000)
+        d = rng.uniform(-9.9, 9.9, 2000)
+        if name == "sine":
+            d = np.clip(d, -3.5, 3.5)  # inside its tightest turn's radius (5.6 m)
+        xy = path.to_global(s, d)
+        cases.append((name, path, xy, path._project_slow(xy @ np.array([1.0, 1j]))))
+
+    def no_tree(self, q):
+        raise AssertionError(f"{q.size} points within the margin went to the k-d tree")
+
+    monkeypatch.setattr(frenet.ReferencePath, "_project_slow", no_tree)
+    for name, path, xy, exact in cases:
+        got = path.to_frenet(xy)
+        np.testing.assert_allclose(got[0], exact[0], atol=1e-7, err_msg=name)
+        np.testing.assert_allclose(got[1], exact[1], atol=1e-7, err_msg=name)
