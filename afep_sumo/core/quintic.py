@@ -257,8 +257,6 @@ class QuinticBasis:
         """The basis on ``n_samples`` equally spaced ``tau`` in [0, 1] (ends included)."""
         if not isinstance(n_samples, (int, np.integer)) or n_samples < 2:
             raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
-        if cls is not QuinticBasis:
-            return cls.at(np.linspace(0.0, 1.0, int(n_samples)))
         return _grid_basis(int(n_samples))
 
     @classmethod

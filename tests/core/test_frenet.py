@@ -490,3 +490,15 @@ def test_the_grid_serves_every_point_within_the_lookup_margin(
         got = path.to_frenet(xy)
         np.testing.assert_allclose(got[0], exact[0], atol=1e-7, err_msg=name)
         np.testing.assert_allclose(got[1], exact[1], atol=1e-7, err_msg=name)
+
+
+def test_an_open_path_ends_along_its_points_tangents_at_unit_speed(sine: ReferencePath) -> None:
+    """The clamped ends of an open path: the heading there is the sine's own slope (the chord
+    spline's end tangents), and s stays arc length up to the ends (|dp/ds| = 1)."""
+    ends = np.array([0.0, sine.length])
+    slope = AMP * 2 * np.pi / WAVE * np.cos(2 * np.pi * np.array([0.0, 100.0]) / WAVE)
+    np.testing.assert_allclose(sine.heading(ends), np.arctan(slope), atol=np.radians(0.01))
+    h = 1e-4
+    for a, b in ((0.0, h), (sine.length - h, sine.length)):
+        pa, pb = sine.position(np.array([a, b]))
+        assert np.hypot(*(pb - pa)) / h == pytest.approx(1.0, abs=2e-6)

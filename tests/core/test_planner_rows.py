@@ -4,6 +4,8 @@ tightening, the plan's lateral state after its end, and the re-check's lateral s
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,33 @@ def test_a_swarm_candidate_failing_between_samples_gives_way_to_the_plan_being_r
     assert not again.fallback
     np.testing.assert_allclose(again.optimiser.x, kept_x)
     np.testing.assert_allclose(checked[1], kept_x)
+
+
+def test_a_plan_made_later_is_read_from_its_own_start() -> None:
+    # a plan made at t = 5 s: its lateral profile at t0 + tau is the quintic at tau (and the
+    # same as its Frenet state there), not at t0 + tau past its start
+    later = dataclasses.replace(LONELY, time=5.0)
+    plan = plan_lane_change(later, 0, CIRCLE, P, np.random.default_rng(0))
+    assert not plan.fallback and plan.t0 == 5.0 and plan.duration > 2.0
+    for tau in (0.0, 1.0, 0.5 * plan.duration):
+        lat = plan.lateral_at(plan.t0 + tau)
+        np.testing.assert_allclose(lat, plan.frenet_at(plan.t0 + tau)[3:], atol=1e-12)
+    assert plan.lateral_at(plan.t0)[0] == pytest.approx(later.ego.frenet.d, abs=1e-9)
+
+
+def test_the_continuation_of_a_plan_at_its_own_start_is_the_plan() -> None:
+    # the warm start of a replan at the instant the plan was made: the same T, v_end and ramp
+    # delay (six boundary values fix a quintic), for plans that change speed, one with the
+    # ramp delay inside its bounds
+    p = dataclasses.replace(P, desired_speed_mps=8.0)
+    interior = 0
+    for ego in (agent(1, 0.0, 6.0, "sv", accel=0.3), agent(1, 0.0, 9.0, "sv", accel=-0.4)):
+        lone = scene(ego, leaders={0: None}, followers={0: None})
+        plan = plan_lane_change(lone, 0, CIRCLE, p, np.random.default_rng(2))
+        assert not plan.fallback
+        x = plan.optimiser.x
+        assert abs(x[1] - ego.frenet.s_dot) > 0.5  # v_end differs from v0: r matters
+        interior += 0.0 < x[2] < p.lc_speed_delay_max
+        prob = LaneChangeProblem(lone, 0, CIRCLE, p)
+        np.testing.assert_allclose(prob.warm_start_for(plan), x, atol=1e-9)
+    assert interior == 1
