@@ -5,6 +5,7 @@ tightening, the plan's lateral state after its end, and the re-check's lateral s
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from afep_sumo.core.planner import (
     plan_conflicts,
     plan_lane_change,
 )
+from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 from tests.core.test_curvature_table import _trajectory_profile
 from tests.core.test_ipso_kernel import CIRCLE, P, agent, scene
 
@@ -119,3 +121,41 @@ def test_the_continuation_of_a_plan_at_its_own_start_is_the_plan() -> None:
         prob = LaneChangeProblem(lone, 0, CIRCLE, p)
         np.testing.assert_allclose(prob.warm_start_for(plan), x, atol=1e-9)
     assert interior == 1
+
+
+def _three_lane_scene(van_d: float) -> Scene:
+    """The ego in lane 2 (d = +3) changing into lane 1 (d = 0) on a three-lane ring about
+    the 67 m reference; a 2.5 m wide van 6 m ahead in lane 0 (d = -3) at offset ``van_d``."""
+    offsets = (-3.0, 0.0, 3.0)
+
+    def at(lane: int, d: float, angle_deg: float, speed: float, vid: str,
+           width: float = 1.8) -> Agent:
+        phi, r = math.radians(angle_deg), 67.0 - d
+        st = VehicleState(x=r * math.cos(phi), y=r * math.sin(phi), heading=phi + math.pi / 2,
+                          speed=speed, accel=0.0, curvature=1.0 / r, yaw_rate=speed / r,
+                          width=width)
+        fr = FrenetState(s=phi * 67.0, d=d, s_dot=speed / (1.0 - d / 67.0), d_dot=0.0,
+                         s_ddot=0.0)
+        return Agent(state=st, frenet=fr, lane=lane, vid=vid)
+
+    ego = at(2, offsets[2], 0.0, 6.0, "sv")
+    van = at(0, van_d, math.degrees(6.0 / 67.0), 6.0, "van", width=2.5)
+    length = 2.0 * math.pi * 67.0
+    road = RoadInfo(length=length, closed=True, r1=67.0, lane_offsets=offsets, lane_width=3.0,
+                    goal_s=length)
+    return Scene(time=0.0, ego=ego, front=None, rear=None, adjacent_leaders={1: None},
+                 adjacent_followers={1: None}, road=road, ref_curvature=1.0 / 67.0,
+                 others=(van,))
+
+
+def test_a_van_two_lanes_over_drifting_towards_the_target_lane_is_a_constraint() -> None:
+    # the van's band, its own offset (-2.4) to its lane's centre (-3), and the half widths and
+    # side clearance: laterally shared with the ego on the target lane's centre (|0 + 2.7| <
+    # 2.75), so the planner keeps a gap to it (its margin is not the -1 of a vehicle never
+    # shared); a van on its lane's centre is never shared (margin -1)
+    x = np.array([[6.0, 6.0, 0.0]])
+    for van_d, shared in ((-2.4, True), (-3.0, False)):
+        prob = LaneChangeProblem(_three_lane_scene(van_d), 1, CIRCLE, P)
+        assert "gap[van]" in prob.constraint_names
+        g = prob.cost(x)[1][0][prob.constraint_names.index("gap[van]")]
+        assert bool(g > -1.0) is shared
