@@ -144,37 +144,20 @@ class LaneChangeRisk:
 # --------------------------------------------------------------------------------------------
 
 
-def _check(road: RoadInfo, params: PlannerParams) -> None:
-    """Reject parameters that would make a field divide by zero or change sign."""
-    p = params
-    if (
-        road.r1 > 0.0
-        and (road.length > 0.0 or not road.closed)
-        and p.v_safe_mps > 0.0
-        and p.sigma0_m > 0.0
-        and p.min_gap_angle_deg > 0.0
-        and p.min_denominator_mps > 0.0
-        and p.gap_min_m > 0.0
-        and p.follow_safe_decel_mps2 > 0.0
-        and p.sigma_lambda >= 0.0
-        and p.lead_time_gap_s >= 0.0
-        and p.follow_time_gap_s >= 0.0
-        and p.virtual_gap_m >= 0.0
-    ):
+def _check(road: RoadInfo) -> None:
+    """Reject a road that would make a field divide by zero.
+
+    The parameters need no check here: every :class:`PlannerParams` is checked against its
+    declared ranges when it is made (``params.check_params``), and those ranges already keep
+    each field's divisors positive (``v_safe_mps``, ``sigma0_m``, ``min_gap_angle_deg``,
+    ``min_denominator_mps``, ``gap_min_m``, ``follow_safe_decel_mps2`` > 0; the time gaps,
+    ``sigma_lambda`` and ``virtual_gap_m`` >= 0).
+    """
+    if road.r1 > 0.0 and (road.length > 0.0 or not road.closed):
         return  # the fast path: one expression, no allocation
     if not road.r1 > 0.0:
         raise ValueError(f"road.r1 must be > 0, got {road.r1!r}")
-    if road.closed and not road.length > 0.0:
-        raise ValueError(f"road.length must be > 0 on a closed road, got {road.length!r}")
-    for name in ("v_safe_mps", "sigma0_m", "min_gap_angle_deg", "min_denominator_mps",
-                 "gap_min_m", "follow_safe_decel_mps2"):
-        value = getattr(p, name)
-        if not value > 0.0:
-            raise ValueError(f"params.{name} must be > 0, got {value!r}")
-    for name in ("sigma_lambda", "lead_time_gap_s", "follow_time_gap_s", "virtual_gap_m"):
-        value = getattr(p, name)
-        if not value >= 0.0:
-            raise ValueError(f"params.{name} must be >= 0, got {value!r}")
+    raise ValueError(f"road.length must be > 0 on a closed road, got {road.length!r}")
 
 
 def _check_lane(road: RoadInfo, lane: int, name: str = "lane") -> None:
@@ -583,7 +566,7 @@ def attraction_for_lane(scene: Scene, lane: int, params: PlannerParams) -> float
     float
         U_a [-].
     """
-    _check(scene.road, params)
+    _check(scene.road)
     _check_lane(scene.road, lane)
     rem, psi_e = _ego_goal_and_heading(scene)
     return float(_attraction_lane(scene, lane, params, rem, psi_e))
@@ -605,7 +588,7 @@ def _front_repulsion(scene: Scene, p: PlannerParams) -> float:
 
 def front_repulsion(scene: Scene, params: PlannerParams) -> float:
     """Eq. 10 for the scene's front vehicle (0 when there is none) [-]."""
-    _check(scene.road, params)
+    _check(scene.road)
     return float(_front_repulsion(scene, params))
 
 
@@ -627,7 +610,7 @@ def repulsive_force(
     ndarray of shape (2,)
         [1/m]; zero when there is no front vehicle.
     """
-    _check(scene.road, params)
+    _check(scene.road)
     front = scene.front
     if front is None:
         return np.zeros(2)
@@ -693,7 +676,7 @@ def lane_change_risk(scene: Scene, target_lane: int, params: PlannerParams) -> L
     bumper) ahead of the ego at ``desired_speed_mps``; a missing follower stands
     ``virtual_gap_m`` behind at the ego's speed; both have the ego's length.
     """
-    _check(scene.road, params)
+    _check(scene.road)
     _check_lane(scene.road, target_lane, "target_lane")
     if target_lane == scene.ego.lane:
         raise ValueError(f"target_lane must differ from the ego's lane {scene.ego.lane}")
@@ -709,7 +692,7 @@ class SceneFields:
     """
 
     def __init__(self, scene: Scene, params: PlannerParams) -> None:
-        _check(scene.road, params)
+        _check(scene.road)
         self.scene = scene
         self.params = params
         self._rem, self._psi_e = _ego_goal_and_heading(scene)
@@ -729,7 +712,7 @@ class SceneFields:
 
 def best_adjacent_lane(scene: Scene, params: PlannerParams) -> int | None:
     """The adjacent lane with the lowest U_a + U_c (ties: the left lane); None if none exists."""
-    _check(scene.road, params)
+    _check(scene.road)
     lanes = adjacent_lanes(scene)
     if not lanes:
         return None
@@ -749,7 +732,7 @@ def total_field(scene: Scene, params: PlannerParams, target_lane: int | None = N
 
     ``target_lane`` defaults to :func:`best_adjacent_lane`; without an adjacent lane U_c = 0.
     """
-    _check(scene.road, params)
+    _check(scene.road)
     if target_lane is None:
         target_lane = best_adjacent_lane(scene, params)
     rem, psi_e = _ego_goal_and_heading(scene)
@@ -858,7 +841,7 @@ def total_field_rate(
     """
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    _check(scene.road, params)
+    _check(scene.road)
     if target_lane is None:
         target_lane = best_adjacent_lane(scene, params)
     u_plus = total_field(propagate_scene(scene, dt, to_global), params, target_lane)
@@ -989,7 +972,7 @@ def field_maps(
         ``"s"``, ``"d"`` (the mesh), ``"U_a"``, ``"U_b"``, ``"U_c"``, ``"U_total"``,
         ``"lane"`` (the lane index used by U_a, as float).
     """
-    _check(scene.road, params)
+    _check(scene.road)
     p = params
     s_1d = np.asarray(s_grid, dtype=float)
     d_1d = np.asarray(d_grid, dtype=float)

@@ -131,13 +131,14 @@ class PlannerParams:
     min_denominator_mps: float = U_C.param(0.1, "m/s", 0.0, 100.0, lo_open=True,
                                            doc="floor of the gap-growth denominator")
     phi_gain: float = U_C.param(100.0, "-", doc="growth of Phi per unit relative gap shortfall")
-    gap_min_m: float = U_C.param(2.0, "m", doc="standstill gap s0 of the gap acceptance")
+    gap_min_m: float = U_C.param(2.0, "m", 0.0, 1e9, lo_open=True,
+                                 doc="standstill gap s0 of the gap acceptance")
     lead_time_gap_s: float = U_C.param(0.5, "s",
                                        doc="required gap to the target-lane leader per ego speed")
     follow_time_gap_s: float = U_C.param(1.0, "s",
                                          doc="required gap to the target-lane follower per its "
                                              "speed")
-    follow_safe_decel_mps2: float = U_C.param(3.0, "m/s^2",
+    follow_safe_decel_mps2: float = U_C.param(3.0, "m/s^2", 0.0, 1e9, lo_open=True,
                                               doc="follower braking assumed for closing speed")
     virtual_gap_m: float = U_C.param(100.0, "m",
                                      doc="a missing target-lane vehicle stands this far away")
