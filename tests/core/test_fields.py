@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from afep_sumo.core import fields as F
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import ParamError, PlannerParams
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 
 R1 = 67.0  # reference radius [m]; lane 0 (outer) at d = -1.5, lane 1 (inner) at d = +1.5
@@ -102,6 +102,16 @@ def test_attraction_reference_speed_and_horizon():
     fast = agent(10.0, 1, 9.0)  # faster leader: v_ref capped at v_des
     assert F.attraction_for_lane(scene(ego, front=fast), 1, P) == pytest.approx(base)
     assert F.lane_reference(scene(ego, front=near), 1, P) == (1.5, 2.0)
+    # the horizon is measured bumper to bumper: centres 63 m apart (58 m between the 5 m cars)
+    # are within 60 m, 66 m (61 m) are not
+
+    def at(metres: float, lane: int = 1) -> Agent:
+        return agent(metres / R1 / DEG, lane, 2.0)
+
+    assert F.lane_reference(scene(ego, front=at(63.0)), 1, P) == (1.5, 2.0)
+    assert F.lane_reference(scene(ego, front=at(66.0)), 1, P) == (1.5, P.desired_speed_mps)
+    # a target-lane leader level with the ego (centres at the same s) is its lane's leader
+    assert F.lane_reference(scene(ego, leaders={0: at(0.0, 0)}), 0, P) == (-1.5, 2.0)
 
 
 def test_attraction_adjacent_lane_same_state_against_its_reference():
@@ -159,6 +169,10 @@ def test_gamma_and_sigma_formulas():
     # negative speeds count as stopped: never below the baselines
     assert F.repulsion_gamma(-5.0, -2.0, p) == pytest.approx(3.0)
     assert F.repulsion_sigma(-5.0, -2.0, p) == pytest.approx(6.0)
+    # below 1 m/s the speeds count as they are (only negative ones are clipped)
+    assert F.repulsion_gamma(0.5, 0.25, p) == pytest.approx(
+        3.0 * (1 + 0.2 * 0.5 / 4 + 0.7 * 0.25 / 4))
+    assert F.repulsion_sigma(0.5, 0.25, p) == pytest.approx(6.0 * (1 + 0.3 * 0.5 / 4))
 
 
 def test_repulsion_hand_computed():
@@ -272,6 +286,14 @@ def test_phi_grows_with_a_vehicle_alongside():
     assert r.phi > 100.0
     # the virtual leader: virtual_gap_m ahead at v_des
     assert r.lead_gap_m == pytest.approx(P.virtual_gap_m)
+    # at a crawl the speeds count as they are (only negative ones are clipped at 0): a
+    # follower at 0.6 m/s behind an ego at 0.2 m/s, and one reversing
+    crawl = agent(0.0, 1, 0.2)
+    r = F.lane_change_risk(scene(crawl, followers={0: agent(-20.0, 0, 0.6)}), 0, P)
+    assert r.follow_gap_required_m == pytest.approx(2.0 + 1.0 * 0.6 + 0.4**2 / (2 * 3.0))
+    assert r.lead_gap_required_m == pytest.approx(2.0 + 0.5 * 0.2)
+    r = F.lane_change_risk(scene(crawl, followers={0: agent(-20.0, 0, -0.6)}), 0, P)
+    assert r.follow_gap_required_m == pytest.approx(2.0)
 
 
 def test_lane_change_virtual_neighbours():
@@ -584,6 +606,34 @@ def test_public_field_functions_refuse_bad_arguments_by_name() -> None:
         F.field_maps(sc, P, np.zeros((2, 2)), np.zeros(3))
     with pytest.raises(ValueError, match="d_grid must be a non-empty 1-D array"):
         F.field_maps(sc, P, np.zeros(3), np.zeros(0))
+
+
+#: the fields' divisors, each refused at 0 by its declared range (the fields do not check them)
+_POSITIVE = ("v_safe_mps", "sigma0_m", "min_gap_angle_deg", "min_denominator_mps", "gap_min_m",
+             "follow_safe_decel_mps2")
+#: the parameters the fields accept at 0
+_NON_NEGATIVE = ("sigma_lambda", "lead_time_gap_s", "follow_time_gap_s", "virtual_gap_m")
+
+
+def test_parameter_ranges_keep_every_field_finite_at_their_bounds() -> None:
+    for name in _POSITIVE:
+        with pytest.raises(ParamError, match=rf"planner\.{name}: must be in \(0,"):
+            replace(P, **{name: 0.0})
+        assert getattr(replace(P, **{name: 1e-9}), name) == 1e-9
+    # at the lowest values the ranges allow, every field of a crowded scene stays finite:
+    # an ego at rest, a stopped front vehicle touching it, an IV alongside in the target lane
+    ego = agent(0.0, 1, 0.0)
+    sc = scene(ego, front=agent(5.0 / R1 * 180.0 / math.pi, 1, 0.0),
+               leaders={0: agent(0.0, 0, 0.0)}, followers={0: agent(-1.0, 0, 0.0)})
+    floor = replace(P, **{name: 1e-9 for name in _POSITIVE}, **{n: 0.0 for n in _NON_NEGATIVE})
+    for params in (floor, replace(P, **{n: 0.0 for n in _NON_NEGATIVE})):
+        risk = F.lane_change_risk(sc, 0, params)
+        values = (F.front_repulsion(sc, params), F.total_field(sc, params),
+                  F.total_field(sc, params, target_lane=0), risk.u_c, risk.phi,
+                  F.attraction_for_lane(sc, 0, params))
+        assert all(math.isfinite(v) for v in values), values
+    with pytest.raises(ParamError, match=r"planner\.sigma_lambda: must be in \[0,"):
+        replace(P, sigma_lambda=-1e-9)
 
 
 def test_heading_error_is_eq_7() -> None:
