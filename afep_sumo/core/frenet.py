@@ -524,8 +524,8 @@ class ReferencePath:
         _, _, psi, kappa = self.frame_at(s)
         return s, float(d_a[0]), psi, kappa
 
-    def pose_at(self, s: float, d: float, s_dot: float = 1.0,
-                d_dot: float = 0.0) -> tuple[float, float, float]:
+    def pose_at(self, s: float, d: float, s_dot: float,
+                d_dot: float) -> tuple[float, float, float]:
         """Fast scalar eq. 7: global ``(x, y, theta)`` of the Frenet state ``(s, d, s_dot, d_dot)``.
 
         Below 1 mm/s the heading is the path's (the velocity's direction is undefined there).
@@ -533,8 +533,8 @@ class ReferencePath:
         return self.pose_in_frame(self.frame_at(s), d, s_dot, d_dot)
 
     @staticmethod
-    def pose_in_frame(frame: tuple[float, float, float, float], d: float, s_dot: float = 1.0,
-                      d_dot: float = 0.0) -> tuple[float, float, float]:
+    def pose_in_frame(frame: tuple[float, float, float, float], d: float, s_dot: float,
+                      d_dot: float) -> tuple[float, float, float]:
         """:meth:`pose_at` from the :meth:`frame_at` of its ``s`` (a caller that needs that
         frame too computes it once)."""
         xp, yp, psi, kappa = frame

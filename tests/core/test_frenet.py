@@ -480,6 +480,15 @@ def test_the_grid_serves_every_point_within_the_lookup_margin(
         if name == "sine":
             d = np.clip(d, -3.5, 3.5)  # inside its tightest turn's radius (5.6 m)
         xy = path.to_global(s, d)
+        if name == "sine":
+            # and beyond both ends, on the straight continuations of the open path (s < 0
+            # and s > length), within the margin of its end points
+            for end, sign in ((0.0, -1.0), (path.length, 1.0)):
+                z, dz = path._local(np.array([end]), 1)
+                along = rng.uniform(0.05, 9.95, 400)
+                off = rng.uniform(-1.0, 1.0, 400) * np.sqrt(9.98**2 - along**2)
+                q = z + (sign * along + 1j * off) * dz / np.abs(dz)
+                xy = np.vstack([xy, np.column_stack([q.real, q.imag])])
         cases.append((name, path, xy, path._project_slow(xy @ np.array([1.0, 1j]))))
 
     def no_tree(self, q):
