@@ -159,3 +159,22 @@ def test_a_van_two_lanes_over_drifting_towards_the_target_lane_is_a_constraint()
         assert "gap[van]" in prob.constraint_names
         g = prob.cost(x)[1][0][prob.constraint_names.index("gap[van]")]
         assert bool(g > -1.0) is shared
+
+
+def test_a_pinned_decision_variable_is_not_reported_on_its_bound() -> None:
+    # events.csv logs the plans that sit on a bound of the box (a sign that the box, not the
+    # cost, chose); a variable the box pins (min = max) cannot be chosen and is never listed
+    pinned = dataclasses.replace(P, lc_duration_min_s=12.0, lc_duration_max_s=12.0)
+    plan = plan_lane_change(LONELY, 0, CIRCLE, pinned, np.random.default_rng(0))
+    assert not plan.fallback and plan.duration == pytest.approx(12.0)
+    assert not any(entry.startswith("T_lc=") for entry in plan.on_bound), plan.on_bound
+    # the free box: the entries are those of the chosen point's distances to its bounds
+    free = plan_lane_change(LONELY, 0, CIRCLE, P, np.random.default_rng(0))
+    prob = LaneChangeProblem(LONELY, 0, CIRCLE, P)
+    x = np.asarray(free.optimiser.x)
+    want = tuple(
+        f"{name}={'min' if x[k] - prob.lower[k] <= 1e-6 * max(hi - lo, 1.0) else 'max'}"
+        for k, (name, lo, hi) in enumerate(zip(planner.DECISION_VARIABLES, prob.lower,
+                                               prob.upper, strict=True))
+        if min(x[k] - lo, hi - x[k]) <= 1e-6 * max(hi - lo, 1.0))
+    assert free.on_bound == want

@@ -188,3 +188,20 @@ def test_evaluate_at_is_evaluate_at_one_time():
                                    atol=1e-9)
         np.testing.assert_allclose(quintic.evaluate_at(tuple(a.tolist()), t),
                                    quintic.evaluate_at(a, t), rtol=0, atol=0)
+
+
+def test_a_grid_basis_is_shared_and_cannot_be_changed():
+    # every problem on a grid shares one basis (built once): neither its attributes nor its
+    # arrays can be changed by one problem under the others
+    import dataclasses
+
+    from afep_sumo.core.quintic import QuinticBasis
+
+    basis = QuinticBasis.on_grid(7)
+    assert QuinticBasis.on_grid(7) is basis
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        basis.tau = np.linspace(0.0, 2.0, 7)  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        basis.table[0, 0, 0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        basis.tau[0] = 1.0
