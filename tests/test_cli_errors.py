@@ -195,7 +195,7 @@ def test_sigterm_on_run_cleans_up_like_ctrl_c(tmp_path: Path) -> None:
     time.sleep(0.5)  # in the stepping loop
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGTERM
+    assert proc.returncode == 128 + signal.SIGTERM, err
     assert _one_line(err) == "afep-sumo: terminated by SIGTERM"
     assert list(tmp_path.iterdir()) == []
 

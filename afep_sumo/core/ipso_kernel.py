@@ -767,11 +767,31 @@ def _smoke_problem() -> PackedProblem:
                          np.array([2.0, 1.0, 0.5]))
 
 
+def _raise_interrupt(exc: SystemError) -> None:
+    """Re-raise the Ctrl-C (or SIGTERM, as the command line's ``Terminated``) hidden in ``exc``.
+
+    A signal handler that raises while numba's dispatcher runs Python code of its own leaves
+    CPython's ``SystemError("... returned a result with an exception set")``, with the handler's
+    exception as its cause (through one or more such SystemErrors). Without this a Ctrl-C or a
+    cluster's SIGTERM during a plan would read as a failed run instead of an interrupt."""
+    cause: BaseException | None = exc.__cause__
+    for _ in range(16):  # a chain of causes is finite; the bound only guards a cycle
+        if cause is None:
+            return
+        if isinstance(cause, KeyboardInterrupt):
+            raise cause from None
+        cause = cause.__cause__
+
+
 def _run_compiled(comp: _Compiled, pp: PackedProblem, vmax: FloatArray, U: FloatArray,
                   sched: FloatArray, n: int, n_iter: int, patience: int, tol: float,
                   scale: float, stop_cost: float) -> tuple:
-    return comp.loop(pp.coef, pp.cols, pp.gmat, pp.ktab, pp.rows, pp.fpar, pp.lower,
-                     pp.upper, vmax, U, sched, n, n_iter, patience, tol, scale, stop_cost)
+    try:
+        return comp.loop(pp.coef, pp.cols, pp.gmat, pp.ktab, pp.rows, pp.fpar, pp.lower,
+                         pp.upper, vmax, U, sched, n, n_iter, patience, tol, scale, stop_cost)
+    except SystemError as exc:
+        _raise_interrupt(exc)
+        raise
 
 
 @functools.lru_cache(maxsize=1)
@@ -798,6 +818,8 @@ def _compiled() -> _Compiled | None:
         if not np.all(np.isfinite(res[0])):
             raise RuntimeError("the compiled kernel returned a non-finite result")
     except Exception as exc:  # any failure of an optional accelerator: fall back, never fail
+        if isinstance(exc, SystemError):
+            _raise_interrupt(exc)  # but a Ctrl-C or SIGTERM during it is not a failure
         globals().update(_PY_FUNCS)
         msg = (str(exc).strip().splitlines() or [""])[0][:200]
         warnings.warn(f"afep-sumo: numba IPSO kernel unavailable ({type(exc).__name__}: "
@@ -1026,8 +1048,12 @@ def compiled_cost(prob: Any, kernel: str = "auto") -> Any:
                     raise ValueError(f"X must have shape (K, 2) or (K, 3), got {X.shape}")
                 if X.shape[1] == 2:
                     X = np.column_stack([X, np.zeros(X.shape[0])])
-                return fn(np.ascontiguousarray(X), pp.coef, pp.cols, pp.gmat, pp.ktab,
-                          pp.rows, pp.fpar)
+                try:
+                    return fn(np.ascontiguousarray(X), pp.coef, pp.cols, pp.gmat, pp.ktab,
+                              pp.rows, pp.fpar)
+                except SystemError as exc:
+                    _raise_interrupt(exc)
+                    raise
 
             return cost
     return prob.cost

@@ -529,3 +529,44 @@ def test_a_cost_with_nan_is_optimised_as_optimise_does():
     assert_same_run(got, ref, tol=0.0)
     assert np.isfinite(got.cost) and got.x[0] <= 0.6
     np.testing.assert_allclose(got.x, [0.3, -0.2], atol=0.05)
+
+
+def test_a_signal_during_the_compiled_kernel_surfaces_as_the_interrupt_it_raised(captured):
+    # Ctrl-C (KeyboardInterrupt) and the command line's SIGTERM (Terminated, a
+    # KeyboardInterrupt) raise from a signal handler; when that runs inside numba's dispatcher,
+    # CPython reports SystemError("... returned a result with an exception set") instead, and
+    # the run loop read it as a failed run (exit 1; found by the flaky protocol, about 3 in 4
+    # alarms here before the fix). Each alarm must come out as the handler's exception.
+    import signal
+
+    class Alarm(KeyboardInterrupt):
+        pass
+
+    def handler(signum, frame):
+        raise Alarm()
+
+    prob = captured["case1"]
+    assert K.resolve_kernel("numba") == "numba"
+    cost = K.compiled_cost(prob, "numba")
+    X = np.tile(0.5 * (prob.lower + prob.upper), (30, 1))
+    K.optimise_problem(prob, np.random.default_rng(0), prob.params, kernel="numba")  # loaded
+    old = signal.signal(signal.SIGALRM, handler)
+    seen = []
+    try:
+        for k in range(40):
+            signal.setitimer(signal.ITIMER_REAL, 0.0003 + 0.0001 * k)
+            try:
+                while True:
+                    if k % 2:
+                        cost(X)
+                    else:
+                        K.optimise_problem(prob, np.random.default_rng(k), prob.params,
+                                           kernel="numba")
+            except Alarm:
+                seen.append("interrupt")
+            except SystemError as exc:
+                seen.append(f"SystemError ({exc})")
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
+    assert seen == ["interrupt"] * 40, [s for s in seen if s != "interrupt"][:3]
