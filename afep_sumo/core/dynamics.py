@@ -127,15 +127,12 @@ class Limits:
 
 
 def limits(params: PlannerParams) -> Limits:
-    """The eq. 18 limits of ``params`` in SI units; ValueError for a bad ``steer_reference``."""
-    if params.steer_reference not in tuple(SteerReference):
-        raise ValueError(
-            f"steer_reference must be 'road' or 'absolute', got {params.steer_reference!r}"
-        )
-    for name in ("a_y_max_g", "mu", "beta_max_deg", "delta_max_deg", "g_mps2"):
-        val = getattr(params, name)
-        if not (math.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+    """The eq. 18 limits of ``params`` in SI units.
+
+    Nothing to check here: :class:`PlannerParams` refuses, when it is made, a limit that is not
+    a finite number > 0 (``a_y_max_g``, ``mu``, ``beta_max_deg``, ``delta_max_deg``,
+    ``g_mps2``; their declared ranges) and a ``steer_reference`` other than road / absolute.
+    """
     return Limits(
         lat_accel=params.a_y_max_g * params.g_mps2,
         yaw_accel=params.mu * params.g_mps2,

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from afep_sumo.core import dynamics as dyn
 from afep_sumo.core import quintic
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import ParamError, PlannerParams
 
 P = PlannerParams()
 
@@ -185,6 +185,8 @@ def test_bad_inputs_are_refused():
         else:
             with pytest.raises(ValueError, match=what):
                 dyn.global_trajectory_dynamics(tt, xx, yy, P)
-    for name, bad in (("mu", 0.0), ("mu", math.inf), ("a_y_max_g", -0.1), ("g_mps2", math.nan)):
-        with pytest.raises(ValueError, match=name):
-            dyn.limits(replace(P, **{name: bad}))
+    # a limit that is not a finite number > 0 never reaches limits(): the parameters refuse it
+    for name, bad in (("mu", 0.0), ("mu", math.inf), ("a_y_max_g", -0.1), ("g_mps2", math.nan),
+                      ("beta_max_deg", 0.0), ("delta_max_deg", 0.0), ("steer_reference", "x")):
+        with pytest.raises(ParamError, match=rf"planner\.{name}: must be"):
+            replace(P, **{name: bad})
