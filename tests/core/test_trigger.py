@@ -97,6 +97,21 @@ def test_follower_alongside_blocks_by_risk():
     assert d.per_lane[0].risk.phi > 1.0
 
 
+def test_phi_gates_a_gap_short_of_the_required_by_half_a_percent():
+    # a target-lane follower at the ego's speed needs g_f* = 2 + 1.0 * 5 = 7 m (bumper to
+    # bumper); 0.5 % short of it Phi is 1.5 and the lane is not safe whatever U_c is; 0.5 %
+    # beyond it Phi is 1 and it is
+    p = replace(P, u_b_threshold=0.0, u_c_threshold=1e9)
+    for factor, safe in ((0.995, False), (1.005, True)):
+        centre = 7.0 * factor + 5.0
+        fol = agent(30.0 - centre / R1 / DEG, 0, 5.0)
+        d = evaluate_trigger(replace(open_gap_scene(), adjacent_followers={0: fol}), p)
+        lane = d.per_lane[0]
+        assert lane.risk.follow_gap_required_m == pytest.approx(7.0)
+        assert lane.risk.phi == pytest.approx(1.5 if not safe else 1.0)
+        assert lane.cond_c is safe and d.fire is safe
+
+
 def test_reported_terms_are_the_fields():
     sc = case1()
     d = evaluate_trigger(sc, P)
