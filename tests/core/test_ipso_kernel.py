@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 import textwrap
+import time
 import types
 import warnings
 from dataclasses import replace
@@ -537,6 +538,8 @@ def test_a_signal_during_the_compiled_kernel_surfaces_as_the_interrupt_it_raised
     # CPython reports SystemError("... returned a result with an exception set") instead, and
     # the run loop read it as a failed run (exit 1; found by the flaky protocol, about 3 in 4
     # alarms here before the fix). Each alarm must come out as the handler's exception.
+    # SIGVTALRM (process CPU time), not SIGALRM: pytest-timeout's own alarm stays in place; and
+    # each wait is bounded, so an alarm that never comes cannot hang the suite.
     import signal
 
     class Alarm(KeyboardInterrupt):
@@ -550,23 +553,26 @@ def test_a_signal_during_the_compiled_kernel_surfaces_as_the_interrupt_it_raised
     cost = K.compiled_cost(prob, "numba")
     X = np.tile(0.5 * (prob.lower + prob.upper), (30, 1))
     K.optimise_problem(prob, np.random.default_rng(0), prob.params, kernel="numba")  # loaded
-    old = signal.signal(signal.SIGALRM, handler)
+    old = signal.signal(signal.SIGVTALRM, handler)
     seen = []
     try:
         for k in range(40):
-            signal.setitimer(signal.ITIMER_REAL, 0.0003 + 0.0001 * k)
+            deadline = time.monotonic() + 5.0
+            signal.setitimer(signal.ITIMER_VIRTUAL, 0.0003 + 0.0001 * k)
             try:
-                while True:
+                while time.monotonic() < deadline:
                     if k % 2:
                         cost(X)
                     else:
                         K.optimise_problem(prob, np.random.default_rng(k), prob.params,
                                            kernel="numba")
+                seen.append("no alarm within 5 s")
             except Alarm:
                 seen.append("interrupt")
             except SystemError as exc:
                 seen.append(f"SystemError ({exc})")
+            finally:
+                signal.setitimer(signal.ITIMER_VIRTUAL, 0.0)
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, old)
+        signal.signal(signal.SIGVTALRM, old)
     assert seen == ["interrupt"] * 40, [s for s in seen if s != "interrupt"][:3]
