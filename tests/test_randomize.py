@@ -258,6 +258,22 @@ def test_overfull_lane_fails_with_a_reason(tmp_path: Path, radii: tuple[float, .
         sample_scenario(_load(tmp_path, text), 0, radii)
 
 
+def test_a_nearly_full_lane_takes_a_free_place_that_random_tries_missed(
+        radii: tuple[float, ...]) -> None:
+    # random_traffic seed 166335797 (found by Hypothesis) and safety_dense seed 93 (the safety
+    # study's one failed seed) failed after 200 random tries; the free places left in lane 2
+    # were too narrow to hit. Both now sample, without overlaps
+    for name, seed in (("random_traffic", 166335797), ("safety_dense", 93)):
+        s = load_scenario(REPO / "scenarios" / f"{name}.toml")
+        x = sample_scenario(s, seed, radii)
+        check_against_road(x, radii)  # lanes exist, no start overlaps
+        assert len([v for v in x.vehicles if v.id.startswith("rhdv")]) == (
+            30 if name == "random_traffic" else 36)
+    # a lane left with no gap of a vehicle's length still fails, saying so
+    with pytest.raises(PlacementError, match="leave no gap of its length"):
+        sample_scenario(load_scenario(REPO / "scenarios" / "safety_dense.toml"), 1921, radii)
+
+
 def test_no_random_table_only_sets_the_seed(radii: tuple[float, ...]) -> None:
     s = load_scenario(REPO / "scenarios" / "case1.toml")
     assert sample_scenario(s, 9, radii) == s.with_seed(9)

@@ -43,8 +43,11 @@ from a random phase, each moved by a uniform jitter in [-j, j] degrees. A genera
 centre is closer to an already placed vehicle in its lane than half their lengths plus
 ``min_clearance_m`` (arc length on the lane centre) is moved to a uniformly drawn angle, up to
 200 tries, in a fixed order (listed vehicles first, then HDVs by index), so placement is a
-function of the seed alone. A vehicle that still overlaps makes sampling fail
-(:class:`PlacementError`): the batch records that run as failed, with the reason.
+function of the seed alone. A vehicle that still overlaps (a nearly full lane, whose free places
+are too narrow for random tries to hit) takes one of the free angles of a ``FREE_GRID_DEG`` grid,
+drawn uniformly from the same stream; only when the vehicles before it leave no gap of its length
+does sampling fail (:class:`PlacementError`): the batch records that run as failed, with the
+reason.
 
 Relative lanes (``same_as``, ``adjacent_to``) draw nothing: they are resolved after every listed
 vehicle's own draws, from the vehicle they name, which must be another listed vehicle whose lane
@@ -559,14 +562,40 @@ def _generate_hdvs(spec: HdvSpec, seed: int, placed: list[VehicleSpec],
                 break
             angle = float(rng_retry.uniform(-180.0, 180.0))
         else:
-            raise PlacementError(
-                f"random.hdv: no free place for {spec.id_prefix}{k:0{width}d} in lane {lane} "
-                f"after {MAX_PLACEMENT_TRIES} tries (too many HDVs for the lane?)")
+            # a nearly full lane: the free places left may be too narrow for random tries to
+            # hit; take one of them at random (seeds that place by trial never come here)
+            free = _free_angles(lane, length, radius, occupied, spec.min_clearance_m)
+            if free.size == 0:
+                raise PlacementError(
+                    f"random.hdv: no free place for {spec.id_prefix}{k:0{width}d} in lane "
+                    f"{lane}: the vehicles placed before it leave no gap of its length and "
+                    f"{spec.min_clearance_m:g} m clearance (too many HDVs for the lane?)")
+            angle = float(free[rng_retry.integers(free.size)])
         occupied.append((lane, angle, length))
         out.append(VehicleSpec(
             id=f"{spec.id_prefix}{k:0{width}d}", role="HDV", lane=lane, angle_deg=_r(angle),
             speed_mps=_r(speeds[k]), vtype=str(types[k]), desired_speed_mps=_r(desired[k])))
     return out
+
+
+#: The grid [deg] on which a nearly full lane's free places are searched (2 cm at 65 m).
+FREE_GRID_DEG = 0.02
+
+
+def _free_angles(lane: int, length: float, radius: float,
+                 occupied: list[tuple[int, float, float]], clearance: float) -> np.ndarray:
+    """Every angle of a ``FREE_GRID_DEG`` grid over [-180, 180) where :func:`_free` holds."""
+    grid = np.arange(-180.0, 180.0, FREE_GRID_DEG)
+    ok = np.ones(grid.size, dtype=bool)
+    for other_lane, other_angle, other_length in occupied:
+        if other_lane != lane:
+            continue
+        gap_deg = np.abs((grid - other_angle + 180.0) % 360.0 - 180.0)
+        ok &= np.radians(gap_deg) * radius >= 0.5 * (length + other_length) + clearance + 1e-4
+    free = grid[ok]
+    # the grid's own test is _free's (the same margin); keep only what _free accepts
+    return np.array([a for a in free if _free(lane, float(a), length, radius, occupied,
+                                              clearance)])
 
 
 def _free(lane: int, angle: float, length: float, radius: float,
