@@ -6,6 +6,7 @@ source tree and an editable install find them in ``sumo_nets/``.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -33,8 +34,18 @@ def test_nets_found_in_the_source_tree() -> None:
 
 @pytest.mark.slow
 def test_wheel_carries_the_networks(tmp_path: Path) -> None:
+    # built from a copy of the tracked sources: setuptools builds in the tree (build/,
+    # *.egg-info), so two suites building from one checkout at once raced, and one wheel came
+    # out with no package files (the flaky protocol, 2026-12-15)
+    src = tmp_path / "src"
+    listed = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
+                            check=True).stdout.decode().split("\0")
+    for name in filter(None, listed):
+        if (REPO / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO / name, src / name)
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
-                           "-q", "-w", str(tmp_path), str(REPO)],
+                           "-q", "-w", str(tmp_path), str(src)],
                           capture_output=True, text=True, cwd=tmp_path)
     if proc.returncode != 0:
         pytest.skip(f"cannot build a wheel here: {proc.stderr.strip()[-200:]}")
