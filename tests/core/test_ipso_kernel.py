@@ -494,10 +494,13 @@ def test_the_optimiser_comparison_counts_the_compiled_swarm_like_the_recorder(ca
         assert a.evals_total == b.evals_total and a.calls == b.calls
     # SLSQP's finite-difference gradients magnify the kernels' 1e-14 rounding differences, so
     # its path may differ (2360 vs 1381 evaluations were seen with one numba cache, 1:1 with
-    # another): the same optimum, and each run's count is its own recorder's
+    # another): the same optimum to what SLSQP's stop rule resolves (it stops once a step
+    # changes J by less than ftol = 1e-6, so two paths can stop tens of ftol apart: 1.7e-5 on
+    # Case 1's problem rebuilt on a ring net with half the shape points), and each run's count
+    # is its own recorder's
     a = bo.run_method("active_set", fused, np.random.default_rng(2), cfg)
     b = bo.run_method("active_set", plain, np.random.default_rng(2), cfg)
-    assert a.final_cost == pytest.approx(b.final_cost, rel=1e-6)
+    assert a.final_cost == pytest.approx(b.final_cost, abs=100 * cfg.slsqp_ftol)
     assert a.evals_total >= a.calls > 0 and b.evals_total >= b.calls > 0
 
 
