@@ -6,6 +6,9 @@
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
+
 
 class ConfigError(ValueError):
     """A scenario file or option that cannot be used: one line naming file, key and problem."""
@@ -29,3 +32,13 @@ class Terminated(KeyboardInterrupt):
     def __init__(self, signum: int) -> None:
         self.signum = signum
         super().__init__(f"terminated by signal {signum}")
+
+
+def unknown_key(name: str, known: Sequence[str], *, list_known: bool = False) -> str:
+    """"unknown key", with the nearest known key when one is close (difflib); else, with
+    ``list_known``, the known keys."""
+    keys = list(dict.fromkeys(known))
+    close = difflib.get_close_matches(name, keys, n=1, cutoff=0.6)
+    if close:
+        return f"unknown key; did you mean {close[0]!r}?"
+    return f"unknown key (known: {', '.join(keys)})" if list_known and keys else "unknown key"

@@ -351,3 +351,109 @@ def test_main_from_a_thread_other_than_the_main_one(tmp_path: Path) -> None:
     th.join()
     assert codes == [0]
     assert json.loads(out.read_text())["type"] == "object"
+
+
+def test_run_out_that_holds_other_files_is_refused(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A run replaces its whole directory: one that is not a previous run's (a user's data, the
+    repository's results/ with its reference CSVs) is refused, nothing touched."""
+    out = tmp_path / "mine"
+    (out / "data").mkdir(parents=True)
+    (out / "data" / "thesis.tex").write_text("keep me")
+    assert main(["run", str(CASE1), "--out", str(out), *SHORT]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"afep-sumo: --out: {out}: exists and is not a run directory"), line
+    assert [p.name for p in out.rglob("*")] == ["data", "thesis.tex"]
+    assert (out / "data" / "thesis.tex").read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no staging left
+
+
+@pytest.mark.sumo
+def test_run_out_replaces_a_previous_run_or_fills_an_empty_directory(tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["run", str(CASE1), "--out", str(empty), *SHORT]) == 0
+    assert (empty / "run.json").is_file()
+    (empty / "note.txt").write_text("a file inside a run directory goes with the run")
+    assert main(["run", str(CASE1), "--out", str(empty), *SHORT]) == 0
+    assert (empty / "run.json").is_file() and not (empty / "note.txt").exists()
+
+
+@pytest.mark.parametrize("out", [".", "", "..", "{cwd}"])
+def test_run_out_that_is_the_working_directory_is_refused(
+        out: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    here = tmp_path / "work"
+    here.mkdir()
+    (here / "run.json").write_text("{}")  # even one that looks like a run directory
+    monkeypatch.chdir(here)
+    out = out.format(cwd=here)
+    assert main(["run", str(CASE1), "--out", out, *SHORT]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("afep-sumo: --out: ") and "is the working directory" in line, line
+    assert sorted(p.name for p in here.iterdir()) == ["run.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+
+
+def test_the_run_api_refuses_a_directory_it_would_wipe(tmp_path: Path) -> None:
+    from afep_sumo.app.runner import run
+    from afep_sumo.errors import ConfigError
+    from afep_sumo.scenario.config import load_scenario
+
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "keep.csv").write_text("1\n")
+    with pytest.raises(ConfigError, match="out_dir: .*not a run directory"):
+        run(load_scenario(CASE1), out)
+    assert (out / "keep.csv").read_text() == "1\n"
+
+
+def test_schema_out_that_is_a_directory_is_bad_input(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    d = tmp_path / "emptyd"
+    d.mkdir()
+    assert main(["schema", "--out", str(d)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line == f"afep-sumo: --out: {d}: is a directory; name the file to write", line
+    assert not any(d.iterdir()) and sorted(p.name for p in tmp_path.iterdir()) == ["emptyd"]
+
+
+def test_build_net_out_that_is_a_file_is_bad_input(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["build-net", "--out", str(f)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line == f"afep-sumo: --out: {f}: exists and is not a directory", line
+    assert f.read_text() == "x"
+
+
+@pytest.mark.parametrize("dump", [True, False])
+def test_a_set_value_the_road_refuses_is_named_after_the_set(
+        dump: bool, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """What needs the road (a lane that exists) is checked before --dump-config prints the
+    scenario, and the problem is named after the --set that gave the value."""
+    out = tmp_path / "r"
+    argv = ["run", str(CASE1), "--set", "vehicles.PV.lane=3", "--out", str(out), *SHORT]
+    assert main(argv + (["--dump-config"] if dump else [])) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert _one_line(captured.err) == (
+        "afep-sumo: --set: vehicles.PV.lane=3: lane 3 does not exist (the network has lanes 1-2)")
+    assert not out.exists()
+    # the same problem in the file itself is the file's
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CASE1.read_text().replace("lane = 2", "lane = 3", 1))
+    assert main(["run", str(bad), "--dump-config"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"afep-sumo: {bad}: vehicles.") and "lane 3 does not exist" in line
+
+
+def test_a_batch_names_the_set_the_road_refuses(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "b"
+    assert main(["batch", str(CASE1), "--seeds", "0:1", "--set", "vehicles.PV.lane=3",
+                 "--out", str(out), "--quiet"]) == 2
+    assert _one_line(capsys.readouterr().err) == (
+        "afep-sumo: --set: vehicles.PV.lane=3: lane 3 does not exist (the network has lanes 1-2)")
+    assert not out.exists()

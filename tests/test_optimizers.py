@@ -202,11 +202,13 @@ def test_command_refuses_bad_input(tmp_path, capsys):
     assert bo.command(_args(methods="ipso,simplex", problems=PROBLEMS)) == 2
     assert bo.command(_args(problems=tmp_path / "missing")) == 2
     assert bo.command(_args(problems=tmp_path)) == 2  # no problems in it
-    assert bo.command(_args(problems=PROBLEMS, repeats=0)) == 2
-    assert bo.command(_args(problems=PROBLEMS, tol=0.0)) == 2
-    assert bo.command(_args(problems=PROBLEMS, tol=float("nan"))) == 2
     err = capsys.readouterr().err
     assert all(line.startswith("afep-sumo: ") for line in err.splitlines()), err
+    for bad, line in [({"repeats": 0}, "afep-sumo: --repeats must be >= 1, got 0"),
+                      ({"tol": 0.0}, "afep-sumo: --tol must be > 0, got 0.0"),
+                      ({"tol": float("nan")}, "afep-sumo: --tol must be > 0, got nan")]:
+        assert bo.command(_args(problems=PROBLEMS, **bad)) == 2
+        assert capsys.readouterr().err.splitlines() == [line]
 
 
 def test_update_docs_appends_a_section_when_the_markers_are_missing(tmp_path):

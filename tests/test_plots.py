@@ -386,20 +386,28 @@ def test_plot_bench_draws_the_median_times(tmp_path: Path,
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("make", ["empty", "missing", "file"])
-def test_not_a_plot_directory(tmp_path: Path, make: str,
+@pytest.mark.parametrize(("make", "problem"), [
+    ("no trace", "a run directory without a trace (trace.csv), which the plots need: batch runs "
+                 "write none unless asked (--outputs trace)"),
+    ("other", "not a run, batch or bench-optimizers directory"),
+    ("missing", "no such directory"),
+    ("file", "not a directory"),
+])
+def test_not_a_plot_directory(tmp_path: Path, make: str, problem: str,
                               capsys: pytest.CaptureFixture[str]) -> None:
     target = tmp_path / "d"
-    if make == "empty":
+    if make == "no trace":
         target.mkdir()
         (target / "summary.csv").write_text("scenario\ncase1\n")  # no trace.csv: not a run
+    elif make == "other":
+        target.mkdir()
+        (target / "notes.txt").write_text("x")
     elif make == "file":
         target.write_text("x")
     assert main(["plot", str(target)]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
-    assert captured.err.splitlines() == [
-        f"afep-sumo: {target}: not a run, batch or bench-optimizers directory"]
+    assert captured.err.splitlines() == [f"afep-sumo: {target}: {problem}"]
 
 
 @pytest.mark.sumo

@@ -67,7 +67,7 @@ from afep_sumo.report.files import (
 from afep_sumo.report.stats import wilson_interval
 from afep_sumo.scenario.config import Scenario, check_against_road, load_scenario, parse_outputs
 from afep_sumo.scenario.randomize import sample_scenario
-from afep_sumo.sim.road import RingRoad, load_ring_road
+from afep_sumo.sim.road import RingRoad, load_ring_road, load_road
 
 DEFAULT_OUT = Path("results") / "batch"
 CONTROLLERS = ("afep", "sumo")
@@ -245,7 +245,8 @@ def plan(args: argparse.Namespace) -> list[Task]:
             raise ConfigError(str(path), "scenario.name", f"{scenario.name!r} is also the name of "
                                                           f"{seen[scenario.name]}: run "
                                                           "directories would clash")
-        check_against_road(scenario, load_ring_road(scenario.network).lane_radii_m)
+        radii = tuple(float(r) for r in load_road(scenario.network).lane_radii_m)
+        check_against_road(scenario, radii, args.overrides)
         seen[scenario.name] = resolved
         files[scenario.name] = path
         scenarios.append(scenario)

@@ -1092,8 +1092,10 @@ def _methods_and_problems(args: argparse.Namespace) -> tuple[list[str], list[Ben
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise _BadOption(f"--methods must name some of {','.join(METHODS)}; got {bad}")
-    if args.repeats < 1 or not (args.tol > 0):
-        raise _BadOption("--repeats must be >= 1 and --tol > 0")
+    if args.repeats < 1:
+        raise _BadOption(f"--repeats must be >= 1, got {args.repeats}")
+    if not args.tol > 0:
+        raise _BadOption(f"--tol must be > 0, got {args.tol}")
     names = [n.strip() for n in str(args.only).split(",") if n.strip()] or None
     try:
         problems = load_bench_problems(Path(args.problems), args.limit, names,

@@ -25,13 +25,13 @@ from afep_sumo.app import batch, bench_optimizers, plots
 from afep_sumo.app.runner import run
 from afep_sumo.control.registry import CONTROLLER_NAMES
 from afep_sumo.errors import ConfigError, SimulationError, Terminated
-from afep_sumo.report.files import check_writable_dir, write_text_atomic
+from afep_sumo.report.files import check_run_dir, check_writable_dir, write_text_atomic
 from afep_sumo.scenario.config import check_against_road, load_scenario, parse_outputs
 from afep_sumo.scenario.randomize import PlacementError, sample_scenario
 from afep_sumo.scenario.schema import json_schema_text, markdown_reference
 from afep_sumo.sim import network
 from afep_sumo.sim.nets import NETS_DIR
-from afep_sumo.sim.road import load_ring_road
+from afep_sumo.sim.road import load_road
 
 #: Summary columns shown by ``run`` on the terminal, with their labels.
 SHOWN = (
@@ -179,11 +179,12 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         scenario = scenario.with_output(outputs)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
+    # what needs the road (lanes, start speeds, the [random] table's ranges), before a
+    # --dump-config prints a scenario that would not run
+    radii = tuple(float(r) for r in load_road(scenario.network).lane_radii_m)
+    check_against_road(scenario, radii, args.overrides)
     if scenario.random and not args.dump_config:
         # a Monte Carlo scenario: this run is the draw of its seed (as in a batch)
-
-        radii = load_ring_road(scenario.network).lane_radii_m
-        check_against_road(scenario, radii)  # the [random] table's ranges too
         try:
             scenario = sample_scenario(scenario, scenario.simulation.seed, radii)
         except PlacementError as exc:
@@ -195,7 +196,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise ConfigError("--gui", "", "sumo-gui needs a display (DISPLAY is not set)")
     out = args.out if args.out is not None else Path("results") / scenario.name
-    check_writable_dir("--out", out)
+    check_run_dir("--out", out)
 
 
     command = ["afep-sumo", *(argv if argv is not None else sys.argv[1:])]
@@ -230,6 +231,8 @@ def _schema(args: argparse.Namespace) -> int:
         sys.stdout.write(text)
         return 0
 
+    if Path(args.out).is_dir():
+        raise ConfigError("--out", str(args.out), "is a directory; name the file to write")
     check_writable_dir("--out", Path(args.out).parent)
     write_text_atomic(Path(args.out), text)
     print(args.out)
@@ -238,8 +241,10 @@ def _schema(args: argparse.Namespace) -> int:
 
 def _build_net(args: argparse.Namespace) -> int:
 
+    out = Path(args.out) if args.out is not None else NETS_DIR
+    check_writable_dir("--out", out)
     try:
-        paths = network.build_all(args.out if args.out is not None else NETS_DIR)
+        paths = network.build_all(out)
     except network.NetconvertError as exc:
         raise SimulationError(str(exc)) from exc
     for path in paths:

@@ -83,7 +83,7 @@ FIELD_WINDOW_S_M = (-20.0, 40.0)
 #: Below this speed the yaw-rate limit mu g / v is drawn at this floor [m/s] (as the metrics).
 YAW_LIMIT_SPEED_FLOOR_MPS = 0.1
 
-BAD_DIR = "afep-sumo: {}: not a run, batch or bench-optimizers directory"
+BAD_DIR = "not a run, batch or bench-optimizers directory"
 NO_MATPLOTLIB = ("afep-sumo: plot: matplotlib is not installed; install the 'plot' extra "
                  "(pip install 'afep-sumo[plot]')")
 
@@ -107,7 +107,7 @@ def command(args: argparse.Namespace) -> int:
     directory = Path(args.directory)
     kind = detect_kind(directory)
     if kind is None:
-        print(BAD_DIR.format(directory), file=sys.stderr)
+        print(f"afep-sumo: {directory}: {_why_not_plottable(directory)}", file=sys.stderr)
         return 2
     try:
         import matplotlib  # noqa: F401
@@ -125,6 +125,18 @@ def command(args: argparse.Namespace) -> int:
     for path in paths:
         print(path)
     return 0
+
+
+def _why_not_plottable(directory: Path) -> str:
+    """The problem with a directory :func:`detect_kind` does not recognise, for its one line."""
+    if not directory.exists():
+        return "no such directory"
+    if not directory.is_dir():
+        return "not a directory"
+    if (directory / "summary.csv").is_file():
+        return ("a run directory without a trace (trace.csv), which the plots need: batch "
+                "runs write none unless asked (--outputs trace)")
+    return BAD_DIR
 
 
 def detect_kind(directory: Path) -> str | None:

@@ -25,7 +25,9 @@ from afep_sumo.control.observer import Observer
 from afep_sumo.control.registry import controller_class, make_controller
 from afep_sumo.core.ipso_kernel import warm_up
 from afep_sumo.report.files import (
+    RUN_MARKER,
     SCHEMA_VERSION,
+    check_run_dir,
     discard_dir,
     publish_dir,
     staging_dir,
@@ -74,6 +76,7 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
         scenario = scenario.with_seed(seed)
     road = road.with_goal(scenario.planner.goal_angle_deg) if road else load_road_for(scenario)
     out_dir = Path(out_dir)
+    check_run_dir("out_dir", out_dir)  # the CLI refuses the same as --out, before it starts
     output = scenario.output.resolved(batch=batch)
     staging = staging_dir(out_dir)
     try:
@@ -84,7 +87,7 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
                              reports.trace)
         write_csv_atomic(staging / "events.csv", reports.events)
         write_csv_atomic(staging / "summary.csv", reports.summary_frame())
-        write_json_atomic(staging / "run.json", {
+        write_json_atomic(staging / RUN_MARKER, {
             "schema_version": SCHEMA_VERSION,
             "scenario": scenario.name,
             "scenario_file": scenario.source,

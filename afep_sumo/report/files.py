@@ -165,6 +165,30 @@ def publish_dir(staging: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+#: The file that marks a directory as a run directory (:func:`check_run_dir`).
+RUN_MARKER = "run.json"
+
+
+def check_run_dir(option: str, out: Path) -> None:
+    """Refuse (ConfigError, exit 2) a run directory that a run must not replace.
+
+    A run replaces its whole directory (:func:`publish_dir`), so ``out`` must be new, an empty
+    directory or a previous run directory (one holding :data:`RUN_MARKER`); never the working
+    directory or one that contains it. Also :func:`check_writable_dir`.
+    """
+    out = Path(out)
+    check_writable_dir(option, out)
+    here = Path.cwd().resolve()
+    where = out.resolve()
+    if where == here or where in here.parents:
+        raise ConfigError(option, str(out), "is the working directory or contains it; a run "
+                                            "replaces its whole directory: name a new one")
+    if out.is_dir() and not (out / RUN_MARKER).is_file() and any(out.iterdir()):
+        raise ConfigError(option, str(out), f"exists and is not a run directory (no "
+                                            f"{RUN_MARKER}); a run replaces its whole "
+                                            f"directory: name a new one or empty it")
+
+
 def discard_dir(staging: Path) -> None:
     shutil.rmtree(staging, ignore_errors=True)
 

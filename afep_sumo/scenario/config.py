@@ -14,7 +14,6 @@ given by ``--set`` is blamed on ``--set``, not on the file. The format reference
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from afep_sumo.core.params import ParamError, PlannerParams, param_specs
-from afep_sumo.errors import ConfigError
+from afep_sumo.errors import ConfigError, unknown_key
 from afep_sumo.scenario.model import (
     CAR_FOLLOWING_MODELS,
     CAR_FOLLOWING_PARAMS,
@@ -110,12 +109,6 @@ class _Reader:
             raise self.error(name, unknown_key(name, [*self.known, *extra_known]))
 
 
-def unknown_key(name: str, known: list[str] | tuple[str, ...]) -> str:
-    """"unknown key", with the nearest known key when one is close (difflib)."""
-    close = difflib.get_close_matches(name, list(dict.fromkeys(known)), n=1, cutoff=0.6)
-    return f"unknown key; did you mean {close[0]!r}?" if close else "unknown key"
-
-
 def _kind(value: Any) -> str:
     return {bool: "a boolean", str: "a string", int: "an integer", float: "a number",
             list: "an array", dict: "a table"}.get(type(value), type(value).__name__)
@@ -135,22 +128,24 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, "", f"not valid TOML: {exc}") from None
-    set_keys = {}
     for item in overrides:
-        set_keys[override_path(raw, item)] = item
+        apply_override(raw, item)
     try:
         return parse_scenario(raw, source=source, base_dir=path.resolve().parent,
                               default_name=path.stem)
     except ConfigError as exc:
-        item = set_keys.get(exc.key)
-        if item is None:
-            raise
-        raise ConfigError("--set", item, exc.problem) from None
+        raise blame_override(exc, overrides) from None
 
 
-def override_path(raw: dict[str, Any], item: str) -> str:
-    """Apply one override (:func:`apply_override`); the key path errors would name."""
-    apply_override(raw, item)
+def blame_override(exc: ConfigError, overrides: list[str] | tuple[str, ...]) -> ConfigError:
+    """``exc`` named after the ``--set`` that gave its key its value, when one did (the last
+    one of that key wins, as when they are applied), else ``exc`` itself."""
+    item = {override_key(item): item for item in overrides}.get(exc.key)
+    return exc if item is None else ConfigError("--set", item, exc.problem)
+
+
+def override_key(item: str) -> str:
+    """The key path of one ``section.key=value`` override, as errors name it."""
     return item.split("=", 1)[0].strip()
 
 
@@ -164,7 +159,7 @@ def apply_override(raw: dict[str, Any], item: str) -> None:
     key, text = (part.strip() for part in item.split("=", 1))
     parts = key.split(".")
     if len(parts) < 2 or not all(parts):
-        raise ConfigError("--set", key, "expected section.key, e.g. planner.alpha")
+        raise ConfigError("--set", item, "expected section.key=VALUE, e.g. planner.alpha=3")
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -474,11 +469,20 @@ def _parse_planner(r: _Reader) -> PlannerParams:
         raise r.error(exc.name, exc.problem) from None
 
 
-def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:
+def check_against_road(scenario: Scenario, lane_radii: tuple[float, ...],
+                       overrides: list[str] | tuple[str, ...] = ()) -> None:
     """Checks that need the road: lanes that exist, vehicles that do not overlap at the start.
 
-    ``lane_radii[k]`` is the centre radius [m] of SUMO lane index k.
+    ``lane_radii[k]`` is the centre radius [m] of SUMO lane index k. A problem with a value
+    that one of ``overrides`` (``--set``) gave is named after that override.
     """
+    try:
+        _check_against_road(scenario, lane_radii)
+    except ConfigError as exc:
+        raise blame_override(exc, overrides) from None
+
+
+def _check_against_road(scenario: Scenario, lane_radii: tuple[float, ...]) -> None:
     source = scenario.source
     n_lanes = len(lane_radii)
     for v in scenario.vehicles:

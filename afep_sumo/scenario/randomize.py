@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 
 from afep_sumo.core.lanes import paper_lane_to_index
-from afep_sumo.errors import ConfigError
+from afep_sumo.errors import ConfigError, unknown_key
 from afep_sumo.scenario.model import CAR_FOLLOWING_PARAMS, Scenario
 from afep_sumo.sim.setup import VehicleSpec, VehicleType
 
@@ -298,7 +298,7 @@ def _table(source: str, key: str, value: Any, allowed: tuple[str, ...] | None) -
         unknown = sorted(set(value) - set(allowed))
         if unknown:
             raise ConfigError(source, f"{key}.{unknown[0]}",
-                              f"unknown key (known: {', '.join(allowed)})")
+                              unknown_key(unknown[0], allowed, list_known=True))
     return value
 
 
