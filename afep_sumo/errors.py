@@ -42,3 +42,18 @@ def unknown_key(name: str, known: Sequence[str], *, list_known: bool = False) ->
     if close:
         return f"unknown key; did you mean {close[0]!r}?"
     return f"unknown key (known: {', '.join(keys)})" if list_known and keys else "unknown key"
+
+
+def stray_key(name: str, present: Sequence[str], valid: Sequence[str]) -> str | None:
+    """The present key that is not a ``valid`` one and is closest to ``name`` (difflib), when
+    one is close: the likely misspelling of ``name``."""
+    strays = [k for k in present if k not in valid]
+    close = difflib.get_close_matches(name, strays, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def missing_key(name: str, present: Sequence[str], valid: Sequence[str]) -> str:
+    """"missing", with the :func:`stray_key` of ``name`` when there is one (a misspelt
+    required key is otherwise reported as missing)."""
+    stray = stray_key(name, present, valid)
+    return f"missing (is {stray!r} a misspelling of it?)" if stray else "missing"

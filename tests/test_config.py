@@ -240,7 +240,15 @@ def test_set_mistakes_are_blamed_on_set(tmp_path: Path, capsys: pytest.CaptureFi
 @pytest.mark.parametrize("old,new,words", [
     ('duration_s = 1.0', 'duraton_s = 1.0', "simulation.duraton_s: unknown key; did you mean "
                                             "'duration_s'?"),
-    ('speed_mps = 2.0', 'sped_mps = 2.0', "vehicles.PV.speed_mps: missing"),
+    ('speed_mps = 2.0', 'sped_mps = 2.0',
+     "vehicles.PV.speed_mps: missing (is 'sped_mps' a misspelling of it?)"),
+    ('id = "PV"', 'iid = "PV"', "vehicles[1].id: missing (is 'iid' a misspelling of it?)"),
+    ('role = "PV"', 'rol = "PV"', "vehicles.PV.role: missing (one of ego, PV, IV, RV, HDV) "
+                                  "(is 'rol' a misspelling of it?)"),
+    # a valid key near the missing one is no misspelling: desired_speed_mps for speed_mps
+    ('speed_mps = 2.0', 'desired_speed_mps = 2.0', "vehicles.PV.speed_mps: missing\n"),
+    ('[[vehicles]]', '[[vehicle]]', "vehicle: unknown key; did you mean 'vehicles'?"),
+    ('[[vehicles]]', '[[vehicl]]', "vehicl: unknown key; did you mean 'vehicles'?"),
     ('lane = 2\nangle_deg = 10.0', 'lane = 2\nangle_deg = 10.0\nvtpye = "van"',
      "vehicles.PV.vtpye: unknown key; did you mean 'vtype'?"),
 ])

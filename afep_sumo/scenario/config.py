@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from afep_sumo.core.params import ParamError, PlannerParams, param_specs
-from afep_sumo.errors import ConfigError, unknown_key
+from afep_sumo.errors import ConfigError, missing_key, stray_key, unknown_key
 from afep_sumo.scenario.model import (
     CAR_FOLLOWING_MODELS,
     CAR_FOLLOWING_PARAMS,
@@ -53,12 +53,20 @@ class _Reader:
             raise ConfigError(source, path, f"must be a table, got {_kind(table)}")
         self.table = dict(table)
         self.known: list[str] = []
+        #: Every key the table may hold, when the caller knows them (a required key that is
+        #: missing is then reported with a misspelt one the table holds instead).
+        self.valid: tuple[str, ...] = ()
 
     def key(self, name: str) -> str:
         return f"{self.path}.{name}" if self.path else name
 
     def error(self, name: str, problem: str) -> ConfigError:
         return ConfigError(self.source, self.key(name), problem)
+
+    def missing(self, name: str, extra: str = "") -> ConfigError:
+        """The error of a required key the table lacks."""
+        problem = missing_key(name, list(self.table), self.valid) if self.valid else "missing"
+        return self.error(name, problem.replace("missing", f"missing{extra}", 1))
 
     def number(
         self, name: str, default: float, lo: float = -math.inf, hi: float = math.inf,
@@ -280,8 +288,7 @@ def _take(r: _Reader, key: Key, default: Any = None, *, hi: float | None = None)
     """Read ``key`` from ``r`` with its type and range (``default``/``hi`` override)."""
     default = key.default if default is None else default
     if key.required and key.name not in r.table:
-        extra = f" (one of {', '.join(key.choices)})" if key.choices else ""
-        raise r.error(key.name, f"missing{extra}")
+        raise r.missing(key.name, f" (one of {', '.join(key.choices)})" if key.choices else "")
     if key.kind in ("number", "integer"):
         return r.number(key.name, default, key.lo, key.hi if hi is None else hi,
                         integer=key.kind == "integer", lo_open=key.lo_open)
@@ -412,6 +419,7 @@ def _parse_vehicles(top: _Reader, vtypes: dict[str, VehicleType]) -> tuple[Vehic
     seen_ids: set[str] = set()
     for i, item in enumerate(raw_vehicles):
         r = _Reader(source, f"vehicles[{i}]", item)
+        r.valid = tuple(VEHICLE_KEYS)
         vid = _take(r, VEHICLE_KEYS["id"])
         if not vid or any(c.isspace() or c in ".[]" for c in vid):
             raise r.error("id", f"must be a non-empty name without spaces, dots or brackets, "
@@ -424,6 +432,10 @@ def _parse_vehicles(top: _Reader, vtypes: dict[str, VehicleType]) -> tuple[Vehic
         r.done()
     n_ego = sum(v.role == "ego" for v in vehicles)
     if n_ego != 1:
+        # a misspelt [[vehicles]] (the ego's, say) is named, not only "found 0"
+        stray = stray_key("vehicles", list(top.table), TOP_LEVEL)
+        if stray is not None:
+            raise ConfigError(source, stray, unknown_key(stray, TOP_LEVEL))
         raise ConfigError(source, "vehicles",
                           f"needs exactly one vehicle with role 'ego', found {n_ego}")
     return tuple(vehicles)
@@ -433,7 +445,7 @@ def _parse_vehicle(r: _Reader, vid: str, vtypes: dict[str, VehicleType]) -> Vehi
     role = _take(r, VEHICLE_KEYS["role"])
     for required in ("lane", "angle_deg", "speed_mps"):
         if required not in r.table:
-            raise r.error(required, "missing")
+            raise r.missing(required)
     vtype = _take(r, VEHICLE_KEYS["vtype"])
     if vtype not in vtypes:
         raise r.error("vtype",
