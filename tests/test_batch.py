@@ -635,3 +635,20 @@ def test_error_lines_and_worker_deaths() -> None:
     assert batch._death(Proc(-200)).endswith("(exit code -200)")  # no such signal
     assert batch._plain(np.float64(1.5)) == 1.5 and type(batch._plain(np.int64(2))) is int
     assert batch._plain(float("inf")) == "" and batch._plain("x") == "x"
+
+
+@pytest.mark.sumo
+def test_a_batch_over_an_earlier_ones_directory_says_what_runs_csv_leaves_out(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "b"
+    short = ["--set", "simulation.duration_s=0.5", "--jobs", "1", "--out", str(out)]
+    assert main(["batch", str(CASE1), "--seeds", "0:2", *short]) == 0
+    assert "also holds" not in capsys.readouterr().err
+    assert main(["batch", str(CASE1), "--seeds", "2:3", *short]) == 0
+    note = capsys.readouterr().err.strip().splitlines()[-1]
+    assert note == (f"batch: {out / 'runs'} also holds 2 run directories of earlier batches "
+                    f"that runs.csv does not list (e.g. runs/case1/afep/seed_0); left as they "
+                    f"are"), note
+    assert pd.read_csv(out / "runs.csv")["seed"].tolist() == [2]
+    assert sorted(p.name for p in (out / "runs" / "case1" / "afep").iterdir()) == [
+        "seed_0", "seed_1", "seed_2"]

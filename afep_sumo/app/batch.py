@@ -311,7 +311,20 @@ def _execute(out: Path, tasks: list[Task], book: Book, executor: Any, todo: list
         if not quiet:
             print(f"batch: {counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} "
                   f"timeout of {len(tasks)} runs; {out / 'runs.csv'}", file=sys.stderr)
+            others = unlisted_runs(out, tasks)
+            if others:
+                print(f"batch: {out / 'runs'} also holds {len(others)} run "
+                      f"director{'y' if len(others) == 1 else 'ies'} of earlier batches that "
+                      f"runs.csv does not list (e.g. {others[0].relative_to(out)}); left as "
+                      f"they are", file=sys.stderr)
     return 1 if counts["failed"] or counts["timeout"] else 0
+
+
+def unlisted_runs(out: Path, tasks: list[Task]) -> list[Path]:
+    """The run directories under ``out/runs`` that none of ``tasks`` writes (an earlier batch's
+    other seeds, scenarios or controllers), sorted."""
+    listed = {Path(t.run_dir) for t in tasks}
+    return sorted(p for p in (out / "runs").glob("*/*/seed_*") if p.is_dir() and p not in listed)
 
 
 @contextlib.contextmanager
