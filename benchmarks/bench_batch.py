@@ -42,11 +42,11 @@ CLI = [sys.executable, "-m", "afep_sumo.app.cli"]
 
 
 def batch(out: Path, scenario: Path, seeds: str, jobs: int,
-          *extra: str) -> tuple[float, pd.DataFrame]:
+          *extra: str, controller: str = "sumo") -> tuple[float, pd.DataFrame]:
     """Wall time [s] of one ``afep-sumo batch`` and its runs.csv."""
     shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter_ns()
-    subprocess.run([*CLI, "batch", str(scenario), "--seeds", seeds, "--controller", "sumo",
+    subprocess.run([*CLI, "batch", str(scenario), "--seeds", seeds, "--controller", controller,
                     "--jobs", str(jobs), "--out", str(out), "--quiet", *extra], check=True)
     wall = (time.perf_counter_ns() - t0) * 1e-9
     runs = pd.read_csv(out / "runs.csv")
@@ -108,6 +108,9 @@ def main() -> None:
                         run_times += runs.run_wall_s.tolist()
         study_wall, study = batch(tmp / "study", REPO / "scenarios" / "random_traffic.toml",
                                   "0:20", 2)
+        # an AFEP worker also holds numba, llvmlite and the compiled kernel
+        _, afep_runs = batch(tmp / "afep", REPO / "scenarios" / "random_traffic.toml", "0:8",
+                             2, controller="afep")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     load_after = os.getloadavg()
@@ -157,6 +160,11 @@ def main() -> None:
         "startup_s_estimate_jobs1": med[(1, args.small)] - sums[(1, args.small)]
         - args.small * r1["overhead_per_run_s_marginal"],
         "worker_peak_rss_mb": {"median": float(np.median(rss)), "max": float(np.max(rss))},
+        "worker_peak_rss_mb_afep": {
+            "command": "afep-sumo batch scenarios/random_traffic.toml --seeds 0:8 "
+                       "--controller afep --jobs 2",
+            "median": float(afep_runs.worker_peak_rss_mb.median()),
+            "max": float(afep_runs.worker_peak_rss_mb.max())},
         "study_random_traffic_0_20_jobs2": {
             "command": "afep-sumo batch scenarios/random_traffic.toml --seeds 0:20 "
                        "--controller sumo --jobs 2",
