@@ -51,9 +51,3 @@ def stray_key(name: str, present: Sequence[str], valid: Sequence[str]) -> str | 
     close = difflib.get_close_matches(name, strays, n=1, cutoff=0.6)
     return close[0] if close else None
 
-
-def missing_key(name: str, present: Sequence[str], valid: Sequence[str]) -> str:
-    """"missing", with the :func:`stray_key` of ``name`` when there is one (a misspelt
-    required key is otherwise reported as missing)."""
-    stray = stray_key(name, present, valid)
-    return f"missing (is {stray!r} a misspelling of it?)" if stray else "missing"

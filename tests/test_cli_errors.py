@@ -395,6 +395,7 @@ def test_run_out_that_is_the_working_directory_is_refused(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
 
 
+@pytest.mark.sumo
 def test_the_run_api_refuses_a_directory_it_would_wipe(tmp_path: Path) -> None:
     from afep_sumo.app.runner import run
     from afep_sumo.errors import ConfigError
@@ -404,8 +405,9 @@ def test_the_run_api_refuses_a_directory_it_would_wipe(tmp_path: Path) -> None:
     out.mkdir()
     (out / "keep.csv").write_text("1\n")
     with pytest.raises(ConfigError, match="out_dir: .*not a run directory"):
-        run(load_scenario(CASE1), out)
+        run(load_scenario(CASE1, ["simulation.duration_s=1"]), out)
     assert (out / "keep.csv").read_text() == "1\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # its staging removed
 
 
 def test_schema_out_that_is_a_directory_is_bad_input(tmp_path: Path,

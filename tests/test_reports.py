@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from afep_sumo import atomic
+from afep_sumo.errors import ConfigError
 from afep_sumo.report import files as reports
 from afep_sumo.report.files import (
     publish_dir,
@@ -140,6 +141,7 @@ def test_publish_replaces_the_old_directory_whole(tmp_path: Path) -> None:
     final = tmp_path / "run"
     final.mkdir()
     (final / "old.csv").write_text("old")
+    (final / "run.json").write_text("{}")  # a previous run's: only a run directory is replaced
     leftover = tmp_path / f".run.old-{os.getpid()}"  # of an earlier publish killed midway
     leftover.mkdir()
     (leftover / "x").write_text("")
@@ -149,3 +151,20 @@ def test_publish_replaces_the_old_directory_whole(tmp_path: Path) -> None:
     publish_dir(staging, final)
     assert sorted(p.name for p in final.iterdir()) == ["summary.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_publish_never_replaces_a_directory_that_is_not_a_runs(tmp_path: Path) -> None:
+    """The mechanism itself refuses (whoever calls it): a run replaces only a run directory."""
+    final = tmp_path / "mine"
+    final.mkdir()
+    (final / "thesis.tex").write_text("keep")
+    staging = staging_dir(final)
+    (staging / "summary.csv").write_text("new")
+    with pytest.raises(ConfigError, match="not a run directory"):
+        publish_dir(staging, final)
+    assert [p.name for p in final.iterdir()] == ["thesis.tex"]
+    assert (staging / "summary.csv").is_file()  # the caller's to discard
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    publish_dir(staging, empty)
+    assert [p.name for p in empty.iterdir()] == ["summary.csv"]

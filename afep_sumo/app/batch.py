@@ -245,7 +245,7 @@ def plan(args: argparse.Namespace) -> list[Task]:
             raise ConfigError(str(path), "scenario.name", f"{scenario.name!r} is also the name of "
                                                           f"{seen[scenario.name]}: run "
                                                           "directories would clash")
-        radii = tuple(float(r) for r in load_road(scenario.network).lane_radii_m)
+        radii = load_road(scenario.network).lane_radii_m
         check_against_road(scenario, radii, args.overrides)
         seen[scenario.name] = resolved
         files[scenario.name] = path

@@ -181,7 +181,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         scenario = scenario.with_seed(args.seed)
     # what needs the road (lanes, start speeds, the [random] table's ranges), before a
     # --dump-config prints a scenario that would not run
-    radii = tuple(float(r) for r in load_road(scenario.network).lane_radii_m)
+    radii = load_road(scenario.network).lane_radii_m
     check_against_road(scenario, radii, args.overrides)
     if scenario.random and not args.dump_config:
         # a Monte Carlo scenario: this run is the draw of its seed (as in a batch)

@@ -27,7 +27,6 @@ from afep_sumo.core.ipso_kernel import warm_up
 from afep_sumo.report.files import (
     RUN_MARKER,
     SCHEMA_VERSION,
-    check_run_dir,
     discard_dir,
     publish_dir,
     staging_dir,
@@ -76,7 +75,6 @@ def run(scenario: Scenario, out_dir: Path, *, controller: str = "afep", seed: in
         scenario = scenario.with_seed(seed)
     road = road.with_goal(scenario.planner.goal_angle_deg) if road else load_road_for(scenario)
     out_dir = Path(out_dir)
-    check_run_dir("out_dir", out_dir)  # the CLI refuses the same as --out, before it starts
     output = scenario.output.resolved(batch=batch)
     staging = staging_dir(out_dir)
     try:

@@ -151,9 +151,17 @@ def staging_dir(final: Path) -> Path:
     return staging
 
 
+#: The file that marks a directory as a run directory (:func:`check_run_dir`).
+RUN_MARKER = "run.json"
+
+
 def publish_dir(staging: Path, final: Path) -> None:
-    """Replace ``final`` by the complete ``staging`` directory (old contents removed)."""
+    """Replace ``final`` by the complete ``staging`` directory (old contents removed).
+
+    Only a run directory is ever replaced: ConfigError (:func:`check_replaceable`) for any other
+    ``final``, whoever the caller; the command line refuses the same up front."""
     final = Path(final)
+    check_replaceable("out_dir", final)
     old = None
     if final.exists():
         old = final.parent / f".{final.name}.old-{os.getpid()}"
@@ -165,19 +173,21 @@ def publish_dir(staging: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-#: The file that marks a directory as a run directory (:func:`check_run_dir`).
-RUN_MARKER = "run.json"
-
-
 def check_run_dir(option: str, out: Path) -> None:
-    """Refuse (ConfigError, exit 2) a run directory that a run must not replace.
+    """Refuse (ConfigError, exit 2), before a run starts, a run directory that cannot be
+    written (:func:`check_writable_dir`) or must not be replaced (:func:`check_replaceable`)."""
+    check_writable_dir(option, out)
+    check_replaceable(option, out)
+
+
+def check_replaceable(option: str, out: Path) -> None:
+    """Refuse (ConfigError) a directory that a run must not replace.
 
     A run replaces its whole directory (:func:`publish_dir`), so ``out`` must be new, an empty
     directory or a previous run directory (one holding :data:`RUN_MARKER`); never the working
-    directory or one that contains it. Also :func:`check_writable_dir`.
+    directory or one that contains it.
     """
     out = Path(out)
-    check_writable_dir(option, out)
     here = Path.cwd().resolve()
     where = out.resolve()
     if where == here or where in here.parents:

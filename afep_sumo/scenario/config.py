@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from afep_sumo.core.params import ParamError, PlannerParams, param_specs
-from afep_sumo.errors import ConfigError, missing_key, stray_key, unknown_key
+from afep_sumo.errors import ConfigError, stray_key, unknown_key
 from afep_sumo.scenario.model import (
     CAR_FOLLOWING_MODELS,
     CAR_FOLLOWING_PARAMS,
@@ -65,8 +65,9 @@ class _Reader:
 
     def missing(self, name: str, extra: str = "") -> ConfigError:
         """The error of a required key the table lacks."""
-        problem = missing_key(name, list(self.table), self.valid) if self.valid else "missing"
-        return self.error(name, problem.replace("missing", f"missing{extra}", 1))
+        stray = stray_key(name, list(self.table), self.valid) if self.valid else None
+        hint = f" (is {stray!r} a misspelling of it?)" if stray else ""
+        return self.error(name, f"missing{extra}{hint}")
 
     def number(
         self, name: str, default: float, lo: float = -math.inf, hi: float = math.inf,
