@@ -50,4 +50,3 @@ def stray_key(name: str, present: Sequence[str], valid: Sequence[str]) -> str | 
     strays = [k for k in present if k not in valid]
     close = difflib.get_close_matches(name, strays, n=1, cutoff=0.6)
     return close[0] if close else None
-
