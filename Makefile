@@ -48,10 +48,10 @@ planted: $(STAMP)
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
 
-# ruff on everything; mypy on the numerical core (settings in pyproject.toml [tool.mypy])
+# ruff and mypy on everything (settings in pyproject.toml [tool.ruff], [tool.mypy])
 lint: $(STAMP)
 	$(BIN)/ruff check afep_sumo tests benchmarks
-	$(BIN)/mypy afep_sumo/core
+	$(BIN)/mypy afep_sumo
 
 clean-venv:
 	rm -rf $(VENV)

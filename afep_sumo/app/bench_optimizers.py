@@ -187,9 +187,14 @@ class BenchConfig:
 
 
 class _ProblemLike(Protocol):
-    lower: FloatArray
-    upper: FloatArray
-    params: PlannerParams
+    @property
+    def lower(self) -> FloatArray: ...
+
+    @property
+    def upper(self) -> FloatArray: ...
+
+    @property
+    def params(self) -> PlannerParams: ...
 
     def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]: ...
 
@@ -785,9 +790,9 @@ def summarise(rows: Sequence[RunRow], references: dict[str, float]
             "problems_all_success": sum(
                 1 for (mm, _), o in _group(rows).items() if mm == m and all(x.success for x in o)),
         })
-    for row in pooled:
-        row["ratio_to_ipso"] = (row["time_to_target_median_ms"] / ipso_med
-                                if ipso_med and math.isfinite(ipso_med) else math.nan)
+    for entry in pooled:
+        entry["ratio_to_ipso"] = (entry["time_to_target_median_ms"] / ipso_med
+                                  if ipso_med and math.isfinite(ipso_med) else math.nan)
     order = {m: i for i, m in enumerate(METHODS)}
     pooled.sort(key=lambda r: order.get(r["method"], 99))
     per.sort(key=lambda r: (order.get(r["method"], 99), r["problem"]))
@@ -807,9 +812,9 @@ def tuning_grid() -> list[tuple[str, str, dict[str, Any]]]:
     for w in ((0.9, 0.4), (0.7, 0.3), (0.6, 0.4), (0.5, 0.3), (0.45, 0.35), (0.4, 0.2)):
         for c in ((2.5, 0.5, 0.5, 2.5), (2.0, 1.0, 1.0, 2.0), (2.0, 1.6, 1.6, 2.0)):
             grid.append(("ipso", "ipso_tuned", {"ipso_tuned": (*w, *c)}))
-    for w, c in ((0.729, 1.49445), (0.6, 1.7), (0.5, 1.5), (0.5, 1.8), (0.4, 1.8), (0.4, 2.0),
-                 (0.3, 1.8), (0.8, 1.4)):
-        grid.append(("pso", "pso_tuned", {"pso_tuned": PSOConstants(w, c, c)}))
+    for inertia, pull in ((0.729, 1.49445), (0.6, 1.7), (0.5, 1.5), (0.5, 1.8), (0.4, 1.8),
+                          (0.4, 2.0), (0.3, 1.8), (0.8, 1.4)):
+        grid.append(("pso", "pso_tuned", {"pso_tuned": PSOConstants(inertia, pull, pull)}))
     for pop in (20, 30, 50):
         for mutpb, eta in ((0.5, 20.0), (0.8, 10.0)):
             grid.append(("ga", "ga", {"ga_population": pop, "ga_mutpb": mutpb,
@@ -1047,8 +1052,8 @@ def command(args: argparse.Namespace) -> int:
     check_writable_dir("--out", out)
     load_before = list(os.getloadavg())
     if args.tune:
-        rows = tune(problems, cfg, progress=lambda s: print(s, file=sys.stderr))
-        write_csv_atomic(out / "tuning.csv", rows_frame(rows, (
+        tuning_rows = tune(problems, cfg, progress=lambda s: print(s, file=sys.stderr))
+        write_csv_atomic(out / "tuning.csv", rows_frame(tuning_rows, (
             "family", "method", "config", "runs", "success_rate", "evals_median", "evals_p75",
             "time_to_target_median_ms", "time_to_target_p75_ms", "chosen")))
         print(out / "tuning.csv")

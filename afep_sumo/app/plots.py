@@ -599,7 +599,7 @@ def plot_dynamics(run: RunData, moment: Moment) -> Figure:
     t = w["time_s"].to_numpy(dtype=float)
     v = w["speed_mps"].to_numpy(dtype=float)
     yaw_lim = mu_g / np.maximum(np.abs(v), YAW_LIMIT_SPEED_FLOOR_MPS)
-    panels = (
+    panels: tuple[tuple[str, str, str, list[tuple[np.ndarray, str | None]]], ...] = (
         ("(a) velocity", "speed_mps", "speed v [m/s]",
          [(np.full_like(t, p.max_speed_mps), f"max speed {p.max_speed_mps:g} m/s")]),
         ("(b) acceleration", "accel_mps2", "acceleration a [m/s$^2$]",

@@ -519,7 +519,7 @@ class AfepController(Controller):
         dt = self.dt
         a = min([self._follow(m, leader, scene) for leader in self._leaders_ahead(scene)])
         extra = self._run_up_gap(scene)
-        if extra > 0.0:
+        if extra > 0.0 and scene.front is not None:  # a run-up gap needs a front vehicle
             # the run-up: IDM behind the front vehicle as if it were ``extra`` closer, braking
             # gently for it (the plain IDM above still brakes as hard as safety needs)
             a_run = max(self._idm(m, scene.front, scene, extra), -p.run_up_decel_mps2)

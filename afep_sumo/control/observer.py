@@ -16,6 +16,7 @@ and yaw rate come from the change of heading between steps.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -102,9 +103,9 @@ class Observer:
         e = index[self.ego_id]
         rows: list[list[float]] | dict[int, list[float]]
         if len(ids_all) <= SMALL_SNAPSHOT:  # plain floats: less time than numpy's calls
-            rows = snapshot.tolist()
-            xe, ye = rows[e][0], rows[e][1]
-            for i, row in enumerate(rows):
+            rows = all_rows = cast(list[list[float]], snapshot.tolist())
+            xe, ye = all_rows[e][0], all_rows[e][1]
+            for i, row in enumerate(all_rows):
                 # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)
                 if i != e and abs(complex(row[0] - xe, row[1] - ye)) < NEAR_RADIUS_M:
                     near.add(ids_all[i])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 from xml.sax.saxutils import quoteattr
@@ -519,9 +520,10 @@ def _clipped_turn(jump: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(jump, -HEADING_JUMP_RAD), HEADING_JUMP_RAD)
 
 
-def _all_within(pairs: object, distance: float) -> tuple[str, ...]:
+def _all_within(pairs: Iterable[tuple[str, float]] | None,
+                distance: float) -> tuple[str, ...]:
     """Every (id, gap) pair SUMO listed within ``distance``, nearest (smallest |gap|) first.
     Negative gaps (a vehicle overlapping along the road, alongside) are kept."""
-    found = sorted(((abs(gap), vid) for vid, gap in pairs or ()  # type: ignore[union-attr]
+    found = sorted(((abs(gap), vid) for vid, gap in pairs or ()
                     if vid and abs(gap) <= distance))
     return tuple(vid for _, vid in found)
