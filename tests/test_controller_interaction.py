@@ -4,6 +4,7 @@ that drifts over the line."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from afep_sumo.control.afep import LATERAL_CLEARANCE_M, AfepController
 from afep_sumo.control.observer import Observer
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import shift_travel
+from afep_sumo.core.planner import keep_lane_plan, shift_travel
 from tests.fake_sim import FakeRing
 from tests.test_controller import DT, PATH, R_IN, R_OUT, ROAD
 
@@ -124,6 +125,34 @@ def test_after_a_fallback_the_ego_holds_back_for_a_run_up() -> None:
     reasons = [e.get("reason", "") for e in ctl.log.events if e["event"] == "trigger"]
     assert sum(r.startswith("run-up") for r in reasons) > 0
 
+
+
+def test_the_run_up_does_not_brake_during_an_emergency_return() -> None:
+    """Holding back slows the ego, and the speed caps how fast an emergency return may turn
+    the body back: the run-up waits while one is under way (a run-up that braked through a
+    return left the ego's body in the other lane for seconds, and an HDV passing there hit
+    it: ``safety_either_lane`` seed 32 with ``run_up_max_m = 6``)."""
+    vehicles = {"SV": (1, 0.0, 5.0), "PV": (1, 12.0, 2.0)}
+    sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
+    params = PlannerParams(desired_speed_mps=8.0, run_up_max_m=25.0, lc_duration_max_s=3.0)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    for _ in range(300):  # settled in the run-up gap behind the PV
+        ctl.step(obs.scene(sim), sim)
+        sim.step()
+    assert ctl.run_up is not None and ctl.lateral is None
+    scene = ctl._with_own_state(obs.scene(sim))
+    holding = copy.deepcopy(ctl)
+    holding._keep_lane(scene)
+    returning = copy.deepcopy(ctl)
+    returning.lateral = keep_lane_plan(scene, PATH, params, reason="test", return_s=3.0)
+    returning._keep_lane(scene)
+    assert holding.motion.a < 0.05  # the run-up holds it at the PV's speed
+    # the return speeds up as the plain IDM would (its gap is long), as fast as the jerk
+    # limit lets it
+    assert returning.motion.a == pytest.approx(
+        max(ctl.motion.a, 0.0) + params.jerk_max_mps3 * DT, abs=1e-9)
 
 def _reconsider_trial(gain: float) -> AfepController:
     """The ego (outer lane, 5 m/s) starts a change into the empty inner lane to pass a PV at

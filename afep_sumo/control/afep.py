@@ -518,7 +518,9 @@ class AfepController(Controller):
         p = self.params
         dt = self.dt
         a = min([self._follow(m, leader, scene) for leader in self._leaders_ahead(scene)])
-        extra = self._run_up_gap(scene)
+        # not during an emergency return: braking there slows the way back (the body's turn
+        # is capped by the speed) while the ego still reaches into the other lane
+        extra = self._run_up_gap(scene) if self.lateral is None else 0.0
         if extra > 0.0 and scene.front is not None:  # a run-up gap needs a front vehicle
             # the run-up: IDM behind the front vehicle as if it were ``extra`` closer, braking
             # gently for it (the plain IDM above still brakes as hard as safety needs)
