@@ -1,11 +1,12 @@
 """What each of issue 10's rules does, on the final code: AFEP batches with one
 rule switched (``--set``) against the defaults, on the same seeds.
 
-Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic] [--seeds 0:100]
-[--jobs 2] [--out results/ablation] [--variants "name,name"]``. Prints one markdown row per
-variant: runs, collision runs, runs with a completed lane change (and no collision), runs with
-an emergency return, mean speed; the last row is SUMO's own model driving the ego on the same
-seeds. The figures in docs/paper_mapping.md come from it.
+Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic[,safety_vans,...]]
+[--seeds 0:100] [--jobs 2] [--out results/ablation] [--variants "name,name"]``. Prints one
+markdown row per variant: runs, collision runs, runs with a completed lane change (and no
+collision), runs with an emergency return, mean speed; the last row is SUMO's own model driving
+the ego on the same seeds. Several scenarios (comma-separated) are pooled: each variant runs
+every one of them on the same seeds. The figures in docs/paper_mapping.md come from it.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "no planning buffer": ("planner.plan_gap_buffer_m=0", "planner.plan_gap_growth_mps=0"),
     "no pull-out prediction": ("planner.merging_accel_mps2=0",),
     "run-up on (25 m)": ("planner.run_up_max_m=25",),
+    "run-up on (6 m)": ("planner.run_up_max_m=6",),
+    "run-up on (3 m)": ("planner.run_up_max_m=3",),
     "no reconsider": ("planner.reconsider_gain_mps=0",),
     "no rear car-follower prediction": ("planner.rear_follow_decel_mps2=0",),
     "no courtesy (a signalling car is a leader)": ("planner.merge_yield_decel_mps2=0",),
@@ -38,9 +41,10 @@ VARIANTS: dict[str, tuple[str, ...]] = {
 SUMO_ROW = "SUMO's model"
 
 
-def summarise(batch_dir: Path, controller: str = "afep") -> dict[str, float]:
-    rows = [pd.read_csv(f)
-            for f in sorted(batch_dir.glob(f"runs/*/{controller}/seed_*/summary.csv"))]
+def summarise(batch_dirs: Path | list[Path], controller: str = "afep") -> dict[str, float]:
+    dirs = [batch_dirs] if isinstance(batch_dirs, Path) else batch_dirs
+    rows = [pd.read_csv(f) for d in dirs
+            for f in sorted(d.glob(f"runs/*/{controller}/seed_*/summary.csv"))]
     s = pd.concat(rows, ignore_index=True)
     collided = (s["collisions"] > 0) | (s["collisions_sumo"] > 0)
     return {"runs": len(s), "collision runs": int(collided.sum()),
@@ -64,21 +68,23 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"--variants: unknown {', '.join(sorted(unknown))}; known: "
                  + ", ".join(VARIANTS))
-    print(f"`{args.scenario}`, seeds {args.seeds}\n")
+    scenarios = [name.strip() for name in args.scenario.split(",") if name.strip()]
+    print(f"`{', '.join(scenarios)}`, seeds {args.seeds}\n")
     print("| variant | runs | collision runs | completed | emergency runs | mean speed [m/s] |")
     print("|---|---|---|---|---|---|")
     rows = [(name, "afep", sets) for name, sets in VARIANTS.items()
             if not wanted or name in wanted or name == "defaults"] + [(SUMO_ROW, "sumo", ())]
     for name, controller, sets in rows:
         slug = name.replace(" ", "_").replace("(", "").replace(")", "").replace("'", "")
-        out = args.out / args.scenario / slug
-        cmd = [str(CLI), "batch", str(ROOT / "scenarios" / f"{args.scenario}.toml"),
-               "--seeds", args.seeds, "--jobs", args.jobs, "--out", str(out), "--quiet",
-               "--controller", controller]
-        for s in sets:
-            cmd += ["--set", s]
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        r = summarise(out, controller)
+        outs = [args.out / scenario / slug for scenario in scenarios]
+        for scenario, out in zip(scenarios, outs, strict=True):
+            cmd = [str(CLI), "batch", str(ROOT / "scenarios" / f"{scenario}.toml"),
+                   "--seeds", args.seeds, "--jobs", args.jobs, "--out", str(out), "--quiet",
+                   "--controller", controller]
+            for s in sets:
+                cmd += ["--set", s]
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        r = summarise(outs, controller)
         print(f"| {name} | {r['runs']} | {r['collision runs']} | {r['completed']:.2f} | "
               f"{r['emergency runs']:.2f} | {r['mean speed [m/s]']:.2f} |", flush=True)
     return 0

@@ -49,3 +49,16 @@ def test_summarise_reads_the_named_controller(tmp_path: Path) -> None:
     m = _module()
     assert m.summarise(tmp_path)["mean speed [m/s]"] == 4.0
     assert m.summarise(tmp_path, "sumo")["mean speed [m/s]"] == 6.0
+
+
+def test_summarise_pools_several_scenarios(tmp_path: Path) -> None:
+    # --scenario a,b pools the variant's batches: every run of both counts once
+    for scenario, speeds in (("a", (2.0, 4.0)), ("b", (6.0,))):
+        for k, v in enumerate(speeds):
+            d = tmp_path / scenario / "runs" / scenario / "afep" / f"seed_{k}"
+            d.mkdir(parents=True)
+            pd.DataFrame([{"collisions": 0, "collisions_sumo": 0, "n_lane_changes": k,
+                           "n_emergencies": 0, "mean_speed_mps": v}]).to_csv(d / "summary.csv")
+    r = _module().summarise([tmp_path / "a", tmp_path / "b"])
+    assert r["runs"] == 3 and r["mean speed [m/s]"] == 4.0
+    assert r["completed"] == 1 / 3
