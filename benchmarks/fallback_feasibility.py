@@ -7,7 +7,10 @@ the planner's own cost (:meth:`afep_sumo.core.planner.LaneChangeProblem.cost`). 
 no feasible grid point has no lane change within the limits and the gaps that IPSO could have
 found; for each, the constraints still violated at its least-violating grid point are counted,
 the gap constraints by the neighbour's role in the scene (the PV = the ego's front vehicle, the
-ego's own-lane follower, the target lane's leader and follower, any other).
+ego's own-lane follower, the target lane's leader and follower, any other), and so are the
+groups that bind alone: dropped on their own (the steering limit, or the gaps to one role),
+they would leave a feasible grid point (a problem that needs two groups dropped counts under
+"no single group").
 
 Run: ``.venv/bin/python benchmarks/fallback_feasibility.py [--scenario random_traffic]
 [--seeds 0:20]``. Prints the counts and writes them, with the machine and the date, to
@@ -80,10 +83,26 @@ def analyse(prob: LaneChangeProblem, scene: Scene, target: int,
         else:
             vid = name[len("gap["):-1]
             violated.append("gap: " + roles.get(vid, "other vehicle"))
+    # which single group of constraints, dropped, would leave a feasible grid point: the
+    # groups that bind alone (a problem that needs two groups dropped is in none)
+    groups = [_group(name, roles) for name in prob.constraint_names]
+    feasible_without = []
+    for group in sorted(set(groups)):
+        keep = np.array([g != group for g in groups])
+        if not keep.any() or bool((G_all[:, keep].max(axis=1) <= 0.0).any()):
+            feasible_without.append(group)
     return {"time_s": float(scene.time), "v0": float(prob.v0),
             "feasible_points": int((g_max <= 0.0).sum()), "points": len(X),
             "least_violation": float(g_max[best]), "x": [float(v) for v in X[best]],
-            "violated": sorted(set(violated))}
+            "violated": sorted(set(violated)), "feasible_without": feasible_without}
+
+
+def _group(name: str, roles: dict[str, str]) -> str:
+    """The constraint group of a constraint name: a base constraint by its name, a gap by the
+    neighbour's role."""
+    if name in BASE_CONSTRAINTS:
+        return name
+    return "gap: " + roles.get(name[len("gap["):-1], "other vehicle")
 
 
 def _capture_fallbacks(scenario: Any, road: Any) -> list[tuple[Scene, int, Any]]:
@@ -124,12 +143,16 @@ def main(argv: list[str] | None = None) -> int:
     n = len(problems)
     infeasible = [p for p in problems if p["feasible_points"] == 0]
     counts = collections.Counter(v for p in infeasible for v in p["violated"])
+    alone = collections.Counter(v for p in infeasible for v in p["feasible_without"])
+    none_alone = sum(1 for p in infeasible if not p["feasible_without"])
     summary = {
         "command": [sys.executable, *sys.argv], "scenario": args.scenario,
         "seeds": args.seeds, "grid": list(shape), "machine": platform.platform(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "fallback_problems": n, "without_feasible_grid_point": len(infeasible),
         "violated_at_least_violating_point": dict(counts.most_common()),
+        "feasible_with_this_group_dropped": dict(alone.most_common()),
+        "feasible_with_no_single_group_dropped": none_alone,
         "problems": problems,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,6 +166,11 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|")
     for name, k in counts.most_common():
         print(f"| {name} | {k} ({k / max(len(infeasible), 1):.0%}) |")
+    print("| dropped alone, leaves a feasible point (infeasible problems) | problems |")
+    print("|---|---|")
+    for name, k in alone.most_common():
+        print(f"| {name} | {k} ({k / max(len(infeasible), 1):.0%}) |")
+    print(f"| no single group | {none_alone} ({none_alone / max(len(infeasible), 1):.0%}) |")
     return 0
 
 
