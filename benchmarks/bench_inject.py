@@ -3,15 +3,16 @@
     .venv/bin/python benchmarks/bench_inject.py [--scenario scenarios/case1.toml] [--runs 3]
 
 Runs the scenario with the AFEP controller and, at every step, times each way of placing the
-ego, in an order that rotates from step to step (the first call after SUMO's step is the
-slower one), before the controller's own ``moveToXY`` that the run uses: ``moveToXY`` as the
-run calls it (``keepRoute=2``, ``matchThreshold=10``), with a smaller ``matchThreshold``, with
-the edge and lane as a hint, without the angle; ``moveTo`` to the lane and position SUMO has
-the ego at plus ``setLateralLanePosition`` (an O(1) placement that skips the map matching
-whose cost grows with the lane shapes' points); and ``setSpeed``. The run itself is not
-changed: every variant's placement is overwritten by the run's own ``moveToXY`` in the same
-step (Case 1's trace.csv and events.csv came out byte-identical to a plain run's). Prints per variant the median over all steps of all runs, and writes
-``benchmarks/results/inject.json`` with the machine, the load and the date.
+ego, in an order that rotates from step to step (the first call after SUMO's step is the slower
+one), before the controller's own ``moveToXY`` that the run uses: ``moveToXY`` as the run calls
+it (``keepRoute=2``, ``matchThreshold=10``), with a smaller ``matchThreshold``, with the edge
+and lane as a hint, without the angle; ``moveTo`` to the lane and position SUMO has the ego at
+plus ``setLateralLanePosition`` (an O(1) placement that skips the map matching whose cost grows
+with the lane shapes' points); and ``setSpeed``. The run itself is not changed: every variant's
+placement is overwritten by the run's own ``moveToXY`` in the same step (Case 1's trace.csv and
+events.csv came out byte-identical to a plain run's). Prints per variant the median over all
+steps of all runs, and writes ``benchmarks/results/inject.json`` with the machine, the load and
+the date.
 """
 
 from __future__ import annotations
