@@ -2,25 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
 from afep_sumo.core.planner import BASE_CONSTRAINTS
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.benchmark_module import load_benchmark
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "fallback_feasibility", ROOT / "benchmarks" / "fallback_feasibility.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fallback_feasibility"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("fallback_feasibility")
 
 
 class _Problem:

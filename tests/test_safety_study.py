@@ -2,26 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from afep_sumo.report.stats import wilson_interval
-
-REPO = Path(__file__).resolve().parents[1]
+from tests.benchmark_module import load_benchmark
 
 
 def _load_study():
-    spec = importlib.util.spec_from_file_location("safety_study",
-                                                  REPO / "benchmarks" / "safety_study.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["safety_study"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("safety_study")
 
 
 study = _load_study()

@@ -4,26 +4,17 @@ alone would."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import shift_travel
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.benchmark_module import load_benchmark
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "steer_limited_duration", ROOT / "benchmarks" / "steer_limited_duration.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["steer_limited_duration"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("steer_limited_duration")
 
 
 def test_constant_speed_changes_travel_the_planners_steering_limited_distance() -> None:
