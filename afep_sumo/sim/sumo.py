@@ -35,6 +35,9 @@ ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,1
 #: A one-step change of a SUMO-reported heading by more than this is held for a step: it may be
 #: an artefact of SUMO's angle output, not a turn [rad].
 HEADING_JUMP_RAD = math.radians(5.0)
+#: ego_placement "lane": the body is placed on its lane only with this much room to the lines
+#: on either side [m]; nearer to or over a line it is placed by moveToXY
+PLACEMENT_MARGIN_M = 0.05
 #: np.radians's factor (the same product, on plain floats)
 _DEG_TO_RAD = math.pi / 180.0
 
@@ -420,10 +423,31 @@ class SumoSimulator(Simulator):
         v_new = max(speed, 0.0)
         before = self._commanded.get(vid)
         v_old = before[3] if before is not None else float(v.getSpeed(vid))
-        self._place_on_lane(v, vid, xf, yf)
+        if self._within_a_lane(vid, x, y, heading):
+            self._place_on_lane(v, vid, xf, yf)
+        else:
+            # a body over a line: moveToXY, which keeps it in both lanes' occupancy (placed on
+            # one lane, SUMO no longer counts it in the other, and the vehicle behind it there
+            # stops braking for it)
+            v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
+            v.setSpeed(vid, v_new)
         # what SUMO reports after moveToXY and setSpeed: the pose, the speed and its change
         self._commanded[vid] = (xf, yf, angle_nav, v_new,
                                 (v_new - v_old) / self.setup.simulation.step_length_s)
+
+    def _within_a_lane(self, vid: str, x: float, y: float, heading: float) -> bool:
+        """Whether the body with its centre at (x, y) lies inside one lane, with
+        ``PLACEMENT_MARGIN_M`` to spare on either side (the ring's lanes are circles)."""
+        cx, cy = self.road.centre
+        radius = math.hypot(x - cx, y - cy)
+        loops = self._loops
+        lane = min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        along = math.atan2(y - cy, x - cx) + 0.5 * math.pi  # the lane's direction there
+        length, width = self._dims[vid]
+        rel = heading - along
+        reach = 0.5 * width * abs(math.cos(rel)) + 0.5 * length * abs(math.sin(rel))
+        return (abs(loops[lane].radius - radius) + reach
+                <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
 
     def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float) -> None:
         """ego_placement "lane": the front bumper at (xf, yf) after SUMO's next step. The
