@@ -125,6 +125,8 @@ _N_BASE = len(BASE_CONSTRAINTS)
 #: required gap (the optimiser works on plan_samples points and settles on its constraint
 #: boundary; between the points the gap may dip a little below; more than this is refused).
 DENSE_GAP_TOLERANCE = 0.2
+#: how far [m] the body's side may reach over the road's edge in a plan (the dense check)
+ROAD_EDGE_TOLERANCE_M = 0.05
 _KAPPA_TABLE_DS = 0.25  # spacing of the reference-curvature table [m]
 _CONST_KAPPA_RTOL = 1e-4  # a curvature table this flat (relative) is treated as constant
 
@@ -1163,6 +1165,14 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     if np.any(dense > 1e-9) or not np.all(np.isfinite(dense)):
         bad = [nm for nm, g in zip(BASE_CONSTRAINTS, dense, strict=True) if not g <= 1e-9]
         return "limits violated between samples: " + ", ".join(bad)
+    # ... and on the road: a change started while the ego still moves the other way (after an
+    # abort) carries that lateral speed on first, and over a long T the quintic overshoots
+    offsets, half_lane = scene.road.lane_offsets, 0.5 * scene.road.lane_width
+    half_w = 0.5 * float(scene.ego.state.width)
+    lo, hi = min(offsets) - half_lane + half_w, max(offsets) + half_lane - half_w
+    if d.min() < lo - ROAD_EDGE_TOLERANCE_M or d.max() > hi + ROAD_EDGE_TOLERANCE_M:
+        return (f"leaves the road: d in [{d.min():.2f}, {d.max():.2f}] m, the body fits "
+                f"[{lo:.2f}, {hi:.2f}]")
     # ... and the safety gaps on the same dense grid (the swarm saw plan_samples points only)
     if prob.n_neighbours:
         fine = prob.resampled(max(params.plan_samples, tr.size))

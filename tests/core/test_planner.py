@@ -16,6 +16,7 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
     BASE_CONSTRAINTS,
+    ROAD_EDGE_TOLERANCE_M,
     LaneChangeProblem,
     keep_lane_plan,
     plan_lane_change,
@@ -407,3 +408,24 @@ def test_planner_property_open_road_always_changes_lanes(case, seed):
     plan = plan_lane_change(sc, target, PATH, P, np.random.default_rng(seed))
     assert not plan.fallback, plan.reason
     _check_any_plan(sc, target, plan, P)
+
+
+def test_a_plan_never_takes_the_body_off_the_road():
+    """A change started while the ego still moves the other way (here 0.6 m/s towards the
+    inner edge, as after an aborted change): the rest-to-rest quintic that the steering limit
+    stretches over 10 s or more carries that lateral speed on first and overshoots. No plan
+    may take the body over the road's edge (safety_fast seed 96 once drove 2 m off it)."""
+    ego = agent(1, 0.0, 3.0, "sv", d_off=0.4, d_dot=0.6)
+    sc = scene(ego, leaders={0: None}, followers={0: None})
+    lo = min(OFFSETS) - 1.5 + 0.5 * ego.state.width
+    hi = max(OFFSETS) + 1.5 - 0.5 * ego.state.width
+    # the overshoot is real: the quintic of the shortest change the steering limit allows
+    T = LaneChangeProblem(sc, 0, PATH, P).shortest_duration(np.array([10.0, 3.0, 0.0]))
+    lat = quintic.solve_coefficients(0.0, T, np.array([1.9, 0.6, 0.0, OFFSETS[0], 0.0, 0.0]))
+    assert quintic.evaluate(lat, np.linspace(0.0, T, 200))[0][0].max() > hi
+    plan = plan_lane_change(sc, 0, PATH, P, np.random.default_rng(0))
+    if not plan.fallback:
+        tol = ROAD_EDGE_TOLERANCE_M
+        assert lo - tol <= plan.trajectory.d.min() and plan.trajectory.d.max() <= hi + tol
+    else:
+        assert "leaves the road" in plan.reason
