@@ -74,18 +74,10 @@ def analyse(prob: LaneChangeProblem, scene: Scene, target: int,
     G_all = np.concatenate(G_rows)
     best = int(np.argmin(g_max))
     roles = _roles(scene, target)
-    violated = []
-    for name, g in zip(prob.constraint_names, G_all[best], strict=True):
-        if g <= 0.0:
-            continue
-        if name in BASE_CONSTRAINTS:
-            violated.append(name)
-        else:
-            vid = name[len("gap["):-1]
-            violated.append("gap: " + roles.get(vid, "other vehicle"))
+    groups = [_group(name, roles) for name in prob.constraint_names]
+    violated = {group for group, g in zip(groups, G_all[best], strict=True) if g > 0.0}
     # which single group of constraints, dropped, would leave a feasible grid point: the
     # groups that bind alone (a problem that needs two groups dropped is in none)
-    groups = [_group(name, roles) for name in prob.constraint_names]
     feasible_without = []
     for group in sorted(set(groups)):
         keep = np.array([g != group for g in groups])
@@ -94,7 +86,7 @@ def analyse(prob: LaneChangeProblem, scene: Scene, target: int,
     return {"time_s": float(scene.time), "v0": float(prob.v0),
             "feasible_points": int((g_max <= 0.0).sum()), "points": len(X),
             "least_violation": float(g_max[best]), "x": [float(v) for v in X[best]],
-            "violated": sorted(set(violated)), "feasible_without": feasible_without}
+            "violated": sorted(violated), "feasible_without": feasible_without}
 
 
 def _group(name: str, roles: dict[str, str]) -> str:

@@ -16,7 +16,6 @@ and yaw rate come from the change of heading between steps.
 from __future__ import annotations
 
 import math
-from typing import cast
 
 import numpy as np
 
@@ -103,7 +102,8 @@ class Observer:
         e = index[self.ego_id]
         rows: list[list[float]] | dict[int, list[float]]
         if len(ids_all) <= SMALL_SNAPSHOT:  # plain floats: less time than numpy's calls
-            rows = all_rows = cast(list[list[float]], snapshot.tolist())
+            all_rows: list[list[float]] = snapshot.tolist()
+            rows = all_rows
             xe, ye = all_rows[e][0], all_rows[e][1]
             for i, row in enumerate(all_rows):
                 # abs(complex) is C's hypot, as np.hypot (math.hypot can differ in the last bit)

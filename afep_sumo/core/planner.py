@@ -1170,8 +1170,9 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     offsets, half_lane = scene.road.lane_offsets, 0.5 * scene.road.lane_width
     half_w = 0.5 * float(scene.ego.state.width)
     lo, hi = min(offsets) - half_lane + half_w, max(offsets) + half_lane - half_w
-    if d.min() < lo - ROAD_EDGE_TOLERANCE_M or d.max() > hi + ROAD_EDGE_TOLERANCE_M:
-        return (f"leaves the road: d in [{d.min():.2f}, {d.max():.2f}] m, the body fits "
+    d_lo, d_hi = float(d.min()), float(d.max())
+    if d_lo < lo - ROAD_EDGE_TOLERANCE_M or d_hi > hi + ROAD_EDGE_TOLERANCE_M:
+        return (f"leaves the road: d in [{d_lo:.2f}, {d_hi:.2f}] m, the body fits "
                 f"[{lo:.2f}, {hi:.2f}]")
     # ... and the safety gaps on the same dense grid (the swarm saw plan_samples points only)
     if prob.n_neighbours:
