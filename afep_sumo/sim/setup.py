@@ -57,6 +57,11 @@ class HdvBehaviour:
     keep_initial_speed: bool = True
 
 
+#: How the controlled ego's pose reaches SUMO (``Simulation.ego_placement``): ``xy`` by
+#: ``moveToXY``, ``lane`` by its lane, advance and lateral offset (:class:`SumoSimulator`).
+EGO_PLACEMENTS = ("xy", "lane")
+
+
 @dataclass(frozen=True)
 class Simulation:
     step_length_s: float = 0.1
@@ -64,6 +69,7 @@ class Simulation:
     seed: int = 0
     lateral_resolution_m: float = 0.5
     collision_mingap_factor: float = 0.0
+    ego_placement: str = "xy"
 
 
 @dataclass(frozen=True)

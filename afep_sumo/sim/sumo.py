@@ -7,12 +7,15 @@ the controlled vehicle's pose and the shutdown (also on error). It hands back pl
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import importlib
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -21,7 +24,7 @@ from afep_sumo.errors import SimulationError
 from afep_sumo.sim import replay
 from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
 from afep_sumo.sim.network import find_sumo_binary
-from afep_sumo.sim.road import RoadGeometry, angle_to_edge_pos, ring_route
+from afep_sumo.sim.road import LaneSegment, RoadGeometry, angle_to_edge_pos, ring_route
 from afep_sumo.sim.setup import RUN_OUTPUTS, OutputOptions, SimSetup, VehicleSpec, VehicleType
 
 #: Colours of the paper's figures: SV red, PV blue, IV purple, RV green; other HDVs grey.
@@ -32,6 +35,9 @@ ROLE_COLOURS = {"ego": "255,0,0", "PV": "0,0,255", "IV": "128,0,128", "RV": "0,1
 #: A one-step change of a SUMO-reported heading by more than this is held for a step: it may be
 #: an artefact of SUMO's angle output, not a turn [rad].
 HEADING_JUMP_RAD = math.radians(5.0)
+#: ego_placement "lane": the body is placed on its lane only with this much room to the lines
+#: on either side [m]; nearer to or over a line it is placed by moveToXY
+PLACEMENT_MARGIN_M = 0.05
 #: np.radians's factor (the same product, on plain floats)
 _DEG_TO_RAD = math.pi / 180.0
 
@@ -95,6 +101,10 @@ class SumoSimulator(Simulator):
         self._half_lengths = np.zeros(0)
         self._sumo_driven = np.zeros(0, dtype=bool)
         self._baseline_lane = -1  # the SUMO-driven ego's lane at its last maximum speed
+        #: ego_placement "lane": per lane index the lane loop on SUMO's shapes, and the pose
+        #: (front bumper x, y, SUMO angle, ground speed, its change per second) last commanded
+        self._loops: list[_LaneLoop] = []
+        self._commanded: dict[str, tuple[float, float, float, float, float]] = {}
 
     # -- lifecycle ------------------------------------------------------------------------
     def files(self) -> dict[str, str]:
@@ -246,6 +256,9 @@ class SumoSimulator(Simulator):
             if v.role != "ego" and not self.setup.hdv.lane_change:
                 t.vehicle.setLaneChangeMode(v.id, 0)
         self._baseline_lane = self.setup.ego.lane_index  # its maximum speed is in these units
+        if self.setup.simulation.ego_placement == "lane":
+            self._loops = [_LaneLoop.of(segs, r) for segs, r
+                           in zip(self.road.segments, self.road.lane_radii_m, strict=True)]
 
     def close(self) -> None:
         if self._traci is not None:
@@ -276,6 +289,15 @@ class SumoSimulator(Simulator):
         # more than its arithmetic: the same operations, the same doubles; one array at the end
         table = [(*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
                  for vid in self._ids]
+        if self._commanded:
+            # a vehicle placed on its lane is reported by its commanded pose and speed, as
+            # moveToXY and setSpeed would have SUMO report them: SUMO has it within millimetres
+            # of the pose (a lateral offset on its polyline cannot reach every point beside a
+            # vertex), at the lane's angle (it knows no lateral speed), and its speed is its
+            # advance in lane units (a junction's 0.1 m internal lane shows as a blip)
+            cmd = self._commanded
+            table = [(*cmd[vid], r[5]) if vid in cmd else r
+                     for vid, r in zip(self._ids, table, strict=True)]
         raw_list = [(90.0 - row[2]) * _DEG_TO_RAD for row in table]  # np.radians(90 - angle)
         raw = heading = np.array(raw_list, dtype=float)
         prev_list = self._prev_raw_list
@@ -394,8 +416,62 @@ class SumoSimulator(Simulator):
         xf = x + 0.5 * length * math.cos(heading)
         yf = y + 0.5 * length * math.sin(heading)
         angle_nav = (90.0 - math.degrees(heading)) % 360.0
-        v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
-        v.setSpeed(vid, max(speed, 0.0))
+        if not self._loops:
+            v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
+            v.setSpeed(vid, max(speed, 0.0))
+            return
+        v_new = max(speed, 0.0)
+        before = self._commanded.get(vid)
+        v_old = before[3] if before is not None else float(v.getSpeed(vid))
+        if self._within_a_lane(vid, x, y, heading):
+            self._place_on_lane(v, vid, xf, yf)
+        else:
+            # a body over a line: moveToXY, which keeps it in both lanes' occupancy (placed on
+            # one lane, SUMO no longer counts it in the other, and the vehicle behind it there
+            # stops braking for it)
+            v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
+            v.setSpeed(vid, v_new)
+        # what SUMO reports after moveToXY and setSpeed: the pose, the speed and its change
+        self._commanded[vid] = (xf, yf, angle_nav, v_new,
+                                (v_new - v_old) / self.setup.simulation.step_length_s)
+
+    def _within_a_lane(self, vid: str, x: float, y: float, heading: float) -> bool:
+        """Whether the body with its centre at (x, y) lies inside one lane, with
+        ``PLACEMENT_MARGIN_M`` to spare on either side (the ring's lanes are circles)."""
+        cx, cy = self.road.centre
+        radius = math.hypot(x - cx, y - cy)
+        loops = self._loops
+        lane = min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        along = math.atan2(y - cy, x - cx) + 0.5 * math.pi  # the lane's direction there
+        length, width = self._dims[vid]
+        rel = heading - along
+        reach = 0.5 * width * abs(math.cos(rel)) + 0.5 * length * abs(math.sin(rel))
+        return (abs(loops[lane].radius - radius) + reach
+                <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
+
+    def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float) -> None:
+        """ego_placement "lane": the front bumper at (xf, yf) after SUMO's next step. The
+        lateral offset is set now (``setLateralLanePosition``), on the lane whose centre is
+        nearest (``moveTo`` the same position on the other lane when that changes); the advance
+        along the lane is the step's speed (``setSpeed``), which SUMO integrates in its step.
+        Both are measured on SUMO's own lane polylines, in its lane units, so the vehicle ends
+        where ``moveToXY`` would have put it."""
+        loops = self._loops
+        cx, cy = self.road.centre
+        radius = math.hypot(xf - cx, yf - cy)
+        lane = min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        xc, yc = v.getPosition(vid)
+        if lane != v.getLaneIndex(vid):
+            lane_id, pos = loops[lane].lane_position(xc, yc, cx, cy)
+            v.moveTo(vid, lane_id, pos)
+        loop = loops[lane]
+        along_t, lateral = loop.locate(xf, yf, cx, cy)
+        along_c, _ = loop.locate(xc, yc, cx, cy)
+        advance = (along_t - along_c) % loop.length
+        if advance > 0.5 * loop.length:
+            advance -= loop.length
+        v.setSpeed(vid, max(advance / self.setup.simulation.step_length_s, 0.0))
+        v.setLateralLanePosition(vid, lateral)
 
     def step(self) -> list[Collision]:
         t = self._api()
@@ -527,3 +603,87 @@ def _all_within(pairs: Iterable[tuple[str, float]] | None,
     found = sorted(((abs(gap), vid) for vid, gap in pairs or ()
                     if vid and abs(gap) <= distance))
     return tuple(vid for _, vid in found)
+
+
+@dataclass(frozen=True)
+class _LaneLoop:
+    """One lane index around the ring on SUMO's own polylines (ego_placement "lane"): each
+    shape point's polar angle, position and SUMO distance along the loop, and which lane (id,
+    start distance) it belongs to."""
+
+    angles: tuple[float, ...]
+    xs: tuple[float, ...]
+    ys: tuple[float, ...]
+    along: tuple[float, ...]
+    lane_ids: tuple[str, ...]
+    lane_starts: tuple[float, ...]
+    length: float
+    radius: float
+
+    @classmethod
+    def of(cls, segments: Sequence[LaneSegment], radius: float) -> _LaneLoop:
+        angles: list[float] = []
+        xs: list[float] = []
+        ys: list[float] = []
+        along: list[float] = []
+        ids: list[str] = []
+        starts: list[float] = []
+        total = 0.0
+        for seg in segments:
+            scale = seg.sumo_length_m / max(seg.shape_length_m, 1e-12)
+            for a, o, (px, py) in zip(seg.angles_deg.tolist(), seg.offsets_m.tolist(),
+                                      seg.shape.tolist(), strict=True):
+                angles.append(a)
+                xs.append(px)
+                ys.append(py)
+                along.append(total + o * scale)
+                ids.append(seg.lane_id)
+                starts.append(total)
+            total += seg.sumo_length_m
+        return cls(tuple(angles), tuple(xs), tuple(ys), tuple(along), tuple(ids), tuple(starts),
+                   total, radius)
+
+    def _chord(self, x: float, y: float, cx: float, cy: float) -> int:
+        """Index i of the chord (points i - 1, i) that the point's polar angle falls in."""
+        angles = self.angles
+        a0 = angles[0]
+        a = (math.degrees(math.atan2(y - cy, x - cx)) - a0) % 360.0 + a0
+        return min(max(bisect.bisect_right(angles, a), 1), len(angles) - 1)
+
+    def locate(self, x: float, y: float, cx: float, cy: float) -> tuple[float, float]:
+        """(SUMO distance along the loop, offset to the left of it) of a point, on the chord
+        of the polyline its polar angle falls in, as SUMO places a lateral offset."""
+        i = self._chord(x, y, cx, cy)
+        t, lateral = self._project(i, x, y)
+        if t > 1.0 and i < len(self.angles) - 1:
+            t_next, lat_next = self._project(i + 1, x, y)
+            if t_next >= 0.0:
+                i, t, lateral = i + 1, t_next, lat_next
+            else:  # between the two chords' perpendiculars: SUMO's nearest is the vertex
+                t = 1.0
+        elif t < 0.0 and i > 1:
+            t_prev, lat_prev = self._project(i - 1, x, y)
+            if t_prev <= 1.0:
+                i, t, lateral = i - 1, t_prev, lat_prev
+            else:
+                t = 0.0
+        return self.along[i - 1] + t * (self.along[i] - self.along[i - 1]), lateral
+
+    def _project(self, i: int, x: float, y: float) -> tuple[float, float]:
+        """(fraction along, offset to the left) of a point against chord i (points i - 1, i);
+        a chord of zero length (a junction's internal lane) gives (0, 0)."""
+        ax, ay = self.xs[i - 1], self.ys[i - 1]
+        ux, uy = self.xs[i] - ax, self.ys[i] - ay
+        n = math.hypot(ux, uy)
+        if n < 1e-12:
+            return 0.0, 0.0
+        ux, uy = ux / n, uy / n
+        px, py = x - ax, y - ay
+        return (px * ux + py * uy) / n, ux * py - uy * px
+
+    def lane_position(self, x: float, y: float, cx: float, cy: float) -> tuple[str, float]:
+        """The lane of this loop at a point and SUMO's position on it."""
+        i = self._chord(x, y, cx, cy)
+        along, _ = self.locate(x, y, cx, cy)
+        lane_id = self.lane_ids[i]
+        return lane_id, max(along - self.lane_starts[i], 0.0)
