@@ -234,10 +234,12 @@ SIMULATION_KEYS = _keys(
     Key("collision_mingap_factor", "number", 0.0, "SUMO's --collision.mingap-factor (0: "
         "physical contact only)", 0.0, 2.0, unit="-"),
     Key("ego_placement", "string", "xy", "how the controlled ego's pose reaches SUMO each step: "
-        "xy = moveToXY (SUMO matches the point to a lane, about 40 us a step); lane = the "
-        "product computes the lane, the advance along it and the lateral offset on SUMO's own "
-        "lane shapes (setSpeed, setLateralLanePosition, moveTo on a lane change; about 3 us), "
-        "and SUMO moves the ego by that advance in its step", choices=EGO_PLACEMENTS),
+        "xy = moveToXY (SUMO matches the point to a lane, about 40 us a step); lane = while the "
+        "body lies inside one lane, the product computes the advance along it and the lateral "
+        "offset on SUMO's own lane shapes (setSpeed, setLateralLanePosition, moveTo on a lane "
+        "change; about 3 us) and SUMO moves the ego by that advance in its step; over a line, "
+        "moveToXY (SUMO then counts the body in both lanes); its speed reaches SUMO in its "
+        "lane's units, as the HDVs' do", choices=EGO_PLACEMENTS),
 )
 HDV_KEYS = _keys(
     Key("car_following_model", "string", "Krauss", "SUMO's carFollowModel of every HDV",

@@ -422,15 +422,27 @@ class SumoSimulator(Simulator):
             return
         v_new = max(speed, 0.0)
         before = self._commanded.get(vid)
-        v_old = before[3] if before is not None else float(v.getSpeed(vid))
+        if before is not None:
+            # the speed the HDVs read in this step's planning: the ego's commanded speed in the
+            # units of the lane it is on, as after moveToXY. On its lane SUMO had its advance
+            # over the last step, which lags by half a step, jitters by 2 % beside the shape's
+            # vertices and steps up by 1 m/s for the step a junction's 0.1 m internal lane is
+            # crossed (SUMO then warned of an emergency braking)
+            v_old = before[3]
+            v.setPreviousSpeed(
+                vid, v_old * self.centreline_units(self._nearest_lane(before[0], before[1])))
+        else:
+            v_old = float(v.getSpeed(vid))
         if self._within_a_lane(vid, x, y, heading):
             self._place_on_lane(v, vid, xf, yf)
         else:
             # a body over a line: moveToXY, which keeps it in both lanes' occupancy (placed on
             # one lane, SUMO no longer counts it in the other, and the vehicle behind it there
-            # stops braking for it)
+            # stops braking for it). Its speed, as on its lane, in the units of the lane whose
+            # centre is nearest (the lane moveToXY matches): the HDVs see the ego's speed in
+            # the units of their own, whichever way it is placed
             v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
-            v.setSpeed(vid, v_new)
+            v.setSpeed(vid, v_new * self.centreline_units(self._nearest_lane(xf, yf)))
         # what SUMO reports after moveToXY and setSpeed: the pose, the speed and its change
         self._commanded[vid] = (xf, yf, angle_nav, v_new,
                                 (v_new - v_old) / self.setup.simulation.step_length_s)
@@ -440,14 +452,20 @@ class SumoSimulator(Simulator):
         ``PLACEMENT_MARGIN_M`` to spare on either side (the ring's lanes are circles)."""
         cx, cy = self.road.centre
         radius = math.hypot(x - cx, y - cy)
-        loops = self._loops
-        lane = min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        lane = self._nearest_lane(x, y)
         along = math.atan2(y - cy, x - cx) + 0.5 * math.pi  # the lane's direction there
         length, width = self._dims[vid]
         rel = heading - along
         reach = 0.5 * width * abs(math.cos(rel)) + 0.5 * length * abs(math.sin(rel))
-        return (abs(loops[lane].radius - radius) + reach
+        return (abs(self._loops[lane].radius - radius) + reach
                 <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
+
+    def _nearest_lane(self, x: float, y: float) -> int:
+        """The index of the lane whose centre line is nearest to a point."""
+        cx, cy = self.road.centre
+        radius = math.hypot(x - cx, y - cy)
+        loops = self._loops
+        return min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
 
     def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float) -> None:
         """ego_placement "lane": the front bumper at (xf, yf) after SUMO's next step. The
@@ -458,8 +476,7 @@ class SumoSimulator(Simulator):
         where ``moveToXY`` would have put it."""
         loops = self._loops
         cx, cy = self.road.centre
-        radius = math.hypot(xf - cx, yf - cy)
-        lane = min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        lane = self._nearest_lane(xf, yf)
         xc, yc = v.getPosition(vid)
         if lane != v.getLaneIndex(vid):
             lane_id, pos = loops[lane].lane_position(xc, yc, cx, cy)
@@ -532,9 +549,13 @@ class SumoSimulator(Simulator):
         units = self.centreline_units(v.lane_index)
         if v.role == "ego":
             # SUMO's own model drives the baseline ego at the planner's desired speed; a
-            # controlled ego may go as fast as its plans allow
+            # controlled ego may go as fast as its plans allow, in whichever lane's units
+            # (its speed is given to SUMO in those of the lane it is on)
             desired = (self.setup.ego_max_speed_mps if self.ego_controlled
                        else self.setup.ego_desired_speed_mps)
+            if self.ego_controlled:
+                units = max(self.centreline_units(k)
+                            for k in range(len(self.road.lane_radii_m)))
         else:
             desired = self._desired_speed(v)
         wanted = max(desired * units, 0.01)
