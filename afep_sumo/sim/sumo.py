@@ -257,8 +257,7 @@ class SumoSimulator(Simulator):
                 t.vehicle.setLaneChangeMode(v.id, 0)
         self._baseline_lane = self.setup.ego.lane_index  # its maximum speed is in these units
         if self.setup.simulation.ego_placement == "lane":
-            self._loops = [_LaneLoop.of(segs, r) for segs, r
-                           in zip(self.road.segments, self.road.lane_radii_m, strict=True)]
+            self._loops = [_LaneLoop.of(segs) for segs in self.road.segments]
 
     def close(self) -> None:
         if self._traci is not None:
@@ -290,11 +289,10 @@ class SumoSimulator(Simulator):
         table = [(*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
                  for vid in self._ids]
         if self._commanded:
-            # a vehicle placed on its lane is reported by its commanded pose and speed, as
-            # moveToXY and setSpeed would have SUMO report them: SUMO has it within millimetres
-            # of the pose (a lateral offset on its polyline cannot reach every point beside a
-            # vertex), at the lane's angle (it knows no lateral speed), and its speed is its
-            # advance in lane units (a junction's 0.1 m internal lane shows as a blip)
+            # the controlled ego is reported by its commanded pose, ground speed and its
+            # change: SUMO has its speed in lane units (``move``), and placed on its lane it
+            # has the pose within millimetres (a lateral offset on its polyline cannot reach
+            # every point beside a vertex) at the lane's angle (it knows no lateral speed)
             cmd = self._commanded
             table = [(*cmd[vid], r[5]) if vid in cmd else r
                      for vid, r in zip(self._ids, table, strict=True)]
@@ -416,34 +414,33 @@ class SumoSimulator(Simulator):
         xf = x + 0.5 * length * math.cos(heading)
         yf = y + 0.5 * length * math.sin(heading)
         angle_nav = (90.0 - math.degrees(heading)) % 360.0
-        if not self._loops:
-            v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
-            v.setSpeed(vid, max(speed, 0.0))
-            return
         v_new = max(speed, 0.0)
+        # positions on the ring are in centreline units, and so are the HDVs' speeds: the ego's
+        # speed reaches SUMO in the units of the lane whose centre is nearest its front bumper
+        # (the lane moveToXY matches), so that the HDVs read it as they read their own
+        units = self.centreline_units(self._nearest_lane(xf, yf))
         before = self._commanded.get(vid)
-        if before is not None:
-            # the speed the HDVs read in this step's planning: the ego's commanded speed in the
-            # units of the lane it is on, as after moveToXY. On its lane SUMO had its advance
-            # over the last step, which lags by half a step, jitters by 2 % beside the shape's
-            # vertices and steps up by 1 m/s for the step a junction's 0.1 m internal lane is
-            # crossed (SUMO then warned of an emergency braking)
-            v_old = before[3]
-            v.setPreviousSpeed(
-                vid, v_old * self.centreline_units(self._nearest_lane(before[0], before[1])))
+        if before is None:
+            v_old = float(v.getSpeed(vid)) / self.centreline_units(int(v.getLaneIndex(vid)))
         else:
-            v_old = float(v.getSpeed(vid))
-        if self._within_a_lane(vid, x, y, heading):
+            v_old = before[3]
+            if self._loops:
+                # the speed the HDVs read in this step's planning, as after moveToXY: on its
+                # lane SUMO had its advance over the last step, which lags by half a step,
+                # jitters by 2 % beside the shape's vertices and steps up by 1 m/s for the step
+                # a junction's 0.1 m internal lane is crossed (SUMO warned of an emergency
+                # braking)
+                v.setPreviousSpeed(
+                    vid, v_old * self.centreline_units(self._nearest_lane(before[0], before[1])))
+        if self._loops and self._within_a_lane(vid, x, y, heading):
             self._place_on_lane(v, vid, xf, yf)
         else:
-            # a body over a line: moveToXY, which keeps it in both lanes' occupancy (placed on
-            # one lane, SUMO no longer counts it in the other, and the vehicle behind it there
-            # stops braking for it). Its speed, as on its lane, in the units of the lane whose
-            # centre is nearest (the lane moveToXY matches): the HDVs see the ego's speed in
-            # the units of their own, whichever way it is placed
+            # ego_placement "xy", or a body over a line: moveToXY, which keeps a straddling body
+            # in both lanes' occupancy (placed on one lane, SUMO no longer counts it in the
+            # other, and the vehicle behind it there stops braking for it)
             v.moveToXY(vid, "", -1, xf, yf, angle_nav, keepRoute=2, matchThreshold=10.0)
-            v.setSpeed(vid, v_new * self.centreline_units(self._nearest_lane(xf, yf)))
-        # what SUMO reports after moveToXY and setSpeed: the pose, the speed and its change
+            v.setSpeed(vid, v_new * units)
+        # what the snapshot reports of it: the commanded pose, ground speed and its change
         self._commanded[vid] = (xf, yf, angle_nav, v_new,
                                 (v_new - v_old) / self.setup.simulation.step_length_s)
 
@@ -457,15 +454,15 @@ class SumoSimulator(Simulator):
         length, width = self._dims[vid]
         rel = heading - along
         reach = 0.5 * width * abs(math.cos(rel)) + 0.5 * length * abs(math.sin(rel))
-        return (abs(self._loops[lane].radius - radius) + reach
+        return (abs(self.road.lane_radii_m[lane] - radius) + reach
                 <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
 
     def _nearest_lane(self, x: float, y: float) -> int:
         """The index of the lane whose centre line is nearest to a point."""
         cx, cy = self.road.centre
         radius = math.hypot(x - cx, y - cy)
-        loops = self._loops
-        return min(range(len(loops)), key=lambda k: abs(loops[k].radius - radius))
+        radii = self.road.lane_radii_m
+        return min(range(len(radii)), key=lambda k: abs(radii[k] - radius))
 
     def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float) -> None:
         """ego_placement "lane": the front bumper at (xf, yf) after SUMO's next step. The
@@ -639,10 +636,9 @@ class _LaneLoop:
     lane_ids: tuple[str, ...]
     lane_starts: tuple[float, ...]
     length: float
-    radius: float
 
     @classmethod
-    def of(cls, segments: Sequence[LaneSegment], radius: float) -> _LaneLoop:
+    def of(cls, segments: Sequence[LaneSegment]) -> _LaneLoop:
         angles: list[float] = []
         xs: list[float] = []
         ys: list[float] = []
@@ -662,7 +658,7 @@ class _LaneLoop:
                 starts.append(total)
             total += seg.sumo_length_m
         return cls(tuple(angles), tuple(xs), tuple(ys), tuple(along), tuple(ids), tuple(starts),
-                   total, radius)
+                   total)
 
     def _chord(self, x: float, y: float, cx: float, cy: float) -> int:
         """Index i of the chord (points i - 1, i) that the point's polar angle falls in."""
