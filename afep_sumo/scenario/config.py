@@ -233,7 +233,7 @@ SIMULATION_KEYS = _keys(
         "turns it off)", 0.0, 2.0),
     Key("collision_mingap_factor", "number", 0.0, "SUMO's --collision.mingap-factor (0: "
         "physical contact only)", 0.0, 2.0, unit="-"),
-    Key("ego_placement", "string", "xy", "how the controlled ego's pose reaches SUMO each step: "
+    Key("ego_placement", "string", "lane", "how the controlled ego's pose reaches SUMO each step: "
         "xy = moveToXY (SUMO matches the point to a lane, about 40 us a step); lane = while the "
         "body lies inside one lane, the product computes the advance along it and the lateral "
         "offset on SUMO's own lane shapes (setSpeed, setLateralLanePosition, moveTo on a lane "

@@ -69,7 +69,7 @@ class Simulation:
     seed: int = 0
     lateral_resolution_m: float = 0.5
     collision_mingap_factor: float = 0.0
-    ego_placement: str = "xy"
+    ego_placement: str = "lane"
 
 
 @dataclass(frozen=True)
