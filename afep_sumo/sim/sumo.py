@@ -105,6 +105,7 @@ class SumoSimulator(Simulator):
         #: (front bumper x, y, SUMO angle, ground speed, its change per second) last commanded
         self._loops: list[_LaneLoop] = []
         self._commanded: dict[str, tuple[float, float, float, float, float]] = {}
+        self._units_sent: dict[str, float] = {}  # the units its last speed was given in
 
     # -- lifecycle ------------------------------------------------------------------------
     def files(self) -> dict[str, str]:
@@ -418,7 +419,8 @@ class SumoSimulator(Simulator):
         # positions on the ring are in centreline units, and so are the HDVs' speeds: the ego's
         # speed reaches SUMO in the units of the lane whose centre is nearest its front bumper
         # (the lane moveToXY matches), so that the HDVs read it as they read their own
-        units = self.centreline_units(self._nearest_lane(xf, yf))
+        lane = self._nearest_lane(xf, yf)
+        units = self.centreline_units(lane)
         before = self._commanded.get(vid)
         if before is None:
             v_old = float(v.getSpeed(vid)) / self.centreline_units(int(v.getLaneIndex(vid)))
@@ -430,10 +432,9 @@ class SumoSimulator(Simulator):
                 # jitters by 2 % beside the shape's vertices and steps up by 1 m/s for the step
                 # a junction's 0.1 m internal lane is crossed (SUMO warned of an emergency
                 # braking)
-                v.setPreviousSpeed(
-                    vid, v_old * self.centreline_units(self._nearest_lane(before[0], before[1])))
+                v.setPreviousSpeed(vid, v_old * self._units_sent[vid])
         if self._loops and self._within_a_lane(vid, x, y, heading):
-            self._place_on_lane(v, vid, xf, yf)
+            self._place_on_lane(v, vid, xf, yf, lane)
         else:
             # ego_placement "xy", or a body over a line: moveToXY, which keeps a straddling body
             # in both lanes' occupancy (placed on one lane, SUMO no longer counts it in the
@@ -443,6 +444,7 @@ class SumoSimulator(Simulator):
         # what the snapshot reports of it: the commanded pose, ground speed and its change
         self._commanded[vid] = (xf, yf, angle_nav, v_new,
                                 (v_new - v_old) / self.setup.simulation.step_length_s)
+        self._units_sent[vid] = units
 
     def _within_a_lane(self, vid: str, x: float, y: float, heading: float) -> bool:
         """Whether the body with its centre at (x, y) lies inside one lane, with
@@ -458,22 +460,27 @@ class SumoSimulator(Simulator):
                 <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
 
     def _nearest_lane(self, x: float, y: float) -> int:
-        """The index of the lane whose centre line is nearest to a point."""
+        """The index of the lane whose centre line is nearest to a point (the first of two
+        as near)."""
         cx, cy = self.road.centre
         radius = math.hypot(x - cx, y - cy)
-        radii = self.road.lane_radii_m
-        return min(range(len(radii)), key=lambda k: abs(radii[k] - radius))
+        best, best_off = 0, math.inf
+        for k, r in enumerate(self.road.lane_radii_m):
+            off = abs(r - radius)
+            if off < best_off:
+                best, best_off = k, off
+        return best
 
-    def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float) -> None:
+    def _place_on_lane(self, v: Any, vid: str, xf: float, yf: float, lane: int) -> None:
         """ego_placement "lane": the front bumper at (xf, yf) after SUMO's next step. The
-        lateral offset is set now (``setLateralLanePosition``), on the lane whose centre is
-        nearest (``moveTo`` the same position on the other lane when that changes); the advance
-        along the lane is the step's speed (``setSpeed``), which SUMO integrates in its step.
+        lateral offset is set now (``setLateralLanePosition``), on lane index ``lane`` (the
+        one whose centre is nearest; ``moveTo`` the same position on it when that changes); the
+        advance along the lane is the step's speed (``setSpeed``), which SUMO integrates in its
+        step.
         Both are measured on SUMO's own lane polylines, in its lane units, so the vehicle ends
         where ``moveToXY`` would have put it."""
         loops = self._loops
         cx, cy = self.road.centre
-        lane = self._nearest_lane(xf, yf)
         xc, yc = v.getPosition(vid)
         if lane != v.getLaneIndex(vid):
             lane_id, pos = loops[lane].lane_position(xc, yc, cx, cy)
