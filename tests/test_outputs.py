@@ -24,7 +24,8 @@ def test_parse_outputs() -> None:
     assert parse_outputs("all") == OutputOptions(True, True, True, False)
     with pytest.raises(ConfigError, match="--outputs"):
         parse_outputs("trace,fdc")
-    assert RUN_OUTPUTS.fcd and not BATCH_OUTPUTS.fcd and not BATCH_OUTPUTS.trace
+    assert RUN_OUTPUTS.trace and not RUN_OUTPUTS.fcd and not BATCH_OUTPUTS.fcd
+    assert not BATCH_OUTPUTS.trace
     assert OutputOptions(fcd=True).resolved(batch=True) == OutputOptions(False, True, True, True)
 
 

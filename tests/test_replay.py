@@ -52,7 +52,7 @@ def test_replay_reproduces_every_trajectory(scenario: str, controller: str, args
                                             tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     assert main(["run", str(REPO / "scenarios" / scenario), "--controller", controller,
-                 "--out", str(run_dir), "--quiet", *args]) == 0
+                 "--out", str(run_dir), "--quiet", "--outputs", "all", *args]) == 0
     _no_staging_anywhere(run_dir)
     meta = json.loads((run_dir / "run.json").read_text())
     assert meta["sumo_command"] == ["sumo", "-c", "sumo/live.sumocfg"]

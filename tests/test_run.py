@@ -34,8 +34,9 @@ def case1_sumo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_run_writes_every_report(case1_sumo: Path) -> None:
     names = {p.name for p in case1_sumo.iterdir()}
     assert {"trace.csv", "summary.csv", "events.csv", "run.json", "sumo"} <= names
-    assert {"fcd.xml", "collisions.xml", "ssm.xml"} <= {p.name for p in
-                                                        (case1_sumo / "sumo").iterdir()}
+    sumo_files = {p.name for p in (case1_sumo / "sumo").iterdir()}
+    assert {"collisions.xml", "ssm.xml"} <= sumo_files
+    assert "fcd.xml" not in sumo_files  # the trace has it; --outputs all or fcd = true
     summary = pd.read_csv(case1_sumo / "summary.csv")
     assert list(summary.columns) == list(SUMMARY_COLUMNS)
     assert len(summary) == 1

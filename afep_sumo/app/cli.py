@@ -77,7 +77,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="print the effective scenario as TOML and exit")
     r.add_argument("--outputs", default=None, metavar="LIST",
                    help="files to write: comma-separated trace, fcd, ssm, gz (compressed), "
-                        "or none / all (default: the scenario's [output], else trace,fcd,ssm)")
+                        "or none / all (default: the scenario's [output], else trace,ssm)")
     r.add_argument("--quiet", action="store_true", help="no progress and no summary table")
 
     sc = sub.add_parser("schema", help="print the scenario format as JSON Schema (or Markdown)")

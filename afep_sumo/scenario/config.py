@@ -284,8 +284,9 @@ OUTPUT_KEYS = _keys(
     Key("trace", "boolean", "run: true; batch: false", "write trace.csv (one row per vehicle "
         "per step; about 0.9 MB a random_traffic run even gzipped). A batch run without it "
         "is re-created byte for byte by afep-sumo run --seed N, and replayed by SUMO from sumo/"),
-    Key("fcd", "boolean", "run: true; batch: false", "SUMO's fcd output sumo/fcd.xml (every "
-        "vehicle every step; it repeats the trace and costs SUMO about 19 us a step)"),
+    Key("fcd", "boolean", "run: false; batch: false", "SUMO's fcd output sumo/fcd.xml (every "
+        "vehicle every step; it repeats the trace and costs SUMO about 19 us a step, so it is "
+        "off unless asked for: fcd = true, or --outputs all)"),
     Key("ssm", "boolean", "run: true; batch: true", "SUMO's SSM device on the ego "
         "(sumo/ssm.xml: TTC, DRAC, PET conflicts; min_ttc_ssm_s of summary.csv)"),
     Key("compress", "boolean", "run: false; batch: true", "gzip the trace (trace.csv.gz) and "

@@ -58,7 +58,8 @@ class HdvBehaviour:
 
 
 #: How the controlled ego's pose reaches SUMO (``Simulation.ego_placement``): ``xy`` by
-#: ``moveToXY``, ``lane`` by its lane, advance and lateral offset (:class:`SumoSimulator`).
+#: ``moveToXY``, ``lane`` by its lane, advance and lateral offset while its body lies inside
+#: one lane and by ``moveToXY`` over a line (:class:`SumoSimulator`).
 EGO_PLACEMENTS = ("xy", "lane")
 
 
@@ -93,13 +94,9 @@ class OutputOptions:
                                 for f in fields(OutputOptions)})
 
 
-#: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]).
-RUN_OUTPUTS = OutputOptions(trace=True, fcd=True, ssm=True, compress=False)
-BATCH_OUTPUTS = OutputOptions(trace=False, fcd=False, ssm=True, compress=True)
-
-
-#: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]).
-RUN_OUTPUTS = OutputOptions(trace=True, fcd=True, ssm=True, compress=False)
+#: Defaults of ``afep-sumo run`` and ``afep-sumo batch`` (docs/scenarios.md, [output]). SUMO's
+#: fcd output is off in both: it repeats the trace and costs SUMO about 19 us a step.
+RUN_OUTPUTS = OutputOptions(trace=True, fcd=False, ssm=True, compress=False)
 BATCH_OUTPUTS = OutputOptions(trace=False, fcd=False, ssm=True, compress=True)
 
 
