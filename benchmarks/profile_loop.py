@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/profile_loop.py scenarios/case1.toml [--seed N]
         [--controller afep|sumo] [--repeats N]
 
-Wraps the parts of the loop (SUMO's step, the snapshot, ``moveToXY`` + ``setSpeed``, the
+Wraps the parts of the loop (SUMO's step, the snapshot, the ego's placement (``move``), the
 neighbour queries, the observer's scene, the trigger, lane keeping) and of a plan (the problem,
 the search, the dense check, the fallback's profile, the re-check) with a timer, runs the
 scenario once untimed (warm-up: numba's cache, SUMO's start) and then ``--repeats`` times, and
@@ -39,7 +39,7 @@ TIMES: dict[str, list[float]] = collections.defaultdict(list)
 PARTS: tuple[tuple[Any, str, str], ...] = (
     (sumo.SumoSimulator, "step", "sumo: simulationStep + collisions"),
     (sumo.SumoSimulator, "snapshot", "sumo: snapshot (5 getters a vehicle)"),
-    (sumo.SumoSimulator, "move", "sumo: moveToXY + setSpeed"),
+    (sumo.SumoSimulator, "move", "sumo: placing the ego (move)"),
     (sumo.SumoSimulator, "neighbour_ids", "sumo: 6 neighbour queries"),
     (sumo.SumoSimulator, "lateral_rows", "sumo: lateral intent getters"),
     (observer.Observer, "scene", "observer: scene (all)"),
