@@ -196,3 +196,27 @@ def test_the_hdvs_read_the_ego_speed_in_their_lane_units(tmp_path: Path,
     assert len(after_xy) > 20  # the body was over the line for a while (moveToXY)
     np.testing.assert_allclose(before_step, 1.0, rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(after_xy, 1.0, rtol=0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed,duration", [(18, 20.0), (4, 40.0)])
+def test_lane_placement_drives_the_random_traffic_moveToXY_drives(
+        tmp_path: Path, seed: int, duration: float) -> None:
+    """In traffic too (25 HDVs; seed 18 changes lanes at 7.6 s, seed 4 aborts a change in an
+    emergency return and changes again): the same events and trace either way. SUMO's own SSM
+    TTC may differ: SUMO computes it from its speed of the ego after the step, which on its lane
+    is the step's advance."""
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "random_traffic.toml"
+    traces, events = [], []
+    for placement in ("xy", "lane"):
+        out = tmp_path / placement
+        assert main(["run", str(scenario), "--out", str(out), "--quiet", "--seed", str(seed),
+                     "--set", f"simulation.duration_s={duration}",
+                     "--set", f"simulation.ego_placement={placement}"]) == 0
+        traces.append(pd.read_csv(out / "trace.csv"))
+        events.append((out / "events.csv").read_text())
+    xy, lane = traces
+    assert "lane_change_start" in events[1]
+    assert events[0] == events[1]
+    numeric = [c for c in xy.columns if xy[c].dtype.kind in "fi"]
+    np.testing.assert_allclose(lane[numeric].to_numpy(), xy[numeric].to_numpy(),
+                               rtol=0.0, atol=1e-6)
