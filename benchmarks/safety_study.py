@@ -41,6 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from afep_sumo.core.params import PlannerParams  # noqa: E402
+from afep_sumo.core.planner import ROAD_EDGE_TOLERANCE_M  # noqa: E402
 from afep_sumo.report.files import write_csv_atomic  # noqa: E402
 from afep_sumo.report.stats import wilson_interval  # noqa: E402
 
@@ -72,7 +73,8 @@ AGGREGATE_COLUMNS = (
     "lane_change_within_steer_limit_rate", "mean_speed_mps",
     "limit_exceeded_share", "limit_exceeded_outside_emergency_share", "emergency_run_share",
     "lc_duration_executed_median_s", "lc_duration_planned_median_s",
-    "lc_duration_ratio_median", "min_gap_p05_m", "min_ttc_p05_s")
+    "lc_duration_ratio_median", "min_gap_p05_m", "min_ttc_p05_s",
+    "off_road_run_share", "max_road_excursion_m")
 COLLISION_COLUMNS = ("scenario", "seed", "controller", "check", "time_s", "other", "run_dir")
 
 
@@ -211,6 +213,7 @@ def summarise(group: pd.DataFrame, scenario: str, controller: str) -> dict[str, 
     steer = _col(ok, "max_abs_steer_manoeuvre_deg")
     within = (completed & (steer <= STEER_LIMIT_DEG + 1e-9)
               if completed is not None and steer is not None else None)
+    off_road = _col(ok, "max_road_excursion_m")
     return {
         "scenario": scenario, "controller": controller, "runs": len(group), "ok": n,
         "failed": len(group) - n, "collision_runs": k,
@@ -228,6 +231,11 @@ def summarise(group: pd.DataFrame, scenario: str, controller: str) -> dict[str, 
         "lc_duration_ratio_median": _median(ratio),
         "min_gap_p05_m": _p05(_col(ok, "min_gap_m")),
         "min_ttc_p05_s": _p05(_col(ok, "min_ttc_s")),
+        # the body over the road's edge by more than the planner's tolerance for it
+        "off_road_run_share": _share_positive(off_road - ROAD_EDGE_TOLERANCE_M
+                                              if off_road is not None else None),
+        "max_road_excursion_m": float(off_road.max()) if off_road is not None
+        and off_road.notna().any() else math.nan,
     }
 
 
@@ -374,6 +382,7 @@ def markdown_block(agg: pd.DataFrame, goal: pd.DataFrame, crashes: pd.DataFrame,
             _num(r["lc_duration_executed_median_s"], ".1f"),
             _num(r["lc_duration_ratio_median"], ".2f"),
             _num(r["min_gap_p05_m"], ".2f"), _num(r["min_ttc_p05_s"], ".2f"),
+            f"{_pct(r['off_road_run_share'])} ({_num(r['max_road_excursion_m'], '.2f')})",
         ])
     lines += _table(["scenario", "controller", "ok runs", "collision runs (Wilson 95 %)",
                      "lane change completed",
@@ -381,7 +390,9 @@ def markdown_block(agg: pd.DataFrame, goal: pd.DataFrame, crashes: pd.DataFrame,
                      "mean speed [m/s]",
                      "runs exceeding eq. 18: any / outside emergency", "runs with emergency",
                      "executed LC duration, median [s]", "T / T_shortest, median",
-                     "min gap p5 [m]", "min TTC p5 [s]"], rows)
+                     "min gap p5 [m]", "min TTC p5 [s]",
+                     f"body over the road's edge (> {ROAD_EDGE_TOLERANCE_M:g} m): runs "
+                     "(farthest [m])"], rows)
     lines += ["", f"**Goals of issue 10** (AFEP; ratios AFEP / SUMO on the same seeds). "
               f"Completion ≥ {GOAL_COMPLETION_RATIO} where SUMO changes lanes in ≥ "
               f"{_pct(SUMO_CHANGES_LANES, 0)} of its runs (else no mark), mean speed ≥ "

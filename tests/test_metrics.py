@@ -687,3 +687,22 @@ def test_curvature_of_a_vehicle_standing_at_and_below_0_1_mps(tmp_path: Path) ->
     curvature = trace[trace.role == "ego"].curvature_1pm.to_numpy()
     np.testing.assert_allclose(curvature[:6], 1.0 / R_INNER, rtol=2e-3)
     np.testing.assert_allclose(curvature[6:], 0.0, atol=1e-12)  # rounding of the times
+
+
+@pytest.mark.parametrize("radius,turn_deg,expected", [
+    (R_INNER, 0.0, 0.0),  # on its lane's centre: 1.5 m - 0.9 m from either line, on the road
+    (64.4, 0.0, 0.5),  # its side 0.9 m in from 64.4 m: 0.5 m inside the 64 m edge
+    (69.6, 0.0, 0.5),  # 0.5 m beyond the 70 m edge
+    # turned by 30 deg against the road on its lane's centre: a reach of
+    # 0.5 (1.8 cos 30 + 5 sin 30) = 2.029 m from 65.5 m, 0.529 m inside the 64 m edge
+    (R_INNER, 30.0, 0.5 * (1.8 * math.cos(math.radians(30.0)) + 5.0 * 0.5) - 1.5),
+])
+def test_how_far_the_body_went_over_the_road_edge(tmp_path: Path, radius: float,
+                                                   turn_deg: float, expected: float) -> None:
+    rec = _record(tmp_path)
+    snaps = rec.snapshots.copy()
+    snaps[:, 0, :3] = _circle(0.0, radius, 8.0, rec.times)
+    snaps[:, 0, 2] += math.radians(turn_deg)
+    s = build_reports(replace(rec, snapshots=snaps)).summary
+    # the road's edges on Case 1's net are 64 and 70 m; the lanes' shapes are SUMO's polylines
+    assert s["max_road_excursion_m"] == pytest.approx(expected, abs=2e-3)

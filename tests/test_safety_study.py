@@ -209,3 +209,18 @@ def test_bad_options_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert study.main(["--families", "safety_nope", "--no-run"]) == 2
     assert "no scenarios/safety_nope.toml" in capsys.readouterr().err
     assert study.main(["--jobs", "0", "--no-run"]) == 2
+
+
+def test_runs_with_the_body_over_the_road_edge() -> None:
+    """A run counts as off the road when its body went over the edge by more than the
+    planner's tolerance (5 cm); the farthest excursion is kept; runs without the column give
+    n/a."""
+    rows = [_run("safety_a", seed, "afep", max_road_excursion_m=value)
+            for seed, value in enumerate([0.0, 0.05, 0.051, 0.4])]
+    rows += [_run("safety_a", seed, "sumo") for seed in range(4)]
+    agg = study.aggregate(pd.DataFrame(rows))
+    afep = _row(agg, "safety_a", "afep")
+    assert afep["off_road_run_share"] == pytest.approx(0.5)
+    assert afep["max_road_excursion_m"] == pytest.approx(0.4)
+    sumo = _row(agg, "safety_a", "sumo")
+    assert math.isnan(sumo["off_road_run_share"]) and math.isnan(sumo["max_road_excursion_m"])

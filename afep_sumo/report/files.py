@@ -43,6 +43,8 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     # planned duration beside the shortest the limits allow
     "n_emergencies", "limit_violations_outside_emergency", "lc_duration_planned_s",
     "lc_duration_shortest_s",
+    # how far the ego's body went over the road's edge (0: never)
+    "max_road_excursion_m",
 )
 
 #: events.csv columns.

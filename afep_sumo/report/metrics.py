@@ -432,7 +432,24 @@ def _summary(rec: RunRecord, kin: Kinematics, ego: _Ego, gaps: _Gaps, n_sumo: in
                                                                    & ~in_emergency)),
         "lc_duration_planned_s": planned[0] if planned else "",
         "lc_duration_shortest_s": planned[1] if planned else "",
+        "max_road_excursion_m": road_excursion(rec, kin, ego),
     }
+
+
+def road_excursion(rec: RunRecord, kin: Kinematics, ego: _Ego) -> float:
+    """The farthest the ego's body reached over the road's edge [m], 0 when it stayed on the
+    road: its lateral reach from the centre, half its width across and half its length along
+    its heading relative to the road's, ``0.5 (w |cos(rel)| + l |sin(rel)|)``, against the
+    outer lanes' far lines (their centre offsets -/+ half a lane width)."""
+    e = ego.index
+    offsets = rec.road.lane_offsets
+    half_lane = 0.5 * rec.road.lane_width
+    lo, hi = min(offsets) - half_lane, max(offsets) + half_lane
+    rel = kin.heading[:, e] - kin.psi_r[:, e]
+    reach = 0.5 * (ego.widths[e] * np.abs(np.cos(rel)) + ego.lengths[e] * np.abs(np.sin(rel)))
+    d = kin.d[:, e]
+    over = np.maximum(d + reach - hi, lo - (d - reach))
+    return float(max(np.max(over), 0.0))
 
 
 def _trace(rec: RunRecord, kin: Kinematics, ego: _Ego, dyn: _EgoDynamics) -> pd.DataFrame:
