@@ -479,9 +479,8 @@ class SumoSimulator(Simulator):
         lateral offset is set now (``setLateralLanePosition``), on lane index ``lane`` (the
         one whose centre is nearest; ``moveTo`` the same position on it when that changes); the
         advance along the lane is the step's speed (``setSpeed``), which SUMO integrates in its
-        step.
-        Both are measured on SUMO's own lane polylines, in its lane units, so the vehicle ends
-        where ``moveToXY`` would have put it."""
+        step. Both are measured on SUMO's own lane polylines, in its lane units, so the vehicle
+        ends where ``moveToXY`` would have put it."""
         loops = self._loops
         cx, cy = self.road.centre
         xc, yc = v.getPosition(vid)
