@@ -706,3 +706,32 @@ def test_how_far_the_body_went_over_the_road_edge(tmp_path: Path, radius: float,
     s = build_reports(replace(rec, snapshots=snaps)).summary
     # the road's edges on Case 1's net are 64 and 70 m; the lanes' shapes are SUMO's polylines
     assert s["max_road_excursion_m"] == pytest.approx(expected, abs=2e-3)
+
+
+def test_a_one_step_position_jump_of_a_sumo_driven_vehicle_is_dropped(tmp_path: Path) -> None:
+    """SUMO can report a vehicle changing lanes a lane width sideways for one step (its own
+    ego in random_traffic seed 640: d 2.05 -> 4.86 -> 1.87 m); the metrics take the midpoint
+    of the steps around it. A jump that persists (a teleport) and the controlled ego's own
+    commanded positions are kept."""
+    from afep_sumo.report.metrics import drop_position_spikes, kinematics
+
+    rec = _record(tmp_path)
+    snaps = rec.snapshots.copy()
+    clean = snaps.copy()
+    snaps[5, 1, :2] *= (R_INNER - 2.8) / R_INNER  # the PV 2.8 m inwards at t = 0.5 s only
+    snaps[6:, 2, :2] *= (R_OUTER + 3.0) / R_OUTER  # the IV from t = 0.6 s on: a teleport
+    snaps[5, 0, :2] *= (R_INNER + 2.0) / R_INNER  # the controlled ego: commanded, kept
+    kin = kinematics(replace(rec, snapshots=snaps))
+    np.testing.assert_allclose(kin.x[5, 1], 0.5 * (clean[4, 1, 0] + clean[6, 1, 0]), atol=1e-12)
+    np.testing.assert_allclose(kin.y[5, 1], 0.5 * (clean[4, 1, 1] + clean[6, 1, 1]), atol=1e-12)
+    # the midpoint of a chord lies inside the PV's 65.5 m circle by r (1 - cos(v dt / 2r))
+    assert abs(math.hypot(kin.x[5, 1], kin.y[5, 1]) - R_INNER) < 1e-3
+    np.testing.assert_array_equal(kin.x[:, 2], snaps[:, 2, 0])  # the teleport
+    np.testing.assert_array_equal(kin.x[:, 0], snaps[:, 0, 0])  # the ego
+    # on plain arrays: the first and last steps have no neighbours and are kept
+    x = np.array([[0.0], [5.0], [0.2]])
+    y = np.zeros((3, 1))
+    fx, _ = drop_position_spikes(x, y, np.ones((3, 1), dtype=bool))
+    assert fx[:, 0].tolist() == [0.0, 0.1, 0.2]
+    fx, _ = drop_position_spikes(x, y, np.zeros((3, 1), dtype=bool))
+    assert fx[:, 0].tolist() == [0.0, 5.0, 0.2]

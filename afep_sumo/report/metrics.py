@@ -106,10 +106,48 @@ class Kinematics:
     sumo_lane: np.ndarray
 
 
+#: A SUMO-driven vehicle's position that lies this far [m] from the midpoint of its positions
+#: one step before and after, while those two lie closer to each other than that, is one of
+#: SUMO's one-step jumps (about a lane width sideways at its sublane lane-index switch) and is
+#: reported at that midpoint.
+POSITION_SPIKE_M = 1.0
+
+
+def drop_position_spikes(x: np.ndarray, y: np.ndarray,
+                         sumo_driven: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` of shape (T, N) with the one-step position jumps of SUMO-driven vehicles
+    replaced by the midpoint of the steps around them (:data:`POSITION_SPIKE_M`).
+
+    SUMO can report a vehicle that changes lanes in its sublane model about a lane width
+    sideways for the one step at which its lane index switches (`random_traffic` seed 640,
+    SUMO's own ego: d 2.05 -> 4.86 -> 1.87 m, 2.8 m inside the road's inner edge for 0.1 s).
+    A real vehicle cannot move a metre off the line between its neighbouring positions in
+    0.1 s and back. A jump that persists (a teleport) is kept: the step after it lies as far
+    from the step before as the jump.
+    """
+    if x.shape[0] < 3:
+        return x, y
+    mx = 0.5 * (x[:-2] + x[2:])
+    my = 0.5 * (y[:-2] + y[2:])
+    dev = np.hypot(x[1:-1] - mx, y[1:-1] - my)
+    span = np.hypot(x[2:] - x[:-2], y[2:] - y[:-2])
+    spike = (dev > POSITION_SPIKE_M) & (span < dev) & sumo_driven[1:-1]
+    if not spike.any():
+        return x, y
+    x, y = x.copy(), y.copy()
+    x[1:-1] = np.where(spike, mx, x[1:-1])
+    y[1:-1] = np.where(spike, my, y[1:-1])
+    return x, y
+
+
 def kinematics(rec: RunRecord) -> Kinematics:
     snap = rec.snapshots
     T, N = snap.shape[:2]
-    x, y, heading = snap[..., 0], snap[..., 1], snap[..., 2]
+    sumo_driven = np.ones((T, N), dtype=bool)
+    if rec.ego_controlled:  # from the first move on; the inserted state is SUMO's
+        sumo_driven[1:, rec.roles.index("ego")] = False
+    x, y = drop_position_spikes(snap[..., 0], snap[..., 1], sumo_driven)
+    heading = snap[..., 2]
     s_flat, d_flat = rec.path.to_frenet(np.stack([x.ravel(), y.ravel()], axis=1))
     length = rec.path.length
     s_wrapped = s_flat.reshape(T, N)
@@ -121,9 +159,6 @@ def kinematics(rec: RunRecord) -> Kinematics:
     kappa_r = rec.path.curvature(s_wrapped.ravel()).reshape(T, N)
     psi_r = rec.path.heading(s_wrapped.ravel()).reshape(T, N)
     ratio = (1.0 - kappa_r * d) / (1.0 - kappa_r * rec.centreline_offset)
-    sumo_driven = np.ones((T, N), dtype=bool)
-    if rec.ego_controlled:  # from the first move on; the inserted state is SUMO's
-        sumo_driven[1:, rec.roles.index("ego")] = False
     speed = np.where(sumo_driven, snap[..., 3] * ratio, snap[..., 3])
     accel = np.where(sumo_driven, snap[..., 4] * ratio, snap[..., 4])
     heading_u = np.unwrap(heading, axis=0)
