@@ -728,10 +728,20 @@ def test_a_one_step_position_jump_of_a_sumo_driven_vehicle_is_dropped(tmp_path: 
     assert abs(math.hypot(kin.x[5, 1], kin.y[5, 1]) - R_INNER) < 1e-3
     np.testing.assert_array_equal(kin.x[:, 2], snaps[:, 2, 0])  # the teleport
     np.testing.assert_array_equal(kin.x[:, 0], snaps[:, 0, 0])  # the ego
-    # on plain arrays: the first and last steps have no neighbours and are kept
-    x = np.array([[0.0], [5.0], [0.2]])
-    y = np.zeros((3, 1))
-    fx, _ = drop_position_spikes(x, y, np.ones((3, 1), dtype=bool))
-    assert fx[:, 0].tolist() == [0.0, 0.1, 0.2]
-    fx, _ = drop_position_spikes(x, y, np.zeros((3, 1), dtype=bool))
-    assert fx[:, 0].tolist() == [0.0, 5.0, 0.2]
+    # on plain arrays, a vehicle at 1 m a step (10 m/s): a jump of 1.5 m sideways for one step
+    # is dropped though the steps around it lie 2 m apart; the first two steps and the last
+    # have no course to be checked against and are kept
+    x = np.array([[0.0], [1.0], [2.0], [3.0], [4.0]])
+    y = np.array([[0.0], [0.0], [1.5], [0.0], [0.0]])
+    on = np.ones((5, 1), dtype=bool)
+    fx, fy = drop_position_spikes(x, y, on)
+    assert fy[:, 0].tolist() == [0.0, 0.0, 0.0, 0.0, 0.0] and fx[:, 0].tolist() == x[:, 0].tolist()
+    _, fy = drop_position_spikes(x, y, np.zeros((5, 1), dtype=bool))
+    assert fy[:, 0].tolist() == y[:, 0].tolist()
+    for k in (0, 1, 4):  # no course before, or no step after
+        yk = np.zeros((5, 1))
+        yk[k] = 1.5
+        assert drop_position_spikes(x, yk, on)[1][:, 0].tolist() == yk[:, 0].tolist()
+    # a sideways jump that persists at that speed is kept
+    y = np.array([[0.0], [0.0], [3.0], [3.0], [3.0]])
+    assert drop_position_spikes(x, y, on)[1][:, 0].tolist() == y[:, 0].tolist()

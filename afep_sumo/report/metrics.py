@@ -106,11 +106,12 @@ class Kinematics:
     sumo_lane: np.ndarray
 
 
-#: A SUMO-driven vehicle's position that lies this far [m] from the midpoint of its positions
-#: one step before and after, while those two lie closer to each other than that, is one of
-#: SUMO's one-step jumps (about a lane width sideways at its sublane lane-index switch) and is
-#: reported at that midpoint.
-POSITION_SPIKE_M = 1.0
+#: A SUMO-driven vehicle's position that lies this far [m] from where its last step's motion
+#: carried it on, while the next step is back on that course (within half as far), is one of
+#: SUMO's one-step jumps (up to about a lane width sideways at its sublane lane-index switch)
+#: and is reported at the midpoint of the steps around it. Off the course by 0.5 m in a 0.1 s
+#: step is 50 m/s² of acceleration; SUMO's vehicles brake at 9 m/s² at most (0.09 m).
+POSITION_SPIKE_M = 0.5
 
 
 def drop_position_spikes(x: np.ndarray, y: np.ndarray,
@@ -121,22 +122,23 @@ def drop_position_spikes(x: np.ndarray, y: np.ndarray,
     SUMO can report a vehicle that changes lanes in its sublane model about a lane width
     sideways for the one step at which its lane index switches (`random_traffic` seed 640,
     SUMO's own ego: d 2.05 -> 4.86 -> 1.87 m, 2.8 m inside the road's inner edge for 0.1 s).
-    A real vehicle cannot move a metre off the line between its neighbouring positions in
-    0.1 s and back. A jump that persists (a teleport) is kept: the step after it lies as far
-    from the step before as the jump.
+    A real vehicle cannot leave its course by a metre in 0.1 s and be back on it the next.
+    Step t is such a jump when it lies more than the threshold from ``p[t-1] + (p[t-1] -
+    p[t-2])`` and step t + 1 lies within half that distance of ``p[t-1] + 2 (p[t-1] -
+    p[t-2])``. A jump that persists (a teleport) is kept: the step after it is off the old
+    course as far.
     """
-    if x.shape[0] < 3:
+    if x.shape[0] < 4:
         return x, y
-    mx = 0.5 * (x[:-2] + x[2:])
-    my = 0.5 * (y[:-2] + y[2:])
-    dev = np.hypot(x[1:-1] - mx, y[1:-1] - my)
-    span = np.hypot(x[2:] - x[:-2], y[2:] - y[:-2])
-    spike = (dev > POSITION_SPIKE_M) & (span < dev) & sumo_driven[1:-1]
+    vx, vy = x[1:-2] - x[:-3], y[1:-2] - y[:-3]  # the motion of step t - 1, t = 2 .. T - 2
+    off_t = np.hypot(x[2:-1] - (x[1:-2] + vx), y[2:-1] - (y[1:-2] + vy))
+    off_n = np.hypot(x[3:] - (x[1:-2] + 2.0 * vx), y[3:] - (y[1:-2] + 2.0 * vy))
+    spike = (off_t > POSITION_SPIKE_M) & (off_n < 0.5 * off_t) & sumo_driven[2:-1]
     if not spike.any():
         return x, y
     x, y = x.copy(), y.copy()
-    x[1:-1] = np.where(spike, mx, x[1:-1])
-    y[1:-1] = np.where(spike, my, y[1:-1])
+    x[2:-1] = np.where(spike, 0.5 * (x[1:-2] + x[3:]), x[2:-1])
+    y[2:-1] = np.where(spike, 0.5 * (y[1:-2] + y[3:]), y[2:-1])
     return x, y
 
 
