@@ -287,19 +287,15 @@ class SumoSimulator(Simulator):
         # plain tuples (libsumo's subscriptions were measured no faster than these getters and
         # add 15-60 us to a step), worked on as plain floats where numpy's calls would cost
         # more than its arithmetic: the same operations, the same doubles; one array at the end
+        # the controlled ego is reported by its commanded pose, ground speed and its change
+        # (SUMO is asked for its lane only): SUMO has its speed in lane units (``move``), and
+        # placed on its lane it has the pose within millimetres (a lateral offset on its
+        # polyline cannot reach every point beside a vertex) at the lane's angle (it knows no
+        # lateral speed)
         cmd = self._commanded
-        if cmd:
-            # the controlled ego is reported by its commanded pose, ground speed and its
-            # change (SUMO is asked for its lane only): SUMO has its speed in lane units
-            # (``move``), and placed on its lane it has the pose within millimetres (a lateral
-            # offset on its polyline cannot reach every point beside a vertex) at the lane's
-            # angle (it knows no lateral speed)
-            table = [(*cmd[vid], lane(vid)) if vid in cmd
-                     else (*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
-                     for vid in self._ids]
-        else:
-            table = [(*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
-                     for vid in self._ids]
+        table = [(*cmd[vid], lane(vid)) if vid in cmd
+                 else (*position(vid), angle(vid), speed(vid), accel(vid), lane(vid))
+                 for vid in self._ids]
         raw_list = [(90.0 - row[2]) * _DEG_TO_RAD for row in table]  # np.radians(90 - angle)
         raw = heading = np.array(raw_list, dtype=float)
         prev_list = self._prev_raw_list
