@@ -2,8 +2,8 @@
 rule switched (``--set``) against the defaults, on the same seeds.
 
 Run: ``.venv/bin/python benchmarks/ablation.py [--scenario random_traffic[,safety_vans,...]]
-[--seeds 0:100] [--jobs 2] [--out results/ablation] [--variants "name,name"]``. Prints one
-markdown row per variant: runs, collision runs, runs with a completed lane change (and no
+[--seeds 0:100] [--jobs 2] [--out results/ablation] [--variants "name,name"] [--resume]``.
+Prints one markdown row per variant: runs, collision runs, runs with a completed lane change (and no
 collision), runs with an emergency return, mean speed; the last row is SUMO's own model driving
 the ego on the same seeds. Several scenarios (comma-separated) are pooled: each variant runs
 every one of them on the same seeds. The figures in docs/paper_mapping.md come from it.
@@ -32,7 +32,11 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "no reconsider": ("planner.reconsider_gain_mps=0",),
     "no rear car-follower prediction": ("planner.rear_follow_decel_mps2=0",),
     "no courtesy (a signalling car is a leader)": ("planner.merge_yield_decel_mps2=0",),
+    "courtesy without a time limit": ("planner.merge_yield_max_s=3600",),
+    "courtesy 2 s": ("planner.merge_yield_max_s=2",),
+    "courtesy 8 s": ("planner.merge_yield_max_s=8",),
     "plain IDM (no ACC blend)": ("planner.idm_coolness=0",),
+    "lane keeping accelerates at 2.0 m/s^2": ("planner.idm_accel_mps2=2.0",),
     # not the paper's limit: how much of the gap to SUMO's model the 2 deg steering limit makes
     "steering limit 4 deg": ("planner.delta_max_deg=4",),
     "steering limit 8 deg": ("planner.delta_max_deg=8",),
@@ -62,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default="",
                     help="comma-separated variant names to run (default: all; the defaults' "
                          "and SUMO's rows always)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the runs a previous call left in --out (same code only)")
     args = ap.parse_args(argv)
     wanted = {v.strip() for v in args.variants.split(",") if v.strip()}
     unknown = wanted - set(VARIANTS)
@@ -83,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                    "--controller", controller]
             for s in sets:
                 cmd += ["--set", s]
+            if args.resume:
+                cmd.append("--resume")
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         r = summarise(outs, controller)
         print(f"| {name} | {r['runs']} | {r['collision runs']} | {r['completed']:.2f} | "

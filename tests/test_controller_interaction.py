@@ -197,11 +197,13 @@ def test_a_change_is_taken_back_when_its_front_vehicle_moves_into_the_target_lan
 
 
 def _courtesy_trial(m_angle_deg: float, m_speed: float, *, yield_decel: float = 2.0,
-                    m_offset_m: float | None = None) -> list[float]:
+                    m_offset_m: float | None = None, yield_max_s: float = 4.0,
+                    steps: int = 30, quiet: tuple[float, float] | None = None) -> list[float]:
     """The ego (inner lane, 7 m/s, no lane change wanted) and a vehicle M in the outer lane,
     ``m_angle_deg`` ahead at ``m_speed``, signalling into the ego's lane for the whole trial
     (``m_offset_m``: M's centre that far from the outer lane's centre towards the ego, else on
-    it). Returns the ego's speeds, one per step over 3 s."""
+    it; ``quiet``: a time window [s] in which M does not signal). Returns the ego's speeds,
+    one per step (``steps`` of them, 3 s by default)."""
     vehicles = {"SV": (1, 0.0, 7.0), "M": (0, m_angle_deg, m_speed)}
     sim = SignallingRing((R_OUT, R_IN), DT, vehicles, "SV", signals={"M": 1})
     if m_offset_m is not None:
@@ -209,12 +211,14 @@ def _courtesy_trial(m_angle_deg: float, m_speed: float, *, yield_decel: float = 
         r = R_OUT - m_offset_m
         sim._state["M"] = [r * math.cos(a), r * math.sin(a), a + math.pi / 2, m_speed]
     params = PlannerParams(u_b_threshold=1e9, desired_speed_mps=8.0,
-                           merge_yield_decel_mps2=yield_decel)
+                           merge_yield_decel_mps2=yield_decel, merge_yield_max_s=yield_max_s)
     ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
     obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
     ctl.setup(sim, obs.scene(sim))
     speeds = []
-    for _ in range(30):
+    for k in range(steps):
+        if quiet is not None:
+            sim.signals["M"] = 0 if quiet[0] <= k * DT < quiet[1] else 1
         ctl.step(obs.scene(sim), sim)
         sim.step()
         speeds.append(ctl.motion.v)
@@ -241,6 +245,26 @@ def test_a_vehicle_that_only_signals_into_the_ego_lane_gets_a_courtesy_not_a_sto
 def test_a_signalling_vehicle_alongside_is_passed_not_braked_for() -> None:
     speeds = _courtesy_trial(1.0, 5.0)
     assert min(np.diff([7.0, *speeds])) >= -1e-9  # no braking at all
+
+
+def test_a_courtesy_ends_when_the_vehicle_keeps_signalling_without_changing() -> None:
+    # M 10 deg ahead (about 11 m centre to centre) at 5 m/s signals for 8 s and never moves
+    # over (a SUMO driver that wants the lane for speed and finds no gap it likes)
+    endless = _courtesy_trial(10.0, 5.0, yield_max_s=3600.0, steps=80)
+    assert max(endless[30:]) < 5.05  # without a limit: held at M's speed while it signals
+    limited = _courtesy_trial(10.0, 5.0, yield_max_s=2.0, steps=80)
+    assert limited[:20] == pytest.approx(endless[:20], abs=1e-12)  # the same 2 s courtesy
+    assert limited[20] > limited[19] and limited[-1] > 7.5  # then it is passed
+    assert _hardest_braking(limited) <= 2.0 + 1e-9
+
+
+def test_a_new_signal_gets_a_courtesy_of_its_own() -> None:
+    # M signals, stops at 1.5 s (the ego speeds up again), signals again from 2.5 s: the
+    # ego eases off again although the first courtesy began more than 2 s before
+    speeds = _courtesy_trial(10.0, 5.0, yield_max_s=2.0, steps=45, quiet=(1.5, 2.5))
+    assert speeds[24] > speeds[14] + 0.1  # free while M is quiet
+    assert min(speeds[26:]) < speeds[24] - 0.3  # yielded to again
+    assert _hardest_braking(speeds) <= 2.0 + 1e-9
 
 
 def test_once_its_body_is_over_the_line_it_is_followed_as_hard_as_safety_needs() -> None:

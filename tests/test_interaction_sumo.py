@@ -1,6 +1,7 @@
 """Issue 10's fixes on the SUMO path (real SUMO through libsumo): every neighbour SUMO lists is
 kept, SUMO's one-step heading spikes do not move bodies, a standing ego has no steering
-artefact, and an emergency is counted apart from the comfort-limit violations."""
+artefact, an emergency is counted apart from the comfort-limit violations, and a car that
+signals for ever is not yielded to for ever."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from afep_sumo.app.cli import main
 from afep_sumo.app.runner import load_road_for, run
 from afep_sumo.control.observer import Observer
 from afep_sumo.scenario.config import load_scenario
@@ -211,3 +213,25 @@ def test_the_neighbour_id_set_is_the_one_of_the_ordered_neighbour_lists(tmp_path
                 sizes.add(len(ids))
             sim.step()
     assert len(sizes) > 2  # the ranges did cut: the sets were not all alike
+
+
+def test_a_car_that_signals_and_never_changes_is_passed_after_the_courtesy(
+        tmp_path: Path) -> None:
+    """``random_traffic`` seed 779: from about 20 s on, an HDV ahead in the inner lane signals
+    into the ego's lane and never changes (to SUMO's lane-change model the ego, 4 m behind its
+    bumper, leaves it no gap). A courtesy without end held the ego at the HDV's 3.1 m/s for
+    the rest of the run; after ``merge_yield_max_s`` the ego passes it. The run without a
+    limit is the control: it shows the situation still arises in this seed."""
+    speeds = {}
+    for limit in (4.0, 3600.0):
+        out = tmp_path / f"limit_{limit:g}"
+        assert main(["run", str(REPO / "scenarios" / "random_traffic.toml"), "--out", str(out),
+                     "--quiet", "--seed", "779", "--outputs", "trace",
+                     "--set", "simulation.duration_s=40",
+                     "--set", f"planner.merge_yield_max_s={limit}"]) == 0
+        trace = pd.read_csv(out / "trace.csv")
+        ego = trace[(trace["vehicle"] == "SV") & (trace["time_s"] >= 25.0)]
+        speeds[limit] = ego["speed_mps"].to_numpy()
+        assert (pd.read_csv(out / "summary.csv")["collisions"] == 0).all()
+    assert speeds[3600.0].max() < 3.2  # the control: held behind the signalling HDV
+    assert speeds[4.0].mean() > 6.5 and speeds[4.0].min() > 5.5

@@ -119,6 +119,10 @@ class AfepController(Controller):
         #: step's at the ego's s when that step keeps the lane too)
         self._last_frame: tuple[float, tuple[float, float, float, float]] = (
             math.nan, (0.0, 0.0, 0.0, 0.0))
+        #: vehicle id -> time [s] the courtesy to its signal began (see :meth:`_follow`),
+        #: for the vehicles lane keeping yields to
+        self._yielding: dict[str, float] = {}
+        self._yielded_now: set[str] = set()
         #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
         self.run_up: RunUp | None = None
         #: Called as ``on_plan(scene, target_lane, params, plan)`` after every plan; used to
@@ -137,6 +141,7 @@ class AfepController(Controller):
         # chord a few cm off it) with its bounded lateral motion
         self._lat_clock = 0.0
         self.lateral = None
+        self._yielding.clear()
 
     def step(self, scene: Scene, sim: Simulator) -> None:
         started = time.perf_counter()
@@ -172,6 +177,7 @@ class AfepController(Controller):
         plan = self.plan
         if self.mode is Mode.LANE_CHANGE and plan is not None:
             x, y, heading, speed = self._follow_plan(t + self.dt)
+            self._yielding.clear()  # courtesies are lane keeping's; a new lane, new ones
         else:
             x, y, heading, speed = self._keep_lane(scene)
         own = time.perf_counter() - started - plan_time
@@ -453,6 +459,10 @@ class AfepController(Controller):
         if leader.frenet.s - scene.ego.frenet.s <= 0.5 * (leader.state.length
                                                           + scene.ego.state.length):
             return self._idm(m, None, scene)
+        since = self._yielding.setdefault(leader.vid, scene.time)
+        self._yielded_now.add(leader.vid)
+        if scene.time - since >= self.params.merge_yield_max_s:
+            return self._idm(m, None, scene)  # it waits for another gap: passed
         a = max(self._idm(m, leader, scene), -yield_decel)
         return max(a, 0.0) if m.v <= leader.state.speed else a
 
@@ -517,7 +527,12 @@ class AfepController(Controller):
         assert m is not None
         p = self.params
         dt = self.dt
+        self._yielded_now = set()
         a = min([self._follow(m, leader, scene) for leader in self._leaders_ahead(scene)])
+        # a courtesy ends with the signal (or the vehicle falling out of the leaders): the
+        # next signal gets a courtesy of its own
+        for vid in self._yielding.keys() - self._yielded_now:
+            del self._yielding[vid]
         # not during an emergency return: braking there slows the way back (the body's turn
         # is capped by the speed) while the ego still reaches into the other lane
         extra = self._run_up_gap(scene) if self.lateral is None else 0.0

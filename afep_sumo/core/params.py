@@ -296,6 +296,13 @@ class PlannerParams:
             "into it yet is yielded to braking at most this hard (SUMO's drivers signal, "
             "then wait for a gap); once its body is over the line it is followed like any "
             "leader, as hard as safety needs; 0 = followed like any leader from the signal on")
+    merge_yield_max_s: float = CONTROLLER.param(
+        4.0, "s", 0.0, 3600.0,
+        doc="the courtesy to a vehicle that signals into the ego's lane lasts at most this "
+            "long: still only signalling after it, the vehicle is passed, not yielded to "
+            "(SUMO's drivers that want the lane for speed and find no gap keep signalling; "
+            "yielding to them for ever held the ego at their speed); once its body is over "
+            "the line it is followed like any leader")
     reconsider_gain_mps: float = CONTROLLER.param(
         1.0, "m/s", doc="a lane change whose centre has not yet left its lane is taken back "
                         "when the lane it leaves now offers this much more reference speed "
