@@ -204,7 +204,10 @@ def test_lane_placement_drives_the_random_traffic_moveToXY_drives(
     """In traffic too (25 HDVs; seed 18 changes lanes at 7.6 s, seed 4 aborts a change in an
     emergency return and changes again): the same events and trace either way. SUMO's own SSM
     TTC may differ: SUMO computes it from its speed of the ego after the step, which on its lane
-    is the step's advance."""
+    is the step's advance. So may the fields in a step or two: SUMO's lane-change model sets an
+    HDV's blinker when a change it wants is blocked, and for one step it saw the ego's body
+    differently (seed 4 at 11.9 s, rhdv019's right blinker on with moveToXY only: U_c 0.068
+    against 0.041); the positions and speeds, and what the controller did, stay the same."""
     scenario = Path(__file__).resolve().parents[1] / "scenarios" / "random_traffic.toml"
     traces, events = [], []
     for placement in ("xy", "lane"):
@@ -217,6 +220,13 @@ def test_lane_placement_drives_the_random_traffic_moveToXY_drives(
     xy, lane = traces
     assert "lane_change_start" in events[1]
     assert events[0] == events[1]
-    numeric = [c for c in xy.columns if xy[c].dtype.kind in "fi"]
+    fields = ["u_a_current", "u_a_adjacent", "u_b", "u_c", "cond_b", "cond_c", "cond_a",
+              "trigger", "candidate_lane"]
+    numeric = [c for c in xy.columns if xy[c].dtype.kind in "fi" and c not in fields]
     np.testing.assert_allclose(lane[numeric].to_numpy(), xy[numeric].to_numpy(),
                                rtol=0.0, atol=1e-6)
+    ego = (xy["vehicle"] == "SV").to_numpy()
+    off = ~np.isclose(lane.loc[ego, fields].to_numpy(dtype=float),
+                      xy.loc[ego, fields].to_numpy(dtype=float), rtol=0.0, atol=1e-6,
+                      equal_nan=True)
+    assert off.any(axis=1).sum() <= 2

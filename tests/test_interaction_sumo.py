@@ -221,13 +221,14 @@ def test_a_car_that_signals_and_never_changes_is_passed_after_the_courtesy(
     into the ego's lane and never changes (to SUMO's lane-change model the ego, 4 m behind its
     bumper, leaves it no gap). A courtesy without end held the ego at the HDV's 3.1 m/s for
     the rest of the run; after ``merge_yield_max_s`` the ego passes it. The run without a
-    limit is the control: it shows the situation still arises in this seed."""
+    limit is the control: it shows the situation still arises in this seed (with IDM's own
+    form of car following, the one it was found with; IDM+ drives this seed elsewhere)."""
     speeds = {}
     for limit in (4.0, 3600.0):
         out = tmp_path / f"limit_{limit:g}"
         assert main(["run", str(REPO / "scenarios" / "random_traffic.toml"), "--out", str(out),
                      "--quiet", "--seed", "779", "--outputs", "trace",
-                     "--set", "simulation.duration_s=40",
+                     "--set", "simulation.duration_s=40", "--set", "planner.idm_form=idm",
                      "--set", f"planner.merge_yield_max_s={limit}"]) == 0
         trace = pd.read_csv(out / "trace.csv")
         ego = trace[(trace["vehicle"] == "SV") & (trace["time_s"] >= 25.0)]

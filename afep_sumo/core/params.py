@@ -42,6 +42,13 @@ class Kernel(StrEnum):
     NUMPY = "numpy"
 
 
+class IdmForm(StrEnum):
+    """How car following combines IDM's free-road and interaction terms."""
+
+    IDM = "idm"  # a (1 - (v / v0)^delta - (s* / s)^2), Treiber, Hennecke and Helbing 2000
+    IDM_PLUS = "idm_plus"  # a min(1 - (v / v0)^delta, 1 - (s* / s)^2), Schakel et al. 2010
+
+
 class ParamError(ValueError):
     """A planner parameter out of its declared range (``name``: the field, ``problem``: what is
     wrong, as one phrase)."""
@@ -268,6 +275,11 @@ class PlannerParams:
     idm_decel_mps2: float = CONTROLLER.param(2.0, "m/s^2", 0.0, 20.0, lo_open=True,
                                              doc="IDM comfortable deceleration b")
     idm_delta: float = CONTROLLER.param(4.0, "-", doc="IDM acceleration exponent delta")
+    idm_form: IdmForm = CONTROLLER.param(
+        IdmForm.IDM_PLUS, "", choices=tuple(IdmForm),
+        doc="\"idm_plus\" (IDM+, Schakel et al. 2010): a min(1 - (v/v0)^delta, 1 - "
+            "(s*/s)^2), which drives at the desired speed behind a distant leader; \"idm\": "
+            "a (1 - (v/v0)^delta - (s*/s)^2), which stays below it there")
     idm_coolness: float = CONTROLLER.param(
         0.99, "-", 0.0, 1.0,
         doc="coolness c of the ACC model (Kesting, Treiber and Helbing 2010): where IDM "
@@ -314,6 +326,7 @@ class PlannerParams:
         # the choices as their enums (a scenario file gives strings; they compare equal)
         object.__setattr__(self, "steer_reference", SteerReference(self.steer_reference))
         object.__setattr__(self, "kernel", Kernel(self.kernel))
+        object.__setattr__(self, "idm_form", IdmForm(self.idm_form))
 
     def concept(self, name: str) -> dict[str, Any]:
         """The values of one concept's parameters (``name`` one of :data:`CONCEPTS`)."""

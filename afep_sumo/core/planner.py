@@ -92,7 +92,7 @@ from afep_sumo.core.fields import lane_reference
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.ipso import OptimiseResult, OptimiseStatus
 from afep_sumo.core.ipso_kernel import optimise_problem
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import IdmForm, PlannerParams
 from afep_sumo.core.scene import Agent, Scene
 
 __all__ = [
@@ -1210,7 +1210,10 @@ def idm_acceleration(v: float, v_des: float, gap: float, dv: float, p: PlannerPa
         0.0, v * p.idm_time_gap_s + v * dv / (2.0 * math.sqrt(p.idm_accel_mps2 * p.idm_decel_mps2))
     )
     gap = max(gap, 0.1)
-    a_idm = p.idm_accel_mps2 * (free - (s_star / gap) ** 2)
+    if p.idm_form == IdmForm.IDM_PLUS:
+        a_idm = p.idm_accel_mps2 * min(free, 1.0 - (s_star / gap) ** 2)
+    else:
+        a_idm = p.idm_accel_mps2 * (free - (s_star / gap) ** 2)
     c = p.idm_coolness
     if c <= 0.0:
         return a_idm

@@ -12,14 +12,17 @@ import pytest
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import _cah_acceleration, idm_acceleration
 
-# a = 1.5, b = 2, T = 1.5 s, s0 = 2 m, delta = 4, c = 0.99 (the defaults)
-P = PlannerParams()
+# a = 1.5, b = 2, T = 1.5 s, s0 = 2 m, delta = 4, c = 0.99 (the defaults), IDM's own form (the
+# default is IDM+, checked on its own below)
+P = replace(PlannerParams(), idm_form="idm")
 PLAIN = replace(P, idm_coolness=0.0)
 
 
 def test_the_defaults_are_the_ones_the_hand_values_use() -> None:
-    assert (P.idm_accel_mps2, P.idm_decel_mps2, P.idm_time_gap_s, P.idm_min_gap_m,
-            P.idm_delta, P.idm_coolness) == (1.5, 2.0, 1.5, 2.0, 4.0, 0.99)
+    d = PlannerParams()
+    assert (d.idm_accel_mps2, d.idm_decel_mps2, d.idm_time_gap_s, d.idm_min_gap_m,
+            d.idm_delta, d.idm_coolness, d.idm_form) == (1.5, 2.0, 1.5, 2.0, 4.0, 0.99,
+                                                         "idm_plus")
 
 
 def test_free_road_is_the_idm_free_term() -> None:
@@ -74,3 +77,16 @@ def test_closing_fast_on_a_short_gap_still_brakes_harder_than_the_cah() -> None:
     a_cah = _cah_acceleration(8.0, 2.0, 5.0, 0.0)
     assert a_cah == pytest.approx(-3.6)  # -(6^2) / (2 * 5)
     assert idm_acceleration(8.0, 8.0, 5.0, 6.0, P) < a_cah
+
+
+def test_idm_plus_takes_the_smaller_term_not_their_difference() -> None:
+    plus = replace(PLAIN, idm_form="idm_plus")
+    # behind a distant leader at the ego's speed, 7.9 m/s, 82 m: s* = 2 + 7.9 * 1.5 = 13.85;
+    # IDM: 1.5 ((1 - (7.9/8)^4) - (13.85/82)^2) = 1.5 (0.0490703 - 0.0285281) = 0.0308134;
+    # IDM+: 1.5 min(0.0490703, 1 - 0.0285281) = 0.0736054 (free road: on to 8 m/s)
+    assert idm_acceleration(7.9, 8.0, 82.0, 0.0, PLAIN) == pytest.approx(0.0308134, abs=1e-6)
+    assert idm_acceleration(7.9, 8.0, 82.0, 0.0, plus) == pytest.approx(0.0736054, abs=1e-6)
+    # close behind (the interaction term is the smaller): 1.5 (1 - (13.10843 / 7)^2) = -3.76014
+    assert idm_acceleration(5.0, 8.0, 7.0, 2.5, plus) == pytest.approx(-3.76014, abs=1e-5)
+    # free road: the free term either way
+    assert idm_acceleration(6.0, 8.0, math.inf, 0.0, plus) == pytest.approx(1.025390625)
