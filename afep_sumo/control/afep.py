@@ -527,12 +527,14 @@ class AfepController(Controller):
         assert m is not None
         p = self.params
         dt = self.dt
-        self._yielded_now = set()
+        yielded = self._yielded_now
+        yielded.clear()
         a = min([self._follow(m, leader, scene) for leader in self._leaders_ahead(scene)])
-        # a courtesy ends with the signal (or the vehicle falling out of the leaders): the
-        # next signal gets a courtesy of its own
-        for vid in self._yielding.keys() - self._yielded_now:
-            del self._yielding[vid]
+        if self._yielding:
+            # a courtesy ends with the signal (or the vehicle falling out of the leaders): the
+            # next signal gets a courtesy of its own
+            for vid in [v for v in self._yielding if v not in yielded]:
+                del self._yielding[vid]
         # not during an emergency return: braking there slows the way back (the body's turn
         # is capped by the speed) while the ego still reaches into the other lane
         extra = self._run_up_gap(scene) if self.lateral is None else 0.0
