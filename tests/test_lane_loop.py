@@ -21,9 +21,10 @@ def _octagon() -> _LaneLoop:
     xs = tuple(R * math.cos(math.radians(a)) for a in angles)
     ys = tuple(R * math.sin(math.radians(a)) for a in angles)
     along = tuple(CHORD * k for k in range(9))
-    # two lanes of four sides each: "a" from 0 to 180 deg, "b" from 180 to 360 deg
-    ids = tuple("a" if k < 4 else "b" for k in range(9))
-    starts = tuple(0.0 if k < 4 else 4 * CHORD for k in range(9))
+    # two lanes of four sides each: "a" from 0 to 180 deg, "b" from 180 to 360 deg (side k,
+    # from point k - 1 to point k, belongs to lane_ids[k])
+    ids = tuple("a" if k <= 4 else "b" for k in range(9))
+    starts = tuple(0.0 if k <= 4 else 4 * CHORD for k in range(9))
     return _LaneLoop(angles, xs, ys, along, ids, starts, 8 * CHORD)
 
 
@@ -79,3 +80,17 @@ def test_lane_position_names_the_lane_and_the_position_on_it() -> None:
     assert loop.lane_position(*_at(22.5, 9.0), 0.0, 0.0) == ("a", pytest.approx(0.5 * CHORD))
     lane, pos = loop.lane_position(*_at(202.5, 9.0), 0.0, 0.0)
     assert lane == "b" and pos == pytest.approx(0.5 * CHORD, abs=1e-12)
+
+
+def test_lane_position_takes_the_lane_of_the_side_the_point_is_placed_on() -> None:
+    """The vertex at 180 deg, where lane "a" ends, tabulated at 170 deg: a point at 175 deg is
+    guessed on lane "b"'s first side, and placed on lane "a"'s last one."""
+    octagon = _octagon()
+    angles = list(octagon.angles)
+    angles[4] = 170.0
+    loop = _LaneLoop(tuple(angles), octagon.xs, octagon.ys, octagon.along, octagon.lane_ids,
+                     octagon.lane_starts, octagon.length)
+    x, y = _at(175.0, 9.5)
+    along, _ = octagon.locate(x, y, 0.0, 0.0)
+    assert 3 * CHORD < along < 4 * CHORD  # on the fourth side, lane "a"
+    assert loop.lane_position(x, y, 0.0, 0.0) == ("a", pytest.approx(along, abs=1e-12))

@@ -450,7 +450,7 @@ class SumoSimulator(Simulator):
         ``PLACEMENT_MARGIN_M`` to spare on either side (the ring's lanes are circles)."""
         cx, cy = self.road.centre
         radius = math.hypot(x - cx, y - cy)
-        lane = self._nearest_lane(x, y)
+        lane = self._lane_at_radius(radius)
         along = math.atan2(y - cy, x - cx) + 0.5 * math.pi  # the lane's direction there
         length, width = self._dims[vid]
         rel = heading - along
@@ -462,7 +462,10 @@ class SumoSimulator(Simulator):
         """The index of the lane whose centre line is nearest to a point (the first of two
         as near)."""
         cx, cy = self.road.centre
-        radius = math.hypot(x - cx, y - cy)
+        return self._lane_at_radius(math.hypot(x - cx, y - cy))
+
+    def _lane_at_radius(self, radius: float) -> int:
+        """:meth:`_nearest_lane` of a point at this distance from the ring's centre [m]."""
         best, best_off = 0, math.inf
         for k, r in enumerate(self.road.lane_radii_m):
             off = abs(r - radius)
@@ -675,6 +678,10 @@ class _LaneLoop:
     def locate(self, x: float, y: float, cx: float, cy: float) -> tuple[float, float]:
         """(SUMO distance along the loop, offset to the left of it) of a point, on the chord
         of the polyline its polar angle falls in, as SUMO places a lateral offset."""
+        return self._locate(x, y, cx, cy)[1:]
+
+    def _locate(self, x: float, y: float, cx: float, cy: float) -> tuple[int, float, float]:
+        """:meth:`locate`, with the index of the chord the point was placed on first."""
         i = self._chord(x, y, cx, cy)
         t, lateral = self._project(i, x, y)
         if t > 1.0 and i < len(self.angles) - 1:
@@ -689,7 +696,7 @@ class _LaneLoop:
                 i, t, lateral = i - 1, t_prev, lat_prev
             else:
                 t = 0.0
-        return self.along[i - 1] + t * (self.along[i] - self.along[i - 1]), lateral
+        return i, self.along[i - 1] + t * (self.along[i] - self.along[i - 1]), lateral
 
     def _project(self, i: int, x: float, y: float) -> tuple[float, float]:
         """(fraction along, offset to the left) of a point against chord i (points i - 1, i);
@@ -704,8 +711,8 @@ class _LaneLoop:
         return (px * ux + py * uy) / n, ux * py - uy * px
 
     def lane_position(self, x: float, y: float, cx: float, cy: float) -> tuple[str, float]:
-        """The lane of this loop at a point and SUMO's position on it."""
-        i = self._chord(x, y, cx, cy)
-        along, _ = self.locate(x, y, cx, cy)
+        """The lane of this loop at a point and SUMO's position on it: the lane of the chord
+        the point is placed on (not of the one its polar angle guessed)."""
+        i, along, _ = self._locate(x, y, cx, cy)
         lane_id = self.lane_ids[i]
         return lane_id, max(along - self.lane_starts[i], 0.0)
