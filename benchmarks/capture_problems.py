@@ -42,7 +42,7 @@ from afep_sumo.app.bench_optimizers import reference_optimum
 from afep_sumo.app.problems import CapturedProblem, load_problems, reference_path_for, save_problem
 from afep_sumo.app.runner import load_road_for, run
 from afep_sumo.core.params import PlannerParams
-from afep_sumo.core.planner import Plan
+from afep_sumo.core.planner import LaneChangeSearch
 from afep_sumo.core.scene import Scene
 from afep_sumo.scenario.config import load_scenario
 from afep_sumo.scenario.randomize import sample_scenario
@@ -51,11 +51,13 @@ ROOT = Path(__file__).resolve().parent.parent
 LOG = ROOT / "benchmarks" / "results" / "capture_problems.json"
 
 
-def _capture_run(scenario: Any, road: Any) -> list[tuple[Scene, int, PlannerParams, Plan]]:
-    plans: list[tuple[Scene, int, PlannerParams, Plan]] = []
+def _capture_run(scenario: Any, road: Any
+                 ) -> list[tuple[Scene, int, PlannerParams, LaneChangeSearch]]:
+    plans: list[tuple[Scene, int, PlannerParams, LaneChangeSearch]] = []
 
-    def sink(scene: Scene, target: int, params: PlannerParams, plan: Plan) -> None:
-        plans.append((scene, target, params, plan))
+    def sink(scene: Scene, target: int, params: PlannerParams,
+             found: LaneChangeSearch) -> None:
+        plans.append((scene, target, params, found))
 
     with tempfile.TemporaryDirectory() as tmp:
         run(scenario, Path(tmp) / "run", controller="afep", road=road,
@@ -63,12 +65,12 @@ def _capture_run(scenario: Any, road: Any) -> list[tuple[Scene, int, PlannerPara
     return plans
 
 
-def _problem(name: str, item: tuple[Scene, int, PlannerParams, Plan], network: str,
-             source: dict[str, Any]) -> CapturedProblem:
-    scene, target, params, plan = item
-    opt = plan.optimiser
+def _problem(name: str, item: tuple[Scene, int, PlannerParams, LaneChangeSearch],
+             network: str, source: dict[str, Any]) -> CapturedProblem:
+    scene, target, params, found = item
+    opt = found.optimiser
     src = dict(source, time_s=float(scene.time),
-               product_plan={"fallback": bool(plan.fallback), "reason": plan.reason,
+               product_plan={"fallback": found.plan is None, "reason": found.reason,
                              "cost": None if opt is None else float(opt.cost),
                              "feasible": None if opt is None else bool(opt.feasible),
                              "x": None if opt is None else [float(v) for v in opt.x]})

@@ -101,8 +101,8 @@ def _capture_fallbacks(scenario: Any, road: Any) -> list[tuple[Scene, int, Any]]
     """(scene, target lane, params) of every plan of one AFEP run that was a fallback."""
     captured: list[tuple[Scene, int, Any]] = []
 
-    def sink(scene: Scene, target: int, params: Any, plan: Any) -> None:
-        if plan.fallback:
+    def sink(scene: Scene, target: int, params: Any, found: Any) -> None:
+        if found.plan is None:
             captured.append((scene, target, params))
 
     with tempfile.TemporaryDirectory() as tmp:

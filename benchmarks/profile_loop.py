@@ -47,7 +47,7 @@ PARTS: tuple[tuple[Any, str, str], ...] = (
     (afep.AfepController, "step", "controller: step (all, plans included)"),
     (afep, "evaluate_trigger", "controller: trigger (fields, eq. 24)"),
     (afep.AfepController, "_keep_lane", "controller: lane keeping"),
-    (afep, "plan_lane_change", "plan: plan_lane_change (all)"),
+    (afep, "search_lane_change", "plan: search_lane_change (all)"),
     (planner.LaneChangeProblem, "__init__", "plan: problem build (dense check's too)"),
     (planner, "optimise_problem", "plan: IPSO search"),
     (planner, "_verified_plan", "plan: dense check + output trajectory"),

@@ -143,7 +143,7 @@ def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path,
     returns as an emergency. Its limit excursions are counted in limit_violations, not
     outside the emergency."""
     import afep_sumo.control.afep as afep_module
-    from afep_sumo.core.planner import keep_lane_plan
+    from afep_sumo.core.planner import LaneChangeSearch
 
     scenario = load_scenario(REPO / "scenarios" / "case1.toml")
     refuse_after = []
@@ -162,7 +162,7 @@ def test_an_emergency_is_counted_apart_from_comfort_violations(tmp_path: Path,
             if begins and not refuse_after:
                 refuse_after.append(begins[0] + 3.0)
             if refuse_after and scene.time > refuse_after[0]:
-                got = keep_lane_plan(scene, ctl.path, ctl.params, reason="refused (test)")
+                got = LaneChangeSearch(None, got.optimiser, "refused (test)")
             return got, elapsed
 
         ctl._plan = refusing

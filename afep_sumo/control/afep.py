@@ -39,12 +39,12 @@ from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.lanes import paper_lane
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import (
+    LaneChangeSearch,
     Plan,
-    PlanKind,
     idm_acceleration,
     keep_lane_plan,
     plan_conflicts,
-    plan_lane_change,
+    search_lane_change,
     shift_travel,
 )
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState, fast_replace, nearest
@@ -125,9 +125,10 @@ class AfepController(Controller):
         self._yielded_now: set[str] = set()
         #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
         self.run_up: RunUp | None = None
-        #: Called as ``on_plan(scene, target_lane, params, plan)`` after every plan; used to
-        #: capture the optimiser's real problems (benchmarks/capture_problems.py).
-        self.on_plan: Callable[[Scene, int, PlannerParams, Plan], None] | None = None
+        #: Called as ``on_plan(scene, target_lane, params, found)`` after every search
+        #: (``found.plan`` None when it found no lane change); used to capture the
+        #: optimiser's real problems (benchmarks/capture_problems.py).
+        self.on_plan: Callable[[Scene, int, PlannerParams, LaneChangeSearch], None] | None = None
 
     # ------------------------------------------------------------------------------------
     def setup(self, sim: Simulator, scene: Scene) -> None:
@@ -214,34 +215,30 @@ class AfepController(Controller):
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: Plan | None = None,
-              reoptimise: bool = True) -> tuple[Plan, float]:
+              reoptimise: bool = True) -> tuple[LaneChangeSearch, float]:
         started = time.perf_counter()
         params = params or self.params
-        # a fallback is only reported (lane keeping is the controller's own): one step of it
-        plan = plan_lane_change(scene, target, self.path, params, self.rng,
-                                warm_start=warm_start, reoptimise=reoptimise,
-                                fallback_horizon_s=self.dt)
+        # no fallback plan: lane keeping is the controller's own, a failed search is only
+        # reported
+        found = search_lane_change(scene, target, self.path, params, self.rng,
+                                   warm_start=warm_start, reoptimise=reoptimise)
         elapsed = time.perf_counter() - started
         self.log.plan_times_s.append(elapsed)
         if self.on_plan is not None:
-            self.on_plan(scene, target, params, plan)
-        opt = plan.optimiser
-        lane_change = plan.kind is PlanKind.LANE_CHANGE
-        self._event(scene.time, "plan" if not plan.fallback else "fallback",
-                    target_lane=paper_lane(target), reason=plan.reason,
-                    cost=opt.cost if opt is not None else "",
-                    iterations=opt.iterations if opt is not None else "",
-                    evaluations=opt.evaluations if opt is not None else "",
-                    status=opt.status if opt is not None else "",
-                    duration_s=plan.duration if lane_change else "",
-                    shortest_duration_s=plan.shortest_duration if lane_change else "",
-                    end_speed_mps=plan.end_speed if lane_change else "",
-                    ramp_delay=float(opt.x[2]) if lane_change and opt is not None
-                    and opt.x.size > 2 else "",
-                    on_bound=" ".join(plan.on_bound))
-        if plan.fallback:
+            self.on_plan(scene, target, params, found)
+        plan, opt = found.plan, found.optimiser
+        self._event(scene.time, "plan" if plan is not None else "fallback",
+                    target_lane=paper_lane(target), reason=found.reason,
+                    cost=opt.cost, iterations=opt.iterations, evaluations=opt.evaluations,
+                    status=opt.status,
+                    duration_s=plan.duration if plan is not None else "",
+                    shortest_duration_s=plan.shortest_duration if plan is not None else "",
+                    end_speed_mps=plan.end_speed if plan is not None else "",
+                    ramp_delay=float(opt.x[2]) if plan is not None and opt.x.size > 2 else "",
+                    on_bound=" ".join(plan.on_bound) if plan is not None else "")
+        if plan is None:
             self.log.n_fallbacks += 1
-        return plan, elapsed
+        return found, elapsed
 
     def _wanted_lane(self, scene: Scene, decision: TriggerDecision) -> int | None:
         """The lane to plan a change into now: the trigger's (eq. 24), or, while the ego holds
@@ -282,8 +279,9 @@ class AfepController(Controller):
         return min(gain, p.run_up_max_m)
 
     def _start_lane_change(self, scene: Scene, target: int) -> float:
-        plan, elapsed = self._plan(scene, target)
-        if plan.fallback or plan.kind is not PlanKind.LANE_CHANGE:
+        found, elapsed = self._plan(scene, target)
+        plan = found.plan
+        if plan is None:
             self._retry_after = scene.time + self.params.retry_after_fallback_s
             front = scene.front
             if (self.run_up is None and front is not None and front.vid
@@ -320,17 +318,18 @@ class AfepController(Controller):
         bounds = replace(self.params,
                          lc_duration_max_s=max(remaining, self.params.lc_duration_max_s),
                          lc_duration_min_s=min(self.params.lc_duration_min_s, remaining))
-        plan, elapsed = self._plan(scene, target, bounds,
-                                   warm_start=self.plan,
-                                   reoptimise=reoptimise)
-        if plan.fallback or plan.kind is not PlanKind.LANE_CHANGE:
+        found, elapsed = self._plan(scene, target, bounds,
+                                    warm_start=self.plan,
+                                    reoptimise=reoptimise)
+        plan = found.plan
+        if plan is None:
             if reoptimise and not plan_conflicts(self.plan, scene, self.params):
                 # a new plan needs the planning buffer (plan_gap_buffer_m, _growth_mps); the
                 # plan being followed only has to hold against the new predictions
                 self._next_replan = scene.time + self.params.replan_period_s
                 self._plan_context = self._context(scene, target)
                 return elapsed
-            return elapsed + self._abort(scene, plan.reason)
+            return elapsed + self._abort(scene, found.reason)
         self.plan = plan
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
@@ -369,8 +368,9 @@ class AfepController(Controller):
         origin = self.lane
         self._reconsider_after = scene.time + self.params.replan_period_s
         self._event(scene.time, "reconsider", target_lane=paper_lane(origin), reason=reason)
-        back, elapsed = self._plan(scene, origin)
-        if back.fallback or back.kind is not PlanKind.LANE_CHANGE:
+        found, elapsed = self._plan(scene, origin)
+        back = found.plan
+        if back is None:
             return elapsed
         self.plan = back
         self._next_replan = scene.time + self.params.replan_period_s
@@ -390,9 +390,10 @@ class AfepController(Controller):
         excursions from the comfort violations. ``scene`` carries the ego's own state."""
         origin = scene.ego.lane
         self._event(scene.time, "abort", target_lane=paper_lane(origin), reason=reason)
-        back, elapsed = self._plan(scene, origin)
+        found, elapsed = self._plan(scene, origin)
+        back = found.plan
         self._retry_after = scene.time + self.params.retry_after_fallback_s
-        if not back.fallback and back.kind is PlanKind.LANE_CHANGE:
+        if back is not None:
             self.plan = back
             self._next_replan = scene.time + self.params.replan_period_s
             self._plan_context = self._context(scene, origin)
@@ -404,7 +405,7 @@ class AfepController(Controller):
         self.lateral = keep_lane_plan(home, self.path, self.params, reason=reason,
                                       return_s=duration)
         self._event(scene.time, "emergency", target_lane=paper_lane(origin), duration_s=duration,
-                    reason=f"no return within the limits: {back.reason}")
+                    reason=f"no return within the limits: {found.reason}")
         self.mode, self.plan = Mode.KEEP_LANE, None
         return elapsed
 

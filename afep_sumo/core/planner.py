@@ -103,8 +103,10 @@ __all__ = [
     "Plan",
     "Trajectory",
     "keep_lane_plan",
+    "LaneChangeSearch",
     "plan_conflicts",
     "plan_lane_change",
+    "search_lane_change",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -1035,6 +1037,59 @@ def _violation_reason(names: tuple[str, ...], G: FloatArray) -> str:
     return "; ".join(parts) if parts else "no feasible candidate"
 
 
+class LaneChangeSearch(NamedTuple):
+    """What :func:`search_lane_change` found: the verified lane change, or why there is none."""
+
+    plan: Plan | None  # the lane change; None when no candidate holds
+    optimiser: OptimiseResult  # the IPSO result (or the kept warm start) behind it
+    reason: str  # why there is no lane change ("" with a plan)
+
+
+def search_lane_change(
+    scene: Scene,
+    target_lane: int,
+    path: ReferencePath,
+    params: PlannerParams,
+    rng: np.random.Generator,
+    *,
+    adaptive: bool = True,
+    early_stop: bool = True,
+    sample_dt_s: float = 0.1,
+    limit_tightening: float = 0.02,
+    warm_start: ArrayLike | Plan | None = None,
+    reoptimise: bool = True,
+) -> LaneChangeSearch:
+    """:func:`plan_lane_change` without the fallback: the search and the dense check only,
+    for a caller that drives lane keeping itself (the AFEP controller), to which the
+    fallback's samples would cost a third of a failed plan and say nothing."""
+    if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
+        raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
+    started = time.perf_counter()
+    prob = LaneChangeProblem(scene, target_lane, path, params,
+                             limit_tightening=limit_tightening)
+    kept = (_kept_warm_start(prob, warm_start, limit_tightening, started)
+            if warm_start is not None else None)
+    res: OptimiseResult | None = kept if kept is not None and not reoptimise else None
+    if res is None:
+        res = optimise_problem(prob, rng, params, adaptive=adaptive, early_stop=early_stop,
+                               kernel=params.kernel)
+        if kept is not None and (not res.feasible or kept.cost < res.cost):
+            res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
+                          constraints=kept.constraints)
+    if not res.feasible:
+        return LaneChangeSearch(None, res, _violation_reason(prob.constraint_names,
+                                                             res.constraints))
+    outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
+    if isinstance(outcome, str) and kept is not None and res is not kept:
+        # the swarm's candidate fails between its samples: the plan being replaced holds
+        res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
+                      constraints=kept.constraints)
+        outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
+    if isinstance(outcome, str):
+        return LaneChangeSearch(None, res, outcome)
+    return LaneChangeSearch(outcome, res, "")
+
+
 def plan_lane_change(
     scene: Scene,
     target_lane: int,
@@ -1074,8 +1129,7 @@ def plan_lane_change(
     fallback_horizon_s : float, optional
         Time covered by the fallback's samples [s] (:func:`keep_lane_plan`'s ``horizon_s``;
         default ``lc_duration_max_s``). A caller that drives lane keeping itself and only needs
-        to know that no lane change exists (the AFEP controller) passes one step: the samples
-        of a 30 s IDM profile cost more than the optimisation.
+        to know that no lane change exists calls :func:`search_lane_change` instead.
 
     Returns
     -------
@@ -1083,34 +1137,15 @@ def plan_lane_change(
         A ``LANE_CHANGE`` when a feasible candidate exists and passes the dense check, else
         the ``FALLBACK`` of :func:`keep_lane_plan` with the reason and the optimiser result.
     """
-    if not (math.isfinite(sample_dt_s) and sample_dt_s > 0):
-        raise ValueError(f"sample_dt_s must be a finite number > 0, got {sample_dt_s!r}")
-    started = time.perf_counter()
-    prob = LaneChangeProblem(scene, target_lane, path, params,
-                             limit_tightening=limit_tightening)
-    kept = (_kept_warm_start(prob, warm_start, limit_tightening, started)
-            if warm_start is not None else None)
-    res: OptimiseResult | None = kept if kept is not None and not reoptimise else None
-    if res is None:
-        res = optimise_problem(prob, rng, params, adaptive=adaptive, early_stop=early_stop,
-                               kernel=params.kernel)
-        if kept is not None and (not res.feasible or kept.cost < res.cost):
-            res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
-                          constraints=kept.constraints)
-    if not res.feasible:
-        outcome: Plan | str = _violation_reason(prob.constraint_names, res.constraints)
-    else:
-        outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
-        if isinstance(outcome, str) and kept is not None and res is not kept:
-            # the swarm's candidate fails between its samples: the plan being replaced holds
-            res = replace(res, x=kept.x, cost=kept.cost, feasible=True,
-                          constraints=kept.constraints)
-            outcome = _verified_plan(scene, target_lane, path, params, prob, res, sample_dt_s)
-    if isinstance(outcome, Plan):
-        return outcome
+    found = search_lane_change(scene, target_lane, path, params, rng, adaptive=adaptive,
+                               early_stop=early_stop, sample_dt_s=sample_dt_s,
+                               limit_tightening=limit_tightening, warm_start=warm_start,
+                               reoptimise=reoptimise)
+    if found.plan is not None:
+        return found.plan
     fb = keep_lane_plan(scene, path, params, fallback_horizon_s, sample_dt_s=sample_dt_s,
-                        reason=outcome)
-    return replace(fb, optimiser=res)
+                        reason=found.reason)
+    return replace(fb, optimiser=found.optimiser)
 
 
 def _kept_warm_start(prob: LaneChangeProblem, warm_start: ArrayLike | Plan,

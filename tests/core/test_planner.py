@@ -20,6 +20,7 @@ from afep_sumo.core.planner import (
     LaneChangeProblem,
     keep_lane_plan,
     plan_lane_change,
+    search_lane_change,
 )
 from afep_sumo.core.scene import Agent, FrenetState, RoadInfo, Scene, VehicleState
 
@@ -290,6 +291,29 @@ def test_a_short_fallback_horizon_changes_only_the_fallback_samples():
     for name in ("t", "s", "d", "x", "y", "speed"):
         np.testing.assert_array_equal(getattr(short.trajectory, name),
                                       getattr(full.trajectory, name)[:2])
+
+
+def test_the_search_is_the_plan_without_its_fallback():
+    """search_lane_change (the controller's): plan_lane_change's search and dense check, the
+    same plan where one exists, and where none does the reason and the optimiser result
+    without a fallback plan."""
+    ego = agent(1, 0.0, 5.0, "sv")
+    blocked = scene(ego, front=agent(1, 30.0, 2.0, "pv"),
+                    leaders={0: agent(0, 1.0, 5.0, "iv")}, followers={0: None})
+    full = plan_lane_change(blocked, 0, PATH, P, np.random.default_rng(0))
+    found = search_lane_change(blocked, 0, PATH, P, np.random.default_rng(0))
+    assert full.fallback and found.plan is None and found.reason == full.reason
+    assert found.reason == "no candidate meets the limits: steer; target gap closed: gap[iv]"
+    assert not found.optimiser.feasible
+    assert np.array_equal(found.optimiser.x, full.optimiser.x)
+    assert found.optimiser.cost == full.optimiser.cost
+    free = scene(ego, front=agent(1, 30.0, 2.0, "pv"))
+    plan = plan_lane_change(free, 0, PATH, P, np.random.default_rng(0))
+    found = search_lane_change(free, 0, PATH, P, np.random.default_rng(0))
+    assert not plan.fallback and found.plan is not None and found.reason == ""
+    assert found.plan.duration == plan.duration
+    np.testing.assert_array_equal(found.plan.trajectory.x, plan.trajectory.x)
+    np.testing.assert_array_equal(found.optimiser.x, plan.optimiser.x)
 
 
 def test_fallback_reason_names_the_limit():
