@@ -17,7 +17,9 @@ Selection (deterministic):
 
 A problem without any feasible point (the reference search finds none) has no target for a
 time-to-target benchmark; it is dropped and listed in the log. The log, with every run and
-every plan seen, goes to ``benchmarks/results/capture_problems.json``.
+every plan seen, goes to ``--log`` (default ``benchmarks/results/capture_problems.json`` with the
+default ``--out``, else ``OUT_log.json`` beside ``--out``, so that a capture elsewhere leaves the
+committed log alone).
 
 Run: ``.venv/bin/python benchmarks/capture_problems.py [--out benchmarks/problems]``
 (``--reference-only`` recomputes the optima of the files already in ``--out``).
@@ -49,6 +51,7 @@ from afep_sumo.scenario.randomize import sample_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 LOG = ROOT / "benchmarks" / "results" / "capture_problems.json"
+DEFAULT_OUT = ROOT / "benchmarks" / "problems"
 
 
 def _capture_run(scenario: Any, road: Any
@@ -113,14 +116,18 @@ def _finish(problem: CapturedProblem, path: Any, seed: int) -> tuple[CapturedPro
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "problems")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--traffic", type=int, default=24, help="traffic problems to keep")
     ap.add_argument("--per-run", type=int, default=2, help="first plans per traffic run")
     ap.add_argument("--min-spacing", type=float, default=5.0, help="between them [s]")
     ap.add_argument("--max-seeds", type=int, default=60)
     ap.add_argument("--reference-only", action="store_true")
+    ap.add_argument("--log", type=Path, default=None,
+                    help="the capture's log (default: see the module docstring)")
     args = ap.parse_args(argv)
     out: Path = args.out
+    log_path: Path = args.log or (LOG if out.resolve() == DEFAULT_OUT.resolve()
+                                  else out.with_name(out.name + "_log.json"))
     out.mkdir(parents=True, exist_ok=True)
     log: dict[str, Any] = {"command": [sys.executable, *sys.argv], "runs": [], "kept": [],
                            "dropped": [], "machine": platform.platform(),
@@ -192,9 +199,9 @@ def main(argv: list[str] | None = None) -> int:
             n_kept += keep(name, item, scn.network.name,
                            {"scenario": str(file.relative_to(ROOT)), "seed": seed,
                             "kind": kind}, road.path)
-    LOG.parent.mkdir(parents=True, exist_ok=True)
-    LOG.write_text(json.dumps(log, indent=1) + "\n", encoding="utf-8")
-    print(f"kept {len(log['kept'])}, dropped {len(log['dropped'])}; log {LOG}")
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    log_path.write_text(json.dumps(log, indent=1) + "\n", encoding="utf-8")
+    print(f"kept {len(log['kept'])}, dropped {len(log['dropped'])}; log {log_path}")
     return 0
 
 

@@ -224,7 +224,7 @@ def test_a_car_that_signals_and_never_changes_is_passed_after_the_courtesy(
     limit is the control: it shows the situation still arises in this seed (with IDM's own
     form of car following, the one it was found with; IDM+ drives this seed elsewhere)."""
     speeds = {}
-    for limit in (4.0, 3600.0):
+    for limit in (2.0, 3600.0):
         out = tmp_path / f"limit_{limit:g}"
         assert main(["run", str(REPO / "scenarios" / "random_traffic.toml"), "--out", str(out),
                      "--quiet", "--seed", "779", "--outputs", "trace",
@@ -235,4 +235,4 @@ def test_a_car_that_signals_and_never_changes_is_passed_after_the_courtesy(
         speeds[limit] = ego["speed_mps"].to_numpy()
         assert (pd.read_csv(out / "summary.csv")["collisions"] == 0).all()
     assert speeds[3600.0].max() < 3.2  # the control: held behind the signalling HDV
-    assert speeds[4.0].mean() > 6.5 and speeds[4.0].min() > 5.5
+    assert speeds[2.0].mean() > 6.5 and speeds[2.0].min() > 5.5

@@ -309,7 +309,7 @@ class PlannerParams:
             "then wait for a gap); once its body is over the line it is followed like any "
             "leader, as hard as safety needs; 0 = followed like any leader from the signal on")
     merge_yield_max_s: float = CONTROLLER.param(
-        4.0, "s", 0.0, 3600.0,
+        2.0, "s", 0.0, 3600.0,
         doc="the courtesy to a vehicle that signals into the ego's lane lasts at most this "
             "long: still only signalling after it, the vehicle is passed, not yielded to "
             "(SUMO's drivers that want the lane for speed and find no gap keep signalling; "
