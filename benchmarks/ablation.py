@@ -40,6 +40,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "lane keeping accelerates at 2.0 m/s^2": ("planner.idm_accel_mps2=2.0",),
     "IDM instead of IDM+": ("planner.idm_form=idm",),
     "time gap 1.2 s": ("planner.idm_time_gap_s=1.2",),
+    "arc-length lateral profile": ("planner.lateral_profile=arc",),  # experimental, numpy
     # not the paper's limit: how much of the gap to SUMO's model the 2 deg steering limit makes
     "steering limit 4 deg": ("planner.delta_max_deg=4",),
     "steering limit 8 deg": ("planner.delta_max_deg=8",),

@@ -163,3 +163,21 @@ def test_sumo_baseline_reports_the_same_metrics(tmp_path: Path) -> None:
     ds = (pv.s_m - ego.s_m + 0.5 * ring) % ring - 0.5 * ring
     gap_pv = (ds * (1.0 - 0.5 * (ego.d_m + pv.d_m) / r_ref) - length)[same]
     assert 0.0 < s.min_gap_m <= gap_pv.min() + 0.05
+
+
+def test_the_arc_length_lateral_profile_drives_case1_within_the_limits(tmp_path: Path) -> None:
+    """``planner.lateral_profile = "arc"`` (experimental) in the closed loop on real SUMO: Case 1
+    changes lanes within eq. 18, the ego where its plan put it; its change is no longer than
+    the time form's (the same limits, the bend where the road is)."""
+    out = _run(tmp_path, "case1", "--set", "planner.lateral_profile=arc", "--outputs", "trace")
+    s = _summary(out)
+    assert s.n_lane_changes == 1 and s.final_lane == 1
+    assert s.collisions == 0 and s.collisions_sumo == 0 and s.limit_violations == 0
+    assert s.max_abs_steer_manoeuvre_deg <= 2.0
+    base = _summary(_run(tmp_path, "case1"))
+    assert s.lc_duration_planned_s <= base.lc_duration_planned_s
+    trace = pd.read_csv(out / "trace.csv")
+    ego = trace[(trace.role == "ego") & (trace["mode"] == "lane_change")]
+    placed = np.hypot(ego.x_m.to_numpy()[1:] - ego.planned_x_m.to_numpy()[:-1],
+                      ego.y_m.to_numpy()[1:] - ego.planned_y_m.to_numpy()[:-1])
+    assert len(placed) > 50 and placed.max() < 0.05

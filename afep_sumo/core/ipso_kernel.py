@@ -146,6 +146,8 @@ def pack_problem(prob: Any) -> PackedProblem:
     wheelbase^2, j1, v0, v_ref, a0/12, duration weight, end-speed weight, the four eq. 22 row
     weights]``.
     """
+    if getattr(prob, "_arc", False):
+        raise KernelUnsupported('planner.lateral_profile = "arc" has no compiled kernel')
     try:
         n = prob.n_samples
         nj = prob.n_neighbours

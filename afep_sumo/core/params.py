@@ -42,6 +42,13 @@ class Kernel(StrEnum):
     NUMPY = "numpy"
 
 
+class LateralProfile(StrEnum):
+    """What the lane change's lateral quintic is a function of."""
+
+    TIME = "time"  # d(t), eq. 15 as the paper writes it
+    ARC = "arc"  # d(sigma), sigma = (s - s0) / (s(T) - s0): a path whatever the speed along it
+
+
 class IdmForm(StrEnum):
     """How car following combines IDM's free-road and interaction terms."""
 
@@ -193,6 +200,11 @@ class PlannerParams:
     lc_speed_delay_max: float = TRAJECTORY.param(0.6, "-", 0.0, 0.95,
                                                  doc="upper bound of the speed-ramp delay r, in "
                                                      "[0, 1)")
+    lateral_profile: LateralProfile = TRAJECTORY.param(
+        LateralProfile.TIME, "", choices=tuple(LateralProfile),
+        doc="\"time\": the lateral quintic d(t) of eq. 15; \"arc\": a quintic in the share "
+            "of the change's road travelled (experimental, numpy kernel only), so the path's "
+            "curvature does not depend on how the speed varies along it")
     plan_samples: int = TRAJECTORY.param(25, "-", 3, 1000,
                                          doc="time samples per candidate trajectory")
     safety_gap_m: float = TRAJECTORY.param(2.0, "m",
@@ -327,6 +339,7 @@ class PlannerParams:
         object.__setattr__(self, "steer_reference", SteerReference(self.steer_reference))
         object.__setattr__(self, "kernel", Kernel(self.kernel))
         object.__setattr__(self, "idm_form", IdmForm(self.idm_form))
+        object.__setattr__(self, "lateral_profile", LateralProfile(self.lateral_profile))
 
     def concept(self, name: str) -> dict[str, Any]:
         """The values of one concept's parameters (``name`` one of :data:`CONCEPTS`)."""

@@ -10,6 +10,9 @@ Candidate trajectory (time from the plan start, the ego's geometric centre):
 
 - lateral quintic ``d(t)``: ``d(0), d_dot(0), d_ddot(0)`` of the ego, ``d(T) =
   lane_offsets[target]``, ``d_dot(T) = d_ddot(T) = 0``;
+  with ``lateral_profile = "arc"`` (experimental, numpy kernel only) the quintic is one in
+  ``sigma = (s - s0) / (s(T) - s0)`` instead, the same boundary values converted by the chain
+  rule (:func:`arc_lateral_boundary`): the path then has one shape whatever the speed along it;
 - longitudinal quintic ``s(t)`` of :func:`afep_sumo.core.quintic.longitudinal_boundary`:
   ``s(T) = s0 + (s_dot0 (1 + r) + v_end (1 - r)) T / 2 + s_ddot0 T^2 / 12``, ``s_dot(T) =
   v_end``, ``s_ddot(T) = 0`` (``r = 0``: a quartic; a larger ``r`` holds the speed back early and
@@ -218,6 +221,9 @@ class Plan:
     #: for keep-lane plans), and the decision variables that sit on a bound of their box.
     shortest_duration: float = math.nan
     on_bound: tuple[str, ...] = ()
+    #: ``lateral_profile = "arc"``: the road travel ``s(T) - s(0)`` [m] of the change, and
+    #: :attr:`lat_coeffs` are then the quintic in ``sigma = (s - s(0)) / lat_span`` (NaN: in t)
+    lat_span: float = math.nan
 
     @property
     def fallback(self) -> bool:
@@ -249,7 +255,13 @@ class Plan:
         """``(d, d_dot, d_ddot)`` of the plan at absolute time ``t`` (held after the end)."""
         tr = max(t - self.t0, 0.0)
         if tr >= self.duration:
-            return quintic.evaluate_at(self.lat_coeffs, self.duration)[0], 0.0, 0.0
+            end = 1.0 if self.lat_span == self.lat_span else self.duration
+            return quintic.evaluate_at(self.lat_coeffs, end)[0], 0.0, 0.0
+        if self.lat_span == self.lat_span:  # arc form
+            assert self.lon_coeffs is not None
+            s, sd, sdd = quintic.evaluate_at(self.lon_coeffs, tr)
+            return _arc_lateral_at(self.lat_coeffs, self.lat_span,
+                                   s - float(self.lon_coeffs[0]), sd, sdd)
         return quintic.evaluate_at(self.lat_coeffs, tr)
 
     def frenet_at(self, t: float) -> tuple[float, float, float, float, float, float]:
@@ -261,6 +273,17 @@ class Plan:
         """
         tr = max(t - self.t0, 0.0)
         T = self.duration
+        if self.lat_span == self.lat_span:  # arc form: a lane change, lon_coeffs set
+            assert self.lon_coeffs is not None
+            s, sd, sdd = quintic.evaluate_at(self.lon_coeffs, min(tr, T))
+            if tr >= T:
+                d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, 1.0)[0], 0.0, 0.0
+            else:
+                d, dd, ddd = _arc_lateral_at(self.lat_coeffs, self.lat_span,
+                                             s - float(self.lon_coeffs[0]), sd, sdd)
+            if tr > T:
+                s, sdd = s + sd * (tr - T), 0.0
+            return s, sd, sdd, d, dd, ddd
         d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, min(tr, T))
         if tr > T:
             dd = ddd = 0.0
@@ -315,6 +338,56 @@ class Plan:
 
 
 # ----------------------------------------------------------------------------- helpers
+#: below this start speed [m/s] the arc form's start rates (d_dot0 / s_dot0) use this speed
+ARC_V_MIN_MPS = 0.5
+
+
+def _arc_lateral_at(c: FloatArray, span: float, s_rel: float, sd: float,
+                    sdd: float) -> tuple[float, float, float]:
+    """``(d, d_dot, d_ddot)`` of the arc form at road travel ``s_rel`` with rates ``sd, sdd``."""
+    sig = s_rel / span
+    d, d1, d2 = quintic.evaluate_at(c, sig)
+    w = sd / span
+    return d, d1 * w, d2 * w * w + d1 * sdd / span
+
+
+def arc_lateral_boundary(lat_state: tuple[float, float, float], d_end: float, v0: float,
+                         a0: float, span: FloatArray) -> FloatArray:
+    """The boundary vectors (K, 6) in ``sigma`` of arc-form quintics starting in
+    ``lat_state = (d, d_dot, d_ddot)`` at ``s_dot = v0``, ``s_ddot = a0`` and ending at rest on
+    ``d_end`` after the road travel ``span`` (K,): ``d' = d_dot S / v``,
+    ``d'' = (d_ddot - d_dot a / v) (S / v)^2``."""
+    d0, dd0, ddd0 = lat_state
+    v = max(v0, ARC_V_MIN_MPS)
+    S = np.asarray(span, dtype=float)
+    b = np.zeros((S.size, 6))
+    b[:, 0] = d0
+    b[:, 1] = dd0 * S / v
+    b[:, 2] = (ddd0 - dd0 * a0 / v) * (S / v) ** 2
+    b[:, 3] = d_end
+    return b
+
+
+def arc_lateral_profiles(c: FloatArray, span: FloatArray, s_rel: FloatArray, sd: FloatArray,
+                         sdd: FloatArray, sddd: FloatArray | None = None
+                         ) -> tuple[FloatArray, ...]:
+    """``d, d_dot, d_ddot`` (and ``d_dddot`` when ``sddd`` is given) of arc-form quintics ``c``
+    (K, 6) with spans (K,) along longitudinal profiles of shape (n, K)."""
+    sig = s_rel / span
+    c0, c1, c2, c3, c4, c5 = (c[:, i] for i in range(6))
+    d = ((((c5 * sig + c4) * sig + c3) * sig + c2) * sig + c1) * sig + c0
+    d1 = (((5.0 * c5 * sig + 4.0 * c4) * sig + 3.0 * c3) * sig + 2.0 * c2) * sig + c1
+    d2 = ((20.0 * c5 * sig + 12.0 * c4) * sig + 6.0 * c3) * sig + 2.0 * c2
+    w = sd / span
+    dd = d1 * w
+    ddd = d2 * w * w + d1 * (sdd / span)
+    if sddd is None:
+        return d, dd, ddd
+    d3 = (60.0 * c5 * sig + 24.0 * c4) * sig + 6.0 * c3
+    dddd = d3 * w ** 3 + 3.0 * d2 * w * (sdd / span) + d1 * (sddd / span)
+    return d, dd, ddd, dddd
+
+
 def _neighbours(scene: Scene) -> list[Agent]:
     """Front, rear, every adjacent lane's leader and follower and every other observed vehicle
     (``scene.others``: a vehicle alongside may be none of the named ones), without duplicates."""
@@ -569,6 +642,7 @@ class LaneChangeProblem:
         self.d0 = float(fr.d)
         self.d1 = float(scene.road.lane_offsets[target_lane])
         self.lat_state = (self.d0, float(fr.d_dot), float(fr.d_ddot))
+        self._arc = p.lateral_profile == "arc"
         self.v_floor = float(v_floor_mps)
         self._set_box()
         self._set_basis(p.plan_samples)
@@ -819,7 +893,14 @@ class LaneChangeProblem:
             ``d, d_dot, d_ddot, s - s0, s_dot, s_ddot`` at ``t = tau T``: ``out[q, j, k]`` is
             profile q of candidate k at sample j.
         """
-        return (self._Bt @ _powers(X)).reshape(6, self.n_samples, X.shape[0])
+        pc = _powers(X)
+        out = (self._Bt @ pc).reshape(6, self.n_samples, X.shape[0])
+        if self._arc:
+            s_rel, span = self._arc_spans(pc)
+            b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
+            c = b @ quintic.HERMITE_COEFFS.T
+            out[0], out[1], out[2] = arc_lateral_profiles(c, span, s_rel, out[4], out[5])
+        return out
 
     def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Eq. 22 objective and the constraint values of a swarm in one pass.
@@ -837,7 +918,10 @@ class LaneChangeProblem:
         """
         k = X.shape[0]
         n = self.n_samples
-        P = self._Bx @ _powers(X)
+        pc = _powers(X)
+        P = self._Bx @ pc
+        if self._arc:
+            self._arc_rows(P, pc)
         # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs)
         Q = np.empty((self._n_rows, n, k))
         v = self._limit_rows(Q, P[:6 * n].reshape(6, n, k))
@@ -851,6 +935,31 @@ class LaneChangeProblem:
         if self.n_neighbours:
             np.maximum(M[_N_BASE:], -1.0, out=M[_N_BASE:])  # gap margins: -1 = never shared
         return J, M.T
+
+    def _arc_spans(self, pc: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``s - s0`` per sample (n, K) and the spans ``s(T) - s0`` (K,) of candidates."""
+        n = self.n_samples
+        s_rel = self._Bt[3 * n:4 * n] @ pc
+        return s_rel, np.maximum(s_rel[-1], 1e-3)
+
+    def _arc_rows(self, P: FloatArray, pc: FloatArray) -> None:
+        """``lateral_profile = "arc"``: the rows of ``P`` that hold ``d`` and its rates, and
+        those linear in ``d`` (the constant-curvature row, the neighbours' lateral offsets),
+        from the quintic in the share of the road travelled (the time form's are linear in
+        the powers, these are not)."""
+        n = self.n_samples
+        s_rel, span = self._arc_spans(pc)
+        b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
+        c = b @ quintic.HERMITE_COEFFS.T
+        d, dd, ddd = arc_lateral_profiles(c, span, s_rel, P[3 * n:4 * n], P[4 * n:5 * n])
+        P[:n], P[n:2 * n], P[2 * n:3 * n] = d, dd, ddd
+        if self._kr_const is not None:
+            P[5 * n:6 * n] = 1.0 - self._kr_const * d
+        nj = self.n_neighbours
+        if nj:
+            o = 6 * n + nj * n
+            lat = (d[None] - self._g_d[:, 0][:, None, None]) / self._g_thr[:, 0][:, None, None]
+            P[o:o + nj * n] = lat.reshape(nj * n, -1)
 
     def _limit_rows(self, Q: FloatArray, B: FloatArray) -> FloatArray:
         """Fill the rows of eq. 18's limits and of the acceleration and speed bounds, per
@@ -1179,13 +1288,23 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     untightened limits and the safety gaps, or the reason it fails there."""
     T, v_end = float(res.x[0]), float(res.x[1])
     ramp = float(res.x[2]) if res.x.size > 2 else 0.0
-    b_lat = np.array([prob.d0, prob.lat_state[1], prob.lat_state[2], prob.d1, 0.0, 0.0])
-    lat = quintic.solve_coefficients(0.0, T, b_lat)
     lon = quintic.solve_coefficients(
         0.0, T, quintic.longitudinal_boundary(prob.s0, prob.v0, prob.a0, v_end, T, ramp)[0])
     tr = _time_grid(T, sample_dt_s)
-    d, dd, ddd, dddd = (x[0] for x in quintic.evaluate(lat, tr))
     s, sd, sdd, sddd = (x[0] for x in quintic.evaluate(lon, tr))
+    lat_span = math.nan
+    if prob._arc:
+        lat_span = max(float(s[-1]) - prob.s0, 1e-3)
+        b_arc = arc_lateral_boundary(prob.lat_state, prob.d1, prob.v0, prob.a0,
+                                     np.array([lat_span]))
+        lat = quintic.solve_coefficients(0.0, 1.0, b_arc[0])
+        d, dd, ddd, dddd = (x[:, 0] for x in arc_lateral_profiles(
+            lat[None, :], np.array([lat_span]), (s - prob.s0)[:, None], sd[:, None],
+            sdd[:, None], sddd[:, None]))
+    else:
+        b_lat = np.array([prob.d0, prob.lat_state[1], prob.lat_state[2], prob.d1, 0.0, 0.0])
+        lat = quintic.solve_coefficients(0.0, T, b_lat)
+        d, dd, ddd, dddd = (x[0] for x in quintic.evaluate(lat, tr))
     traj, prof = _profiles_to_trajectory(scene.time + tr, s, sd, sdd, sddd, d, dd, ddd, dddd,
                                          path, params)
     # Dense verification against the untightened limits.
@@ -1227,7 +1346,7 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
         kind=PlanKind.LANE_CHANGE, target_lane=int(target_lane), t0=float(scene.time),
         duration=T, horizon=T, reason="", optimiser=res, lat_coeffs=lat, lon_coeffs=lon,
         lon_knots=None, trajectory=traj, path=path,
-        shortest_duration=prob.shortest_duration(res.x), on_bound=on_bound,
+        shortest_duration=prob.shortest_duration(res.x), on_bound=on_bound, lat_span=lat_span,
     )
 
 
