@@ -323,7 +323,7 @@ class SumoSimulator(Simulator):
         else:
             self._prev_turn = np.zeros_like(heading)
             self._prev_jump = None
-            self._none_held = self._held = np.zeros(heading.shape, dtype=bool)
+            self._none_held = self._held = np.zeros(len(raw_list), dtype=bool)
         self._prev_raw_list = raw_list
         self._prev_heading = heading
         # the centre: the front bumper SUMO reports moved back by half the length
