@@ -342,6 +342,15 @@ class Plan:
 ARC_V_MIN_MPS = 0.5
 
 
+def arc_min_span(d0: float, d1: float) -> float:
+    """The shortest road travel [m] an arc-form change from ``d0`` to ``d1`` may have: the
+    shift, and at least 1 m. Below it the candidate is refused (its steering row): a
+    change that barely travels (a stopped ego, ``v_end = 0``) would keep ``sigma`` near 0 at
+    every sample, so no limit would see its sideways motion, and its end state would put the
+    ego on ``d1`` at once."""
+    return max(abs(d1 - d0), 1.0)
+
+
 def _arc_lateral_at(c: FloatArray, span: float, s_rel: float, sd: float,
                     sdd: float) -> tuple[float, float, float]:
     """``(d, d_dot, d_ddot)`` of the arc form at road travel ``s_rel`` with rates ``sd, sdd``."""
@@ -920,8 +929,7 @@ class LaneChangeProblem:
         n = self.n_samples
         pc = _powers(X)
         P = self._Bx @ pc
-        if self._arc:
-            self._arc_rows(P, pc)
+        short = self._arc_rows(P, pc) if self._arc else None
         # Q[r, j, k]: per-sample quantity r of candidate k (rows contiguous for the ufuncs)
         Q = np.empty((self._n_rows, n, k))
         v = self._limit_rows(Q, P[:6 * n].reshape(6, n, k))
@@ -932,23 +940,30 @@ class LaneChangeProblem:
         J = self._objective(X)
         J += self._wv @ M[:_ROW_ACCEL]  # the row offsets -1 cancel the constant sum(wv)
         M += self._row_off
+        if short is not None and short.any():
+            # too little road for the shift: refused through the steering row (finite, so
+            # the swarm still ranks them)
+            M[_ROW_STEER, short] = np.maximum(M[_ROW_STEER, short], 1e3)
         if self.n_neighbours:
             np.maximum(M[_N_BASE:], -1.0, out=M[_N_BASE:])  # gap margins: -1 = never shared
         return J, M.T
 
     def _arc_spans(self, pc: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``s - s0`` per sample (n, K) and the spans ``s(T) - s0`` (K,) of candidates."""
+        """``s - s0`` per sample (n, K) and the spans ``s(T) - s0`` (K,) of candidates, at
+        least :func:`arc_min_span` (the candidates below it are refused by :meth:`cost`)."""
         n = self.n_samples
         s_rel = self._Bt[3 * n:4 * n] @ pc
-        return s_rel, np.maximum(s_rel[-1], 1e-3)
+        return s_rel, np.maximum(s_rel[-1], arc_min_span(self.d0, self.d1))
 
-    def _arc_rows(self, P: FloatArray, pc: FloatArray) -> None:
+    def _arc_rows(self, P: FloatArray, pc: FloatArray) -> NDArray[np.bool_]:
         """``lateral_profile = "arc"``: the rows of ``P`` that hold ``d`` and its rates, and
         those linear in ``d`` (the constant-curvature row, the neighbours' lateral offsets),
         from the quintic in the share of the road travelled (the time form's are linear in
-        the powers, these are not)."""
+        the powers, these are not). Returns the mask of the candidates that travel less than
+        :func:`arc_min_span`, which :meth:`cost` refuses."""
         n = self.n_samples
         s_rel, span = self._arc_spans(pc)
+        short = s_rel[-1] < span
         b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
         c = b @ quintic.HERMITE_COEFFS.T
         d, dd, ddd = arc_lateral_profiles(c, span, s_rel, P[3 * n:4 * n], P[4 * n:5 * n])
@@ -960,6 +975,7 @@ class LaneChangeProblem:
             o = 6 * n + nj * n
             lat = (d[None] - self._g_d[:, 0][:, None, None]) / self._g_thr[:, 0][:, None, None]
             P[o:o + nj * n] = lat.reshape(nj * n, -1)
+        return short
 
     def _limit_rows(self, Q: FloatArray, B: FloatArray) -> FloatArray:
         """Fill the rows of eq. 18's limits and of the acceleration and speed bounds, per
@@ -1294,7 +1310,9 @@ def _verified_plan(scene: Scene, target_lane: int, path: ReferencePath, params: 
     s, sd, sdd, sddd = (x[0] for x in quintic.evaluate(lon, tr))
     lat_span = math.nan
     if prob._arc:
-        lat_span = max(float(s[-1]) - prob.s0, 1e-3)
+        lat_span = float(s[-1]) - prob.s0
+        if not lat_span >= arc_min_span(prob.d0, prob.d1):
+            return f"travels {lat_span:.2f} m, shorter than its shift allows"
         b_arc = arc_lateral_boundary(prob.lat_state, prob.d1, prob.v0, prob.a0,
                                      np.array([lat_span]))
         lat = quintic.solve_coefficients(0.0, 1.0, b_arc[0])

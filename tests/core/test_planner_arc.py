@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -142,3 +143,20 @@ def test_a_slow_start_uses_the_floor_speed_for_the_start_rates():
     assert np.all(np.isfinite(J)) and np.all(np.isfinite(G))
     assert prob.profiles(np.array([[20.0, 4.0, 0.0]]))[0, 0, 0] == pytest.approx(OFFSETS[1])
     assert ARC_V_MIN_MPS > 0
+
+
+def test_a_change_that_barely_travels_is_refused():
+    """A stopped ego and ``v_end = 0``: the arc form's sigma would stay near 0 at every sample,
+    so no limit would see the sideways motion and the plan's end would put the ego in the
+    other lane at once. Such candidates are refused."""
+    ego = agent(1, 0.0, 0.0, "sv")
+    sc = scene(ego, leaders={0: None}, followers={0: None})
+    prob = LaneChangeProblem(sc, 0, PATH, ARC)
+    X = np.array([[10.0, 0.0, 0.0], [10.0, 4.0, 0.0]])
+    J, G = prob.cost(X)
+    assert G[0, 3] >= 1e3  # barely moving: refused (the steering column)
+    assert np.all(np.isfinite(G[1]))  # 20 m of road: evaluated as usual
+    found = search_lane_change(sc, 0, PATH, replace(ARC, lc_end_speed_delta_mps=3.0,
+                                                    desired_speed_mps=0.05, max_speed_mps=0.05),
+                               np.random.default_rng(0))
+    assert found.plan is None
