@@ -165,7 +165,8 @@ def test_sumo_baseline_reports_the_same_metrics(tmp_path: Path) -> None:
     assert 0.0 < s.min_gap_m <= gap_pv.min() + 0.05
 
 
-def test_the_arc_length_lateral_profile_drives_case1_within_the_limits(tmp_path: Path) -> None:
+def test_the_arc_length_lateral_profile_drives_case1_within_the_limits(
+        runs: dict[str, Path], tmp_path: Path) -> None:
     """``planner.lateral_profile = "arc"`` (experimental) in the closed loop on real SUMO: Case 1
     changes lanes within eq. 18, the ego where its plan put it; its change is no longer than
     the time form's (the same limits, the bend where the road is)."""
@@ -174,7 +175,7 @@ def test_the_arc_length_lateral_profile_drives_case1_within_the_limits(tmp_path:
     assert s.n_lane_changes == 1 and s.final_lane == 1
     assert s.collisions == 0 and s.collisions_sumo == 0 and s.limit_violations == 0
     assert s.max_abs_steer_manoeuvre_deg <= 2.0
-    base = _summary(_run(tmp_path, "case1"))
+    base = _summary(runs["case1"])
     assert s.lc_duration_planned_s <= base.lc_duration_planned_s
     trace = pd.read_csv(out / "trace.csv")
     ego = trace[(trace.role == "ego") & (trace["mode"] == "lane_change")]
