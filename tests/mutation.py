@@ -50,7 +50,8 @@ GUARDS: dict[str, tuple[str, ...]] = {
                                   "tests/core/test_interaction.py",
                                   "tests/core/test_car_following.py",
                                   "tests/core/test_curvature_table.py",
-                                  "tests/core/test_planner_rows.py"),
+                                  "tests/core/test_planner_rows.py",
+                                  "tests/core/test_planner_arc.py"),
     "afep_sumo/report/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
 }
 
@@ -93,6 +94,13 @@ PLANTED: tuple[Change, ...] = (
            count=0),
     Change("dense limit re-check disabled", "afep_sumo/core/planner.py",
            "if np.any(dense > 1e-9) or not np.all(np.isfinite(dense)):", "if False:"),
+    Change("arc form: the chain rule's s_ddot term dropped", "afep_sumo/core/planner.py",
+           "    ddd = d2 * w * w + d1 * (sdd / span)\n", "    ddd = d2 * w * w\n"),
+    Change("arc form: the start rate's a0 term dropped", "afep_sumo/core/planner.py",
+           "b[:, 2] = (ddd0 - dd0 * a0 / v) * (S / v) ** 2", "b[:, 2] = ddd0 * (S / v) ** 2"),
+    Change("arc form: a change that barely travels not refused", "afep_sumo/core/planner.py",
+           "            M[_ROW_STEER, short] = np.maximum(M[_ROW_STEER, short], 1e3)\n",
+           "            pass\n"),
     Change("trigger takes the first (left) firing lane", "afep_sumo/core/trigger.py",
            "best = min(firing, key=lambda a: lane_preference_key(a.lane, a.u_a))",
            "best = firing[0]"),
