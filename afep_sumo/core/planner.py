@@ -273,27 +273,23 @@ class Plan:
         """
         tr = max(t - self.t0, 0.0)
         T = self.duration
-        if self.lat_span == self.lat_span:  # arc form: a lane change, lon_coeffs set
-            assert self.lon_coeffs is not None
-            s, sd, sdd = quintic.evaluate_at(self.lon_coeffs, min(tr, T))
-            if tr >= T:
-                d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, 1.0)[0], 0.0, 0.0
-            else:
-                d, dd, ddd = _arc_lateral_at(self.lat_coeffs, self.lat_span,
-                                             s - float(self.lon_coeffs[0]), sd, sdd)
-            if tr > T:
-                s, sdd = s + sd * (tr - T), 0.0
-            return s, sd, sdd, d, dd, ddd
-        d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, min(tr, T))
-        if tr > T:
-            dd = ddd = 0.0
-        if self.lon_coeffs is not None:
-            s, sd, sdd = quintic.evaluate_at(self.lon_coeffs, min(tr, T))
-            if tr > T:
-                s, sdd = s + sd * (tr - T), 0.0
+        lon = self.lon_coeffs
+        if lon is not None:
+            s, sd, sdd = quintic.evaluate_at(lon, min(tr, T))
         else:
             s_a, sd_a, sdd_a = self._lon(np.array([tr]))
             s, sd, sdd = float(s_a[0]), float(sd_a[0]), float(sdd_a[0])
+        if self.lat_span == self.lat_span:  # arc form (a lane change: lon is set)
+            assert lon is not None
+            d, dd, ddd = ((quintic.evaluate_at(self.lat_coeffs, 1.0)[0], 0.0, 0.0) if tr >= T
+                          else _arc_lateral_at(self.lat_coeffs, self.lat_span,
+                                               s - float(lon[0]), sd, sdd))
+        else:
+            d, dd, ddd = quintic.evaluate_at(self.lat_coeffs, min(tr, T))
+            if tr > T:
+                dd = ddd = 0.0
+        if lon is not None and tr > T:
+            s, sdd = s + sd * (tr - T), 0.0
         return s, sd, sdd, d, dd, ddd
 
     def pose_at(self, t: float) -> tuple[float, float, float, float, float]:
@@ -382,19 +378,13 @@ def arc_lateral_profiles(c: FloatArray, span: FloatArray, s_rel: FloatArray, sd:
                          ) -> tuple[FloatArray, ...]:
     """``d, d_dot, d_ddot`` (and ``d_dddot`` when ``sddd`` is given) of arc-form quintics ``c``
     (K, 6) with spans (K,) along longitudinal profiles of shape (n, K)."""
-    sig = s_rel / span
-    c0, c1, c2, c3, c4, c5 = (c[:, i] for i in range(6))
-    d = ((((c5 * sig + c4) * sig + c3) * sig + c2) * sig + c1) * sig + c0
-    d1 = (((5.0 * c5 * sig + 4.0 * c4) * sig + 3.0 * c3) * sig + 2.0 * c2) * sig + c1
-    d2 = ((20.0 * c5 * sig + 12.0 * c4) * sig + 6.0 * c3) * sig + 2.0 * c2
+    d, d1, d2, d3 = (q.T for q in quintic.evaluate(c, (s_rel / span).T))
     w = sd / span
     dd = d1 * w
     ddd = d2 * w * w + d1 * (sdd / span)
     if sddd is None:
         return d, dd, ddd
-    d3 = (60.0 * c5 * sig + 24.0 * c4) * sig + 6.0 * c3
-    dddd = d3 * w ** 3 + 3.0 * d2 * w * (sdd / span) + d1 * (sddd / span)
-    return d, dd, ddd, dddd
+    return d, dd, ddd, d3 * w ** 3 + 3.0 * d2 * w * (sdd / span) + d1 * (sddd / span)
 
 
 def _neighbours(scene: Scene) -> list[Agent]:
@@ -905,10 +895,7 @@ class LaneChangeProblem:
         pc = _powers(X)
         out = (self._Bt @ pc).reshape(6, self.n_samples, X.shape[0])
         if self._arc:
-            s_rel, span = self._arc_spans(pc)
-            b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
-            c = b @ quintic.HERMITE_COEFFS.T
-            out[0], out[1], out[2] = arc_lateral_profiles(c, span, s_rel, out[4], out[5])
+            out[0], out[1], out[2] = self._arc_lateral(pc, out[4], out[5])[:3]
         return out
 
     def cost(self, X: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -948,12 +935,18 @@ class LaneChangeProblem:
             np.maximum(M[_N_BASE:], -1.0, out=M[_N_BASE:])  # gap margins: -1 = never shared
         return J, M.T
 
-    def _arc_spans(self, pc: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``s - s0`` per sample (n, K) and the spans ``s(T) - s0`` (K,) of candidates, at
-        least :func:`arc_min_span` (the candidates below it are refused by :meth:`cost`)."""
+    def _arc_lateral(self, pc: FloatArray, sd: FloatArray, sdd: FloatArray
+                     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+        """``lateral_profile = "arc"``: ``d, d_dot, d_ddot`` (n, K) of the candidates with the
+        powers ``pc`` along their ``s_dot, s_ddot`` (n, K), and the mask of the candidates
+        that travel less than :func:`arc_min_span` (evaluated at that span; :meth:`cost`
+        refuses them)."""
         n = self.n_samples
         s_rel = self._Bt[3 * n:4 * n] @ pc
-        return s_rel, np.maximum(s_rel[-1], arc_min_span(self.d0, self.d1))
+        span = np.maximum(s_rel[-1], arc_min_span(self.d0, self.d1))
+        b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
+        d, dd, ddd = arc_lateral_profiles(b @ quintic.HERMITE_COEFFS.T, span, s_rel, sd, sdd)
+        return d, dd, ddd, s_rel[-1] < span
 
     def _arc_rows(self, P: FloatArray, pc: FloatArray) -> NDArray[np.bool_]:
         """``lateral_profile = "arc"``: the rows of ``P`` that hold ``d`` and its rates, and
@@ -962,11 +955,7 @@ class LaneChangeProblem:
         the powers, these are not). Returns the mask of the candidates that travel less than
         :func:`arc_min_span`, which :meth:`cost` refuses."""
         n = self.n_samples
-        s_rel, span = self._arc_spans(pc)
-        short = s_rel[-1] < span
-        b = arc_lateral_boundary(self.lat_state, self.d1, self.v0, self.a0, span)
-        c = b @ quintic.HERMITE_COEFFS.T
-        d, dd, ddd = arc_lateral_profiles(c, span, s_rel, P[3 * n:4 * n], P[4 * n:5 * n])
+        d, dd, ddd, short = self._arc_lateral(pc, P[3 * n:4 * n], P[4 * n:5 * n])
         P[:n], P[n:2 * n], P[2 * n:3 * n] = d, dd, ddd
         if self._kr_const is not None:
             P[5 * n:6 * n] = 1.0 - self._kr_const * d

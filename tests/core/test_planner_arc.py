@@ -111,6 +111,10 @@ def test_a_change_that_speeds_up_is_shorter_in_the_arc_form():
     arc = plan_lane_change(sc, 0, PATH, ARC, np.random.default_rng(0))
     assert arc.kind == "lane_change"
     assert arc.duration < 0.75 * t_time
+    # the figures docs/paper_mapping.md and the README quote (18.2 s over 61 m, 11.2 s over
+    # 37.5 m)
+    assert t_time == pytest.approx(18.2, abs=0.1) and arc.duration == pytest.approx(11.2, abs=0.1)
+    assert arc.trajectory.s[-1] - arc.trajectory.s[0] == pytest.approx(37.5, abs=0.2)
     tr = arc.trajectory
     assert np.max(np.abs(tr.steer_manoeuvre)) <= math.radians(ARC.delta_max_deg) + 1e-9
 
@@ -142,7 +146,7 @@ def test_a_slow_start_uses_the_floor_speed_for_the_start_rates():
     J, G = prob.cost(np.array([[20.0, 4.0, 0.0]]))
     assert np.all(np.isfinite(J)) and np.all(np.isfinite(G))
     assert prob.profiles(np.array([[20.0, 4.0, 0.0]]))[0, 0, 0] == pytest.approx(OFFSETS[1])
-    assert ARC_V_MIN_MPS > 0
+    assert ARC_V_MIN_MPS == 0.5  # the value docs/paper_mapping.md gives
 
 
 def test_a_change_that_barely_travels_is_refused():
