@@ -271,3 +271,35 @@ def test_once_its_body_is_over_the_line_it_is_followed_as_hard_as_safety_needs()
     # M's centre 1.0 m towards the ego: its 1.8 m body reaches 0.4 m over the line
     speeds = _courtesy_trial(6.0, 5.0, m_offset_m=1.0)
     assert _hardest_braking(speeds) > 3.5 and min(speeds) < 2.5
+
+
+def test_lane_keeping_braking_hard_keeps_the_path_within_the_steering_limit() -> None:
+    """An ego a few cm off its lane centre with 2 cm/s of lateral speed brakes from 4.7 m/s
+    behind a stopped vehicle. Lane keeping's lateral law is in arc length, so braking does not
+    bend the path: under a law in time the lateral speed outlived the forward speed and the
+    manoeuvre steering reached 3.6 deg (a stress family, ``docs/safety.md``)."""
+    from afep_sumo.control.afep import EgoMotion
+    from afep_sumo.core.dynamics import global_trajectory_dynamics
+
+    sim = FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 4.7), "PV": (1, 7.0, 0.0)},
+                   controlled="SV")
+    params = PlannerParams(u_b_threshold=1e9)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    m = ctl.motion
+    ctl.motion = EgoMotion(m.s, 3.0 + 0.046, 4.7, 0.0, -0.02, 0.0)
+    t, x, y, v = [], [], [], []
+    for _ in range(60):
+        ctl.step(obs.scene(sim), sim)
+        sim.step()
+        t.append(sim.time)
+        x.append(sim._state["SV"][0])
+        y.append(sim._state["SV"][1])
+        v.append(sim._state["SV"][3])
+    assert min(v) < 0.5  # it did brake to (almost) a stop
+    kappa_lane = 1.0 / R_IN
+    dyn = global_trajectory_dynamics(t, x, y, params, kappa_road=kappa_lane).dynamics
+    moving = np.asarray(v) >= 1.0  # the reports' STEER_MIN_SPEED_MPS
+    worst = np.degrees(np.max(np.abs(dyn.steer_manoeuvre[moving])))
+    assert worst <= params.delta_max_deg

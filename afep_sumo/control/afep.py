@@ -83,6 +83,9 @@ RUN_UP_CLEAR_FRACTION = 0.6
 LATERAL_CLEARANCE_M = 0.3
 #: A neighbour this far (bumper to bumper) ahead or behind counts as alongside [m].
 NUDGE_LOOKAHEAD_M = 5.0
+#: Lane keeping's lateral law is in arc length; below this speed [m/s] it reads the slope of
+#: the path from the lateral speed as if at this speed (a standing ego has no path to bend).
+LANE_KEEP_V_MIN_MPS = 0.1
 
 
 class AfepController(Controller):
@@ -565,7 +568,7 @@ class AfepController(Controller):
             if lat is not None:  # the emergency return has reached the lane centre
                 self._event(scene.time, "emergency_end", target_lane=paper_lane(self.lane))
             self.lateral = None
-            d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new)
+            d_new, d_dot, d_ddot = self._lateral_keep(scene, m, v_new, dist)
         d_step = d_new - m.d
         along = math.sqrt(max(dist * dist - d_step * d_step, 0.0))
         # the road's frame at m.s: the previous step's at its s_new when it kept the lane too
@@ -579,25 +582,32 @@ class AfepController(Controller):
         x, y, heading = self.path.pose_in_frame(frame, d_new, along_rate, d_dot)
         return x, y, heading, v_new
 
-    def _lateral_keep(self, scene: Scene, m: EgoMotion,
-                      v: float) -> tuple[float, float, float]:
+    def _lateral_keep(self, scene: Scene, m: EgoMotion, v: float,
+                      dist: float) -> tuple[float, float, float]:
         """One step of the lateral offset in lane keeping: towards the lane centre plus the
-        :meth:`_nudge`, critically damped, with the lateral speed and acceleration bounded so
-        that the path's added curvature stays well inside the steering limit
-        (``|d_ddot| <= 0.5 tan(delta_max) v^2 / wheelbase``)."""
+        :meth:`_nudge`, critically damped along the road, so that the path has one shape
+        whatever the speed along it. The law is in arc length: the slope ``d' = d_dot / v``
+        and ``d'' = w^2 (target - d) - 2 w d'`` with ``w = 1 / v`` (1 rad/s in time at a
+        steady speed), ``|d''| <= 0.5 tan(delta_max) / wheelbase`` (the path's added curvature
+        well inside the steering limit) and ``|d'| <= tan 2 deg``, over the step's travel
+        ``dist``. A law in time kept the lateral speed while the ego braked and bent the path
+        (``d'' = (d_ddot - d' a) / v^2``: 3.6 deg of manoeuvre steering braking from 4.7 m/s
+        with 2 cm/s of lateral speed, ``tests/test_controller.py``)."""
         p = self.params
         dt = self.dt
         target = scene.road.lane_offsets[self.lane] + self._nudge(scene)
         if abs(target - m.d) < 1e-4 and abs(m.d_dot) < 1e-4:
             return target, 0.0, 0.0
-        omega = 1.0
-        a_max = 0.5 * math.tan(math.radians(p.delta_max_deg)) * v * v / p.wheelbase_m
-        v_max = max(v, 0.0) * math.tan(math.radians(2.0))
-        acc = omega * omega * (target - m.d) - 2.0 * omega * m.d_dot
-        acc = min(max(acc, -a_max), a_max)
-        d_dot = min(max(m.d_dot + acc * dt, -v_max), v_max)
-        acc = (d_dot - m.d_dot) / dt
-        return m.d + 0.5 * (m.d_dot + d_dot) * dt, d_dot, acc
+        slope_max = math.tan(math.radians(2.0))
+        bend_max = 0.5 * math.tan(math.radians(p.delta_max_deg)) / p.wheelbase_m
+        v_ref = max(m.v, LANE_KEEP_V_MIN_MPS)
+        slope = min(max(m.d_dot / v_ref, -slope_max), slope_max)
+        w = 1.0 / v_ref
+        bend = w * w * (target - m.d) - 2.0 * w * slope
+        bend = min(max(bend, -bend_max), bend_max)
+        slope_new = min(max(slope + bend * dist, -slope_max), slope_max)
+        d_dot = slope_new * v
+        return m.d + 0.5 * (slope + slope_new) * dist, d_dot, (d_dot - m.d_dot) / dt
 
     def _follow_plan(self, t: float) -> tuple[float, float, float, float]:
         plan = self.plan
