@@ -9,10 +9,22 @@ All functions broadcast over leading dimensions (steps, vehicles).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+
+
+def lateral_half_extent(width: Any, length: Any, cos_rel: Any, sin_rel: Any) -> Any:
+    """How far a body reaches to either side of its centre across a line [m]:
+    ``0.5 (w |cos(rel)| + l |sin(rel)|)``, ``rel`` its heading relative to the line's.
+
+    Takes the cosine and sine of ``rel`` so that a caller in the per-step path can use
+    ``math`` on floats and a report ``numpy`` on arrays; both work here.
+    """
+    return 0.5 * (width * abs(cos_rel) + length * abs(sin_rel))
 
 
 def rectangles_overlap(

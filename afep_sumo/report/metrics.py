@@ -36,7 +36,12 @@ from afep_sumo.control.controller import EGO_COLUMNS, ControllerLog
 from afep_sumo.core.dynamics import global_trajectory_dynamics, limits
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.lanes import paper_lane
-from afep_sumo.core.safety import bumper_gap_and_ttc, contact_onsets, rectangles_overlap
+from afep_sumo.core.safety import (
+    bumper_gap_and_ttc,
+    contact_onsets,
+    lateral_half_extent,
+    rectangles_overlap,
+)
 from afep_sumo.core.scene import RoadInfo
 from afep_sumo.report.files import EVENT_COLUMNS, SCHEMA_VERSION, SUMMARY_COLUMNS, rows_frame
 from afep_sumo.scenario.model import Scenario
@@ -483,7 +488,7 @@ def road_excursion(rec: RunRecord, kin: Kinematics, ego: _Ego) -> float:
     half_lane = 0.5 * rec.road.lane_width
     lo, hi = min(offsets) - half_lane, max(offsets) + half_lane
     rel = kin.heading[:, e] - kin.psi_r[:, e]
-    reach = 0.5 * (ego.widths[e] * np.abs(np.cos(rel)) + ego.lengths[e] * np.abs(np.sin(rel)))
+    reach = lateral_half_extent(ego.widths[e], ego.lengths[e], np.cos(rel), np.sin(rel))
     d = kin.d[:, e]
     over = np.maximum(d + reach - hi, lo - (d - reach))
     return float(max(np.max(over), 0.0))

@@ -20,6 +20,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from afep_sumo.core.safety import lateral_half_extent
 from afep_sumo.errors import SimulationError
 from afep_sumo.sim import replay
 from afep_sumo.sim.adapter import Collision, Neighbours, Simulator
@@ -454,7 +455,7 @@ class SumoSimulator(Simulator):
         along = math.atan2(y - cy, x - cx) + 0.5 * math.pi  # the lane's direction there
         length, width = self._dims[vid]
         rel = heading - along
-        reach = 0.5 * width * abs(math.cos(rel)) + 0.5 * length * abs(math.sin(rel))
+        reach = lateral_half_extent(width, length, math.cos(rel), math.sin(rel))
         return (abs(self.road.lane_radii_m[lane] - radius) + reach
                 <= 0.5 * self.road.lane_width_m - PLACEMENT_MARGIN_M)
 

@@ -11,13 +11,33 @@ import math
 import numpy as np
 import pytest
 
-from afep_sumo.core.safety import bumper_gap_and_ttc, contact_onsets, rectangles_overlap
+from afep_sumo.core.safety import (
+    bumper_gap_and_ttc,
+    contact_onsets,
+    lateral_half_extent,
+    rectangles_overlap,
+)
 
 SQ2 = math.sqrt(2.0)
 
 
 def overlap(xy_a, h_a, la, wa, xy_b, h_b, lb, wb, margin=0.0) -> bool:
     return bool(rectangles_overlap(xy_a, h_a, la, wa, xy_b, h_b, lb, wb, margin=margin))
+
+
+# --------------------------------------------------------------------------- lateral reach
+@pytest.mark.parametrize("rel_deg,want", [
+    (0.0, 0.9),                                  # along the line: half the 1.8 m width
+    (90.0, 2.5),                                 # across it: half the 5 m length
+    (30.0, 0.5 * (1.8 * 0.75 ** 0.5 + 5.0 * 0.5)),  # cos 30 = sqrt(0.75), sin 30 = 0.5
+    (-30.0, 0.5 * (1.8 * 0.75 ** 0.5 + 5.0 * 0.5)),  # turned the other way: the same reach
+])
+def test_lateral_half_extent_hand_computed(rel_deg, want):
+    rel = math.radians(rel_deg)
+    assert lateral_half_extent(1.8, 5.0, math.cos(rel), math.sin(rel)) == pytest.approx(want)
+    # numpy arrays (the report's path) give the same
+    got = lateral_half_extent(np.array([1.8]), np.array([5.0]), np.cos([rel]), np.sin([rel]))
+    assert got[0] == pytest.approx(want)
 
 
 # --------------------------------------------------------------------------- rectangles
