@@ -273,6 +273,67 @@ def test_once_its_body_is_over_the_line_it_is_followed_as_hard_as_safety_needs()
     assert _hardest_braking(speeds) > 3.5 and min(speeds) < 2.5
 
 
+class TurnedRing(FakeRing):
+    """A fake whose vehicles in ``turn`` keep their body turned by that angle [rad] against
+    the road while they drive round their circle (SUMO turns a slow vehicle changing lanes in
+    the sublane model by 15-20 deg)."""
+
+    def __init__(self, *args, turn: dict[str, float], **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.turn = turn
+        self._apply_turn()
+
+    def _apply_turn(self) -> None:
+        for vid, err in self.turn.items():
+            x, y, _, v = self._state[vid]
+            self._state[vid][2] = math.atan2(y, x) + math.pi / 2 + err
+
+    def step(self):
+        out = super().step()
+        self._apply_turn()
+        return out
+
+
+def _body_contacts(sim: FakeRing, a: str, b: str, margin: float = 0.0) -> bool:
+    """Whether the bodies of ``a`` and ``b`` come closer than ``2 margin`` [m]."""
+    from afep_sumo.core.safety import rectangles_overlap
+
+    (xa, ya, ha, _), (xb, yb, hb, _) = sim._state[a], sim._state[b]
+    la, wa = sim.dimensions(a)
+    lb, wb = sim.dimensions(b)
+    return bool(rectangles_overlap((xa, ya), ha, la, wa, (xb, yb), hb, lb, wb, margin=margin))
+
+
+def test_the_rear_corner_of_a_slow_vehicle_leaving_the_lane_is_followed_not_hit() -> None:
+    """The stress family's mechanism (12 contact runs of 132 before the fix): a PV at 0.9 m/s
+    changing out of the ego's lane, its centre over the line (0.72 m from the outer lane's
+    centre, 0.78 m short of the line) but its body turned 16 deg away, so its rear corner
+    reaches 0.8 m back into the ego's lane. The ego must not pass its corner: it follows the
+    PV, or makes side room within its lane (the nudge) and passes with the clearance."""
+    err = math.radians(-16.0)  # turned to the right, away from the ego (inner lane, left)
+    sim = TurnedRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 4.0), "PV": (0, 8.0, 0.9)},
+                     controlled="SV", turn={"PV": err})
+    a = math.atan2(sim._state["PV"][1], sim._state["PV"][0])
+    r = R_OUT - 0.72
+    sim._state["PV"][:2] = [r * math.cos(a), r * math.sin(a)]
+    sim._apply_turn()
+    # its corner 0.72 + 0.5 (1.8 cos 16 + 5 sin 16) = 2.28 m from the outer lane's centre, past
+    # the ego's right edge at 3 - 0.9 = 2.1 m: a centred ego that drove on would touch it
+    reach = 0.72 + 0.5 * (1.8 * math.cos(err) + 5.0 * abs(math.sin(err)))
+    assert reach > 3.0 - 0.9 + 0.1
+    params = PlannerParams(u_b_threshold=1e9, desired_speed_mps=8.0)
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    close = 0
+    for _ in range(150):
+        ctl.step(obs.scene(sim), sim)
+        sim.step()
+        close += _body_contacts(sim, "SV", "PV", margin=0.1)
+    assert close == 0  # never nearer than 0.2 m
+    assert abs(ctl.motion.d - 3.0) <= 0.5 + 1e-9  # inside its own lane
+
+
 def test_lane_keeping_braking_hard_keeps_the_path_within_the_steering_limit() -> None:
     """An ego a few cm off its lane centre with 2 cm/s of lateral speed brakes from 4.7 m/s
     behind a stopped vehicle. Lane keeping's lateral law is in arc length, so braking does not

@@ -236,3 +236,26 @@ def test_a_car_that_signals_and_never_changes_is_passed_after_the_courtesy(
         assert (pd.read_csv(out / "summary.csv")["collisions"] == 0).all()
     assert speeds[3600.0].max() < 3.2  # the control: held behind the signalling HDV
     assert speeds[2.0].mean() > 6.5 and speeds[2.0].min() > 5.5
+
+
+def test_the_turned_rear_corner_of_a_pv_leaving_the_lane_is_not_hit(tmp_path: Path) -> None:
+    """``safety_crowd`` seed 7: at 9-11 s the PV (0.9 m/s) changes out of the ego's lane;
+    SUMO turns its body 15-23 deg, so its rear corner stays in the ego's lane after its centre
+    has crossed the line. Lane keeping read its reach as half its width, stopped following it
+    and accelerated into its corner (contact at 11.0 s; 40 contact runs in 300 of the family).
+    Now the turned body counts (``Agent.half_extent``): no contact. The first assertions show
+    the situation still arises in the seed: the PV leaves the lane turned by more than 10 deg
+    while the ego is within 10 m behind it."""
+    scenario = _sampled("safety_crowd", 7, duration_s=14.0)
+    result = run(scenario, tmp_path / "run", progress=False)
+    trace = pd.read_csv(result.run_dir / "trace.csv")
+    ego = trace[trace.role == "ego"].set_index("time_s")
+    pv = trace[trace.vehicle == "PV"].set_index("time_s")
+    road_heading = np.arctan2(pv.y_m, pv.x_m) + np.pi / 2
+    turn = np.degrees(np.abs((pv.heading_rad - road_heading + np.pi) % (2 * np.pi) - np.pi))
+    circumference = 2 * np.pi * 67.0
+    ahead = (pv.s_m - ego.s_m + circumference / 2) % circumference - circumference / 2
+    leaving = (pv.lane != ego.lane) & (turn > 10.0) & (ahead > 0.0) & (ahead < 10.0)
+    assert leaving.any()
+    summary = pd.read_csv(result.run_dir / "summary.csv").iloc[0]
+    assert summary.collisions == 0

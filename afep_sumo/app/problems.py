@@ -116,7 +116,7 @@ def _agent_to(a: Agent | None) -> dict[str, Any] | None:
     if a is None:
         return None
     return {"state": _record(a.state), "frenet": _record(a.frenet), "lane": int(a.lane),
-            "vid": a.vid, "merging_into": a.merging_into}
+            "vid": a.vid, "merging_into": a.merging_into, "half_extent": a.half_extent}
 
 
 def problem_to_dict(problem: CapturedProblem) -> dict[str, Any]:
@@ -174,13 +174,14 @@ def _agent_from(raw: dict[str, Any] | None, what: str) -> Agent | None:
     if raw is None:
         return None
     if not isinstance(raw, dict) or set(raw) - {"state", "frenet", "lane", "vid",
-                                                "merging_into"}:
+                                                "merging_into", "half_extent"}:
         raise ValueError(f"{what} must be an agent object")
     merging = raw.get("merging_into")
     return Agent(state=_typed(VehicleState, raw["state"], f"{what}.state"),
                  frenet=_typed(FrenetState, raw["frenet"], f"{what}.frenet"),
                  lane=int(raw["lane"]), vid=str(raw.get("vid", "")),
-                 merging_into=None if merging is None else int(merging))
+                 merging_into=None if merging is None else int(merging),
+                 half_extent=float(raw.get("half_extent", 0.0)))
 
 
 def problem_from_dict(raw: dict[str, Any]) -> CapturedProblem:

@@ -214,7 +214,8 @@ class AfepController(Controller):
         e = ego.state
         state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
                              e.width)
-        return fast_replace(scene, ego=Agent(state, frenet, ego.lane, ego.vid))
+        return fast_replace(scene, ego=Agent(state, frenet, ego.lane, ego.vid,
+                                             half_extent=ego.half_extent))
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: Plan | None = None,
@@ -476,7 +477,7 @@ class AfepController(Controller):
         if a.merging_into != self.lane or a.lane == self.lane:
             return False
         edge = abs(float(a.frenet.d) - float(scene.road.lane_offsets[self.lane]))
-        return edge - 0.5 * a.state.width >= 0.5 * scene.road.lane_width
+        return edge - a.lateral_reach() >= 0.5 * scene.road.lane_width
 
     def _leaders_ahead(self, scene: Scene) -> list[Agent | None]:
         """The leader of every lane the ego's body overlaps (two while it straddles a line),
@@ -491,8 +492,10 @@ class AfepController(Controller):
                 leaders.append(leader)
         half_w = 0.5 * scene.ego.state.width
         for a in scene.others:
+            # its body's reach across the road, turned with it: a slow vehicle that leaves
+            # the ego's lane keeps its rear corner in it after its centre has left
             if (a.frenet.s > scene.ego.frenet.s
-                    and abs(a.frenet.d - m.d) < half_w + 0.5 * a.state.width):
+                    and abs(a.frenet.d - m.d) < half_w + a.lateral_reach()):
                 leaders.append(a)
         return leaders
 
@@ -512,11 +515,12 @@ class AfepController(Controller):
             edge = a.frenet.d - d_lane
             if abs(edge) < 0.5 * scene.road.lane_width:
                 continue  # in the ego's lane: followed, not passed
+            reach = a.lateral_reach()
             if edge > 0:  # on the left: its right edge against the ego's left edge
-                short = LATERAL_CLEARANCE_M - (edge - 0.5 * a.state.width - half_e)
+                short = LATERAL_CLEARANCE_M - (edge - reach - half_e)
                 right = max(right, short)
             else:
-                short = LATERAL_CLEARANCE_M - (-edge - 0.5 * a.state.width - half_e)
+                short = LATERAL_CLEARANCE_M - (-edge - reach - half_e)
                 left = max(left, short)
         if right > 0 and left > 0:
             return 0.0  # squeezed from both sides: the centre (and the speed) it is

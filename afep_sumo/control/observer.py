@@ -143,11 +143,12 @@ class Observer:
         for a, (v_lat, side) in zip(agents, lat, strict=True):
             off = a.frenet.d - offsets[a.lane]
             if not side and abs(v_lat) > MERGE_LAT_SPEED_MPS and (v_lat > 0) == (off > 0) \
-                    and abs(off) + 0.5 * a.state.width > half_lane:
+                    and abs(off) + a.lateral_reach() > half_lane:
                 side = 1.0 if v_lat > 0 else -1.0  # moving over the line
             other = a.lane + int(side)
             if side and 0 <= other < n:
-                a = Agent(a.state, a.frenet, a.lane, a.vid, merging_into=other)
+                a = Agent(a.state, a.frenet, a.lane, a.vid, merging_into=other,
+                          half_extent=a.half_extent)
             out.append(a)
         return out
 
@@ -223,7 +224,9 @@ class Observer:
                 dist = abs(offsets[k] - d)
                 if dist < lane_dist:
                     lane, lane_dist = k, dist
-            agents.append(Agent(state=state, frenet=frenet, lane=lane, vid=vid))
+            # lateral_half_extent(width, length, c_err, s_err), inlined
+            half = 0.5 * (dims[1] * abs(c_err) + dims[0] * abs(s_err))
+            agents.append(Agent(state=state, frenet=frenet, lane=lane, vid=vid, half_extent=half))
         for vid in last_s.keys() - ids:  # lost from sight: forget
             del last_s[vid]
         return agents

@@ -116,6 +116,17 @@ class Agent:
     #: The lane this vehicle is changing into (SUMO's blinker or lane-change state, or a
     #: lateral speed carrying it over the line), None when it keeps its lane.
     merging_into: int | None = None
+    #: How far its body reaches to either side of its centre across the road [m]: half its
+    #: width and length projected with its heading against the road's
+    #: (:func:`~afep_sumo.core.safety.lateral_half_extent`); 0 = not measured, half its width.
+    #: SUMO turns a slow vehicle that changes lanes by 15-20 deg, so its rear corner stays in
+    #: the lane it leaves well after its centre has crossed the line.
+    half_extent: float = 0.0
+
+    def lateral_reach(self) -> float:
+        """Half the body's extent across the road [m], at least half its width."""
+        half_w = 0.5 * self.state.width
+        return self.half_extent if self.half_extent > half_w else half_w
 
     def lanes(self) -> tuple[int, ...]:
         """Every lane the vehicle occupies now or is predicted to occupy (its lane first)."""
