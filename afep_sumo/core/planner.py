@@ -473,8 +473,11 @@ def _predict(scene: Scene, a: Agent, v0: float, t_yield: float, params: PlannerP
     lo_j, hi_j = _lateral_band(scene, a)
     dj = 0.5 * (lo_j + hi_j)
     fj = 1.0 - float(scene.ref_curvature) * dj  # arc-length factor on its path
-    thr = (0.5 * ego.state.width + a.lateral_reach() + lateral_clearance_m
-           + 0.5 * (hi_j - lo_j))
+    # half its width, not its turned reach (Agent.lateral_reach): the band already covers a
+    # merging vehicle's way over, and SUMO steps a vehicle's heading by up to 8 deg when it
+    # starts a change, so a turned reach made held plans fail at their next check (measured:
+    # docs/paper_mapping.md, lane keeping's row)
+    thr = 0.5 * (ego.state.width + a.state.width) + lateral_clearance_m + 0.5 * (hi_j - lo_j)
     ahead = float(a.frenet.s) - float(ego.frenet.s) >= 0.0
     vj = float(a.frenet.s_dot)
     vj_ground = max(float(a.state.speed), 0.0)
