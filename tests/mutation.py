@@ -53,6 +53,10 @@ GUARDS: dict[str, tuple[str, ...]] = {
                                   "tests/core/test_planner_rows.py",
                                   "tests/core/test_planner_arc.py"),
     "afep_sumo/report/metrics.py": ("tests/test_metrics.py", "tests/test_collision.py"),
+    "afep_sumo/control/afep.py": ("tests/test_controller_interaction.py",
+                                  "tests/test_controller.py"),
+    "afep_sumo/core/scene.py": ("tests/core/test_scene.py",
+                                "tests/test_controller_interaction.py"),
 }
 
 
@@ -101,6 +105,11 @@ PLANTED: tuple[Change, ...] = (
     Change("arc form: a change that barely travels not refused", "afep_sumo/core/planner.py",
            "            M[_ROW_STEER, short] = np.maximum(M[_ROW_STEER, short], 1e3)\n",
            "            pass\n"),
+    Change("lane keeping: the path's added bend unbounded", "afep_sumo/control/afep.py",
+           "        bend = min(max(bend, -bend_max), bend_max)\n", ""),
+    Change("a turned body's reach read as half its width", "afep_sumo/core/scene.py",
+           "        return self.half_extent if self.half_extent > half_w else half_w",
+           "        return half_w"),
     Change("trigger takes the first (left) firing lane", "afep_sumo/core/trigger.py",
            "best = min(firing, key=lambda a: lane_preference_key(a.lane, a.u_a))",
            "best = firing[0]"),

@@ -276,7 +276,7 @@ def test_once_its_body_is_over_the_line_it_is_followed_as_hard_as_safety_needs()
 class TurnedRing(FakeRing):
     """A fake whose vehicles in ``turn`` keep their body turned by that angle [rad] against
     the road while they drive round their circle (SUMO turns a slow vehicle changing lanes in
-    the sublane model by 15-20 deg)."""
+    the sublane model by 14-20 deg)."""
 
     def __init__(self, *args, turn: dict[str, float], **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -334,33 +334,54 @@ def test_the_rear_corner_of_a_slow_vehicle_leaving_the_lane_is_followed_not_hit(
     assert abs(ctl.motion.d - 3.0) <= 0.5 + 1e-9  # inside its own lane
 
 
-def test_lane_keeping_braking_hard_keeps_the_path_within_the_steering_limit() -> None:
-    """An ego a few cm off its lane centre with 2 cm/s of lateral speed brakes from 4.7 m/s
-    behind a stopped vehicle. Lane keeping's lateral law is in arc length, so braking does not
-    bend the path: under a law in time the lateral speed outlived the forward speed and the
-    manoeuvre steering reached 3.6 deg (a stress family, ``docs/safety.md``)."""
+def _lane_keeping_from(vehicles: dict[str, tuple[int, float, float]], params: PlannerParams,
+                       d: float, v: float, d_dot: float, steps: int):
+    """Lane keeping on the fake ring from the ego's state set to offset ``d`` (from the inner
+    lane's centre), speed ``v`` and lateral speed ``d_dot``: the controller, the ego's
+    ``TraceDynamics`` over the steps (the manoeuvre steering against the inner lane's
+    curvature) and its speeds."""
     from afep_sumo.control.afep import EgoMotion
     from afep_sumo.core.dynamics import global_trajectory_dynamics
 
-    sim = FakeRing((R_OUT, R_IN), DT, {"SV": (1, 0.0, 4.7), "PV": (1, 7.0, 0.0)},
-                   controlled="SV")
-    params = PlannerParams(u_b_threshold=1e9)
+    sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
     ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
     obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
     ctl.setup(sim, obs.scene(sim))
-    m = ctl.motion
-    ctl.motion = EgoMotion(m.s, 3.0 + 0.046, 4.7, 0.0, -0.02, 0.0)
-    t, x, y, v = [], [], [], []
-    for _ in range(60):
+    ctl.motion = EgoMotion(ctl.motion.s, 3.0 + d, v, 0.0, d_dot, 0.0)
+    t, x, y, speeds = [], [], [], []
+    for _ in range(steps):
         ctl.step(obs.scene(sim), sim)
         sim.step()
         t.append(sim.time)
         x.append(sim._state["SV"][0])
         y.append(sim._state["SV"][1])
-        v.append(sim._state["SV"][3])
+        speeds.append(sim._state["SV"][3])
+    dyn = global_trajectory_dynamics(t, x, y, params, kappa_road=1.0 / R_IN).dynamics
+    return ctl, dyn, np.asarray(speeds)
+
+
+def test_lane_keeping_braking_hard_keeps_the_path_within_the_steering_limit() -> None:
+    """An ego a few cm off its lane centre with 2 cm/s of lateral speed brakes from 4.7 m/s
+    behind a stopped vehicle. Lane keeping's lateral law is in arc length, so braking does not
+    bend the path: under a law in time the lateral speed outlived the forward speed and the
+    manoeuvre steering reached 3.6 deg (a stress family, ``docs/safety.md``)."""
+    params = PlannerParams(u_b_threshold=1e9)
+    _, dyn, v = _lane_keeping_from({"SV": (1, 0.0, 4.7), "PV": (1, 7.0, 0.0)}, params,
+                                   d=0.046, v=4.7, d_dot=-0.02, steps=60)
     assert min(v) < 0.5  # it did brake to (almost) a stop
-    kappa_lane = 1.0 / R_IN
-    dyn = global_trajectory_dynamics(t, x, y, params, kappa_road=kappa_lane).dynamics
-    moving = np.asarray(v) >= 1.0  # the reports' STEER_MIN_SPEED_MPS
+    moving = v >= 1.0  # the reports' STEER_MIN_SPEED_MPS
     worst = np.degrees(np.max(np.abs(dyn.steer_manoeuvre[moving])))
     assert worst <= params.delta_max_deg
+
+
+def test_lane_keeping_back_to_the_centre_from_far_off_keeps_within_the_steering_limit() -> None:
+    """0.4 m off its lane centre at 2 m/s (as after a nudge for a van that has gone): the law
+    alone would bend the path by 0.4 / 2^2 = 0.1 1/m (15 deg of steering); the bound holds the
+    added curvature to half the steering limit's, and the ego still reaches the centre."""
+    params = PlannerParams(u_b_threshold=1e9, desired_speed_mps=2.0)
+    ctl, dyn, _ = _lane_keeping_from({"SV": (1, 0.0, 2.0)}, params, d=0.4, v=2.0, d_dot=0.0,
+                                     steps=400)
+    # one step of rounding in the finite differences on top of the bound's half limit
+    worst = np.degrees(np.max(np.abs(dyn.steer_manoeuvre[2:-2])))
+    assert worst <= 0.5 * params.delta_max_deg + 0.1
+    assert abs(ctl.motion.d - 3.0) < 0.01

@@ -368,13 +368,16 @@ def test_random_traffic_draws_are_unchanged(radii: tuple[float, ...]) -> None:
 
 
 SAFETY_FAMILIES = sorted((REPO / "scenarios").glob("safety_*.toml"))
+#: the held-out stress families (benchmarks/stress, docs/safety.md): checked alike
+STRESS_FAMILIES = sorted((REPO / "benchmarks" / "stress").glob("stress_*.toml"))
 
 
 def test_there_are_at_least_six_safety_families() -> None:
     assert len(SAFETY_FAMILIES) >= 6
 
 
-@pytest.mark.parametrize("path", SAFETY_FAMILIES, ids=[p.stem for p in SAFETY_FAMILIES])
+@pytest.mark.parametrize("path", SAFETY_FAMILIES + STRESS_FAMILIES,
+                         ids=[p.stem for p in SAFETY_FAMILIES + STRESS_FAMILIES])
 def test_safety_family_samples_fit_the_road_and_sumo(path: Path,
                                                      radii: tuple[float, ...]) -> None:
     """Every seed places all vehicles, and start and desired speeds stay below the vTypes'

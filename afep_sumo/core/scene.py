@@ -119,7 +119,7 @@ class Agent:
     #: How far its body reaches to either side of its centre across the road [m]: half its
     #: width and length projected with its heading against the road's
     #: (:func:`~afep_sumo.core.safety.lateral_half_extent`); 0 = not measured, half its width.
-    #: SUMO turns a slow vehicle that changes lanes by 15-20 deg, so its rear corner stays in
+    #: SUMO turns a slow vehicle that changes lanes by 14-20 deg, so its rear corner stays in
     #: the lane it leaves well after its centre has crossed the line.
     half_extent: float = 0.0
 
