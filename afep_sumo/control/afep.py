@@ -595,8 +595,10 @@ class AfepController(Controller):
         steady speed), ``|d''| <= 0.5 tan(delta_max) / wheelbase`` (the path's added curvature
         well inside the steering limit) and ``|d'| <= tan 2 deg``, over the step's travel
         ``dist``. A law in time kept the lateral speed while the ego braked and bent the path
-        (``d'' = (d_ddot - d' a) / v^2``: 3.6 deg of manoeuvre steering braking from 4.7 m/s
-        with 2 cm/s of lateral speed, ``tests/test_controller.py``)."""
+        (``d'' = (d_ddot - d' a) / v^2``: 3.6 deg of manoeuvre steering in a stress run braking
+        from 4.75 m/s 4.6 cm off the lane centre, 6.7 deg in the case of
+        ``tests/test_controller_interaction.py``, braking from 4.7 m/s with 2 cm/s of
+        lateral speed)."""
         p = self.params
         dt = self.dt
         target = scene.road.lane_offsets[self.lane] + self._nudge(scene)
