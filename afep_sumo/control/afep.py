@@ -214,8 +214,7 @@ class AfepController(Controller):
         e = ego.state
         state = VehicleState(e.x, e.y, e.heading, m.v, m.a, e.curvature, e.yaw_rate, e.length,
                              e.width)
-        return fast_replace(scene, ego=Agent(state, frenet, ego.lane, ego.vid,
-                                             half_extent=ego.half_extent))
+        return fast_replace(scene, ego=fast_replace(ego, state=state, frenet=frenet))
 
     def _plan(self, scene: Scene, target: int, params: PlannerParams | None = None,
               warm_start: Plan | None = None,

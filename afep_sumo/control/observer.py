@@ -27,6 +27,7 @@ from afep_sumo.core.scene import (
     Scene,
     VehicleState,
     assemble_scene,
+    fast_replace,
 )
 from afep_sumo.sim.adapter import Simulator
 
@@ -147,8 +148,7 @@ class Observer:
                 side = 1.0 if v_lat > 0 else -1.0  # moving over the line
             other = a.lane + int(side)
             if side and 0 <= other < n:
-                a = Agent(a.state, a.frenet, a.lane, a.vid, merging_into=other,
-                          half_extent=a.half_extent)
+                a = fast_replace(a, merging_into=other)
             out.append(a)
         return out
 
