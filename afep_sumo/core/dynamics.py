@@ -64,6 +64,11 @@ FloatArray = NDArray[np.float64]
 
 LIMIT_NAMES: tuple[str, ...] = ("lat_accel", "yaw_rate", "slip", "steer")
 _TINY_SPEED = 1e-6  # [m/s] floor in the divisions by the speed (keeps standstill finite)
+#: Below this speed [m/s] a sample's path curvature is taken as the road's at its offset: a
+#: vehicle at rest has no path to bend, and the rates' 0 / 0 would read a straight path, that
+#: is the whole road-following steering as manoeuvre steering (a plan starting from rest
+#: failed its steering limit at its first sample, however gentle its path).
+STANDSTILL_MPS = 1e-4
 
 
 @dataclass(frozen=True)
@@ -215,7 +220,7 @@ def frenet_dynamics(
     yaw = kr * sd + num / dsq
     yaw_dot = kr * sdd + (num_dot * dsq - num * dsq_dot) / (dsq * dsq)
     v_dot = 0.5 * dsq_dot / v
-    curvature = yaw / v
+    curvature = np.where(v < STANDSTILL_MPS, kr / om, yaw / v)
     lat_accel = v * yaw
     lat_jerk = v_dot * yaw + v * yaw_dot
     slip, steer_abs, steer_road, steer_man = _steering(curvature, kr / om, params)

@@ -54,6 +54,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from afep_sumo.core.dynamics import STANDSTILL_MPS
 from afep_sumo.core.ipso import (
     CLERC,
     EarlyStop,
@@ -338,8 +339,10 @@ def _limit_maxima(A, krs, const_k, steer_road, wb2, M, vs):  # pragma: no cover
         dsq = dsq if (dsq >= 1e-12) | (dsq != dsq) else 1e-12
         v = np.sqrt(dsq)
         yaw = (u * wd - w * u_dot) / dsq + krsd
-        kap = yaw / v
         bb = kr / om
+        kap = yaw / v
+        # at rest: the road's (a changed dynamics.STANDSTILL_MPS needs the cache cleared)
+        kap = kap if v >= STANDSTILL_MPS else bb
         st = (kap - bb) / (kap * bb * wb2 + 1.0) if steer_road else kap
         at = (u * u_dot + w * wd) / v
         x = abs(v * yaw)

@@ -1005,9 +1005,11 @@ class LaneChangeProblem:
         yaw += krsd
         kap = np.divide(yaw, v, out=Q[_ROW_SLIP])  # the curvature; the slip by atan below
         np.multiply(v, yaw, out=Q[_ROW_LAT_ACCEL])
+        b = np.divide(kr, om, out=dsq)  # the road's curvature at the sample
+        # a sample at rest: the road's curvature (dyn.STANDSTILL_MPS)
+        np.copyto(kap, b, where=v < dyn.STANDSTILL_MPS)
         if self._steer_road:
             # (atan(wb kap) - atan(wb b)) = atan(wb (kap - b) / (1 + wb^2 kap b)); wb in the atan
-            b = np.divide(kr, om, out=dsq)
             num = np.subtract(kap, b, out=Q[_ROW_STEER])
             den = np.multiply(kap, b, out=t1)
             den *= self._wb2

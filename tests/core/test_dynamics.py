@@ -40,6 +40,21 @@ def test_circle_at_constant_offset(d):
     np.testing.assert_allclose(prof.slip, math.atan(P.lr_m / r), rtol=1e-12)
 
 
+@pytest.mark.parametrize("d", [-1.5, 0.0, 1.5])
+def test_a_sample_at_rest_follows_the_road(d):
+    """At rest the rates give 0 / 0 for the path's curvature; it is the road's at the offset,
+    so the manoeuvre steering is 0 (read as a straight path, it was the whole road-following
+    steering: 2.36 deg on the 65.5 m lane, and a plan from rest failed its limit)."""
+    R = 65.5
+    prof = _circle_profile(R, d, 0.0)
+    np.testing.assert_allclose(prof.curvature, 1.0 / (R - d), rtol=1e-12)
+    np.testing.assert_allclose(prof.steer_manoeuvre, 0.0, atol=1e-14)
+    np.testing.assert_allclose(prof.steer_abs, math.atan(P.wheelbase_m / (R - d)), rtol=1e-12)
+    # just above the threshold the rates decide, and give the same
+    slow = _circle_profile(R, d, 10.0 * dyn.STANDSTILL_MPS)
+    np.testing.assert_allclose(slow.curvature, 1.0 / (R - d), rtol=1e-9)
+
+
 def test_limit_margins_on_a_circle_and_the_steering_reference():
     R, d, v = 65.5, 0.0, 10.0
     prof = _circle_profile(R, d, v)

@@ -61,13 +61,16 @@ def scene(ego: Agent, front: Agent | None = None, rear: Agent | None = None,
 
 def synthetic_problems() -> dict[str, LaneChangeProblem]:
     """Constant and tabulated curvature, steering relative to the road and absolute, with no,
-    one and four neighbours, braking and drifting egos."""
+    one and four neighbours, braking and drifting egos, and an ego at rest."""
     crowded = scene(agent(1, 0.0, 6.0, "sv", d_off=0.2, d_dot=0.1, accel=-0.5),
                     front=agent(1, 25.0, 3.0, "pv"), rear=agent(1, -15.0, 7.0, "bv"),
                     leaders={0: agent(0, 12.0, 4.0, "lv")},
                     followers={0: agent(0, -8.0, 8.0, "fv")})
     lonely = scene(agent(1, 0.0, 5.0, "sv"), leaders={0: None}, followers={0: None})
     one = scene(agent(0, 0.0, 9.0, "sv", accel=0.8), followers={1: agent(1, -6.0, 3.0, "iv")})
+    # from rest behind a standing vehicle: samples at rest take the road's curvature
+    rest = scene(agent(1, 0.0, 0.0, "sv"), front=agent(1, 30.0, 0.0, "pv"),
+                 leaders={0: None}, followers={0: None})
     absolute = replace(P, steer_reference="absolute")
     out = {}
     for pname, params in (("road", P), ("absolute", absolute)):
@@ -75,6 +78,7 @@ def synthetic_problems() -> dict[str, LaneChangeProblem]:
             out[f"crowded-{path_name}-{pname}"] = LaneChangeProblem(crowded, 0, path, params)
             out[f"lonely-{path_name}-{pname}"] = LaneChangeProblem(lonely, 0, path, params)
             out[f"one-{path_name}-{pname}"] = LaneChangeProblem(one, 1, path, params)
+            out[f"rest-{path_name}-{pname}"] = LaneChangeProblem(rest, 0, path, params)
     return out
 
 

@@ -149,6 +149,29 @@ def test_a_slow_start_uses_the_floor_speed_for_the_start_rates():
     assert ARC_V_MIN_MPS == 0.5  # the value docs/paper_mapping.md gives
 
 
+def test_a_change_from_rest_is_planned_within_the_steering_limit():
+    """From rest the first sample has no speed: its path curvature is the road's (not a
+    straight path's, which read the whole 2.36 deg of road-following steering as manoeuvre
+    steering and refused every change from rest, however long and gentle)."""
+    ego = agent(1, 0.0, 0.0, "sv")
+    sc = scene(ego, leaders={0: None}, followers={0: None})
+    prob = LaneChangeProblem(sc, 0, PATH, ARC)
+    steer = prob.constraint_names.index("steer")
+    _, G = prob.cost(np.array([[20.0, 7.0, 0.0]]))  # 70 m of road for the 3 m
+    assert G[0, steer] < -0.3
+    found = search_lane_change(sc, 0, PATH, ARC, np.random.default_rng(3))
+    assert found.plan is not None, found.reason
+    t = np.linspace(found.plan.t0, found.plan.t0 + found.plan.duration, 200)
+    man = np.array([dyn.frenet_dynamics(*_rates(found.plan, ti), PATH.curvature(
+        found.plan.frenet_at(ti)[0]), ARC).steer_manoeuvre for ti in t])
+    assert np.max(np.abs(man)) <= math.radians(ARC.delta_max_deg) + 1e-9
+
+
+def _rates(plan, t):
+    s, s_dot, s_ddot, d, d_dot, d_ddot = plan.frenet_at(t)
+    return s_dot, s_ddot, 0.0, d, d_dot, d_ddot, 0.0
+
+
 def test_a_change_that_barely_travels_is_refused():
     """A stopped ego and ``v_end = 0``: the arc form's sigma would stay near 0 at every sample,
     so no limit would see the sideways motion and the plan's end would put the ego in the
