@@ -6,14 +6,17 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from afep_sumo.control.afep import LATERAL_CLEARANCE_M, AfepController
+from afep_sumo.control.afep import LATERAL_CLEARANCE_M, STANDOFF_MARGIN_M, AfepController
+from afep_sumo.control.controller import Mode
 from afep_sumo.control.observer import Observer
 from afep_sumo.core.params import PlannerParams
 from afep_sumo.core.planner import keep_lane_plan, shift_travel
+from afep_sumo.core.quintic import rest_to_rest_share_time
 from tests.fake_sim import FakeRing
 from tests.test_controller import DT, PATH, R_IN, R_OUT, ROAD
 
@@ -385,3 +388,138 @@ def test_lane_keeping_back_to_the_centre_from_far_off_keeps_within_the_steering_
     worst = np.degrees(np.max(np.abs(dyn.steer_manoeuvre[2:-2])))
     assert worst <= 0.5 * params.delta_max_deg + 0.1
     assert abs(ctl.motion.d - 3.0) < 0.01
+
+
+# ------------------------------------------------------------------ standing vehicles
+def _standoff_trial(vehicles: dict[str, tuple[int, float, float]], params: PlannerParams,
+                    steps: int, signals: dict[str, int] | None = None
+                    ) -> tuple[AfepController, list[float], list[float]]:
+    """The ego "SV" in the inner lane behind "PV"; returns the controller, the bumper gaps
+    to PV along the inner lane and the ego's speeds, one per step."""
+    sim = SignallingRing((R_OUT, R_IN), DT, vehicles, "SV", signals=signals or {})
+    ctl = AfepController(params, path=PATH, rng=np.random.default_rng(0), dt=DT)
+    obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+    ctl.setup(sim, obs.scene(sim))
+    gaps, speeds = [], []
+    for _ in range(steps):
+        scene = obs.scene(sim)
+        ctl.step(scene, sim)
+        sim.step()
+        pv = sim._state["PV"]
+        sv = sim._state["SV"]
+        da = (math.atan2(pv[1], pv[0]) - math.atan2(sv[1], sv[0])) % (2 * math.pi)
+        gaps.append(da * R_IN - 5.0)
+        speeds.append(ctl.motion.v)
+    return ctl, gaps, speeds
+
+
+#: The outer lane too dense to change into: a stream at 5 m/s, 7.5 m centre to centre.
+STREAM = {f"Q{k}": (0, 360.0 * k / 57, 5.0) for k in range(57)}
+
+
+@pytest.mark.parametrize("v_pv", [0.0, 0.5])
+def test_behind_a_standing_or_crawling_vehicle_the_ego_stops_far_enough_back_to_pull_out(
+        v_pv: float) -> None:
+    """Within the 2 deg steering limit a change needs 37 m of road, 60 % of it still behind
+    a car of the ego's width: stopped at IDM's 2 m the ego could never pull out. With the
+    other lane too dense to enter it stands off (the road to clear the PV, less what a
+    crawling PV moves on, plus what the plan's gap to it asks), and it does not brake below
+    a crawling PV's speed to open the gap while that lane is unsafe."""
+    vehicles = {"SV": (1, 0.0, 6.0), "PV": (1, 45.0, v_pv), **STREAM}
+    params = PlannerParams(desired_speed_mps=8.0)
+    plain, gaps0, _ = _standoff_trial(vehicles, replace(params, standoff_below_mps=0.0), 300)
+    ctl, gaps, speeds = _standoff_trial(vehicles, params, 300)
+    assert plain.mode is Mode.KEEP_LANE and ctl.mode is Mode.KEEP_LANE  # no change possible
+    assert ctl.standoff is not None and not ctl.standoff.safe and ctl.standoff.lane == 0
+    share = (0.9 + 0.9 + LATERAL_CLEARANCE_M) / 3.0
+    clear = rest_to_rest_share_time(share) * shift_travel(3.0, params)
+    assert clear == pytest.approx(22.3, abs=0.1)
+    v_ref = 5.0  # the stream's speed (its leader limits the lane's reference)
+    extra = clear * (1.0 - v_pv / v_ref) + 0.3 + 0.5 * v_ref + STANDOFF_MARGIN_M
+    assert np.mean(gaps0[-20:]) == pytest.approx(2.0 + 1.5 * v_pv, abs=0.6)
+    assert np.mean(gaps[-20:]) == pytest.approx(np.mean(gaps0[-20:]) + extra, abs=1.5)
+    assert min(speeds[150:]) >= v_pv - 0.05  # the gap is not opened while unsafe
+    # braking for it no harder than IDM's comfortable deceleration
+    assert -min(np.diff([6.0, *speeds])) / DT <= params.idm_decel_mps2 + 1e-6
+
+
+@pytest.mark.parametrize("safe", [False, True])
+def test_the_gap_to_a_crawling_vehicle_opens_only_while_the_pull_out_lane_is_safe(
+        safe: bool) -> None:
+    """Caught 14 m behind a PV crawling at 0.5 m/s: while the other lane is unsafe (a dense
+    stream) the ego keeps the PV's speed (dense traffic would cut into an opened gap); while
+    it is safe (empty), every change still fails on the PV, and the ego drops to half the
+    PV's speed to open the gap for one."""
+    angle = math.degrees((14.0 + 5.0) / R_IN)
+    vehicles = {"SV": (1, 0.0, 0.5), "PV": (1, angle, 0.5), **({} if safe else STREAM)}
+    ctl, gaps, speeds = _standoff_trial(vehicles, PlannerParams(desired_speed_mps=8.0), 100)
+    assert ctl.standoff is not None and ctl.standoff.safe is safe
+    if safe:
+        assert ctl.log.n_fallbacks > 0
+        assert min(speeds) == pytest.approx(0.25, abs=0.05)
+        assert gaps[-1] > gaps[0] + 1.5
+    else:
+        assert min(speeds) >= 0.5 - 0.02  # (the observed speed of the PV: 0.489)
+        assert gaps[-1] == pytest.approx(gaps[0], abs=0.3)
+
+
+def test_a_standing_vehicle_ahead_is_passed_while_the_ego_still_has_speed() -> None:
+    """The other lane is free: the change is planned before the PV repels (eq. 24's U_b
+    condition is left out behind a stood-off vehicle), while the ego still has its speed.
+    Without the standoff the trigger waits for U_b, the change no longer fits, and the ego
+    ends up stopped behind the PV."""
+    vehicles = {"SV": (1, 0.0, 6.0), "PV": (1, 40.0, 0.0)}
+    params = PlannerParams(desired_speed_mps=8.0)
+    plain, _, speeds0 = _standoff_trial(vehicles, replace(params, standoff_below_mps=0.0),
+                                        250)
+    ctl, _, speeds = _standoff_trial(vehicles, params, 250)
+    assert not [e for e in plain.log.events if e["event"] == "manoeuvre_start"]
+    assert speeds0[-1] < 0.1
+    starts = [e for e in ctl.log.events if e["event"] == "manoeuvre_start"]
+    triggers = [e for e in ctl.log.events if e["event"] == "trigger"]
+    assert starts and triggers[0]["reason"].startswith("standoff, ")
+    assert starts[0]["time_s"] < 1.0
+    assert ctl.lane == 0 and speeds[-1] > 5.0
+
+
+def test_from_rest_behind_a_standing_vehicle_the_change_is_planned_in_the_arc_form() -> None:
+    """Stopped 30 m behind a standing PV (about its standoff), the other lane free: the time
+    form's d(t) has no speed to spread its path over (from rest its curvature is unbounded),
+    so a change from below arc_below_mps is planned in the arc form; it fits the limits and
+    clears the PV."""
+    gap_deg = math.degrees((30.0 + 5.0) / R_IN)
+    vehicles = {"SV": (1, 0.0, 0.0), "PV": (1, gap_deg, 0.0)}
+    params = PlannerParams(desired_speed_mps=8.0)
+    outcomes = {}
+    for name, p in (("timed", replace(params, arc_below_mps=0.0)), ("default", params)):
+        sim = FakeRing((R_OUT, R_IN), DT, vehicles, controlled="SV")
+        ctl = AfepController(p, path=PATH, rng=np.random.default_rng(0), dt=DT)
+        obs = Observer(PATH, ROAD, 1.5, DT, "SV", ego_controlled=True)
+        ctl.setup(sim, obs.scene(sim))
+        scene = ctl._with_own_state(obs.scene(sim))
+        assert scene.ego.frenet.s_dot == 0.0
+        ctl._start_lane_change(scene, 0)
+        outcomes[name] = ctl
+    assert outcomes["timed"].plan is None and outcomes["timed"].log.n_fallbacks == 1
+    plan = outcomes["default"].plan
+    assert plan is not None and plan.lat_span == plan.lat_span  # the arc form
+    starts = [e for e in outcomes["default"].log.events if e["event"] == "manoeuvre_start"]
+    assert starts[0]["reason"].endswith("arc form")
+    # a re-plan of an arc plan stays in the arc form (its continuation is the same curve)
+    fast = replace(scene, ego=replace(scene.ego, frenet=replace(scene.ego.frenet, s_dot=3.0)))
+    assert outcomes["default"]._form_for(fast, params, plan).lateral_profile == "arc"
+    assert outcomes["default"]._form_for(fast, params, None).lateral_profile == "time"
+
+
+def test_a_slow_vehicle_merging_from_the_other_lane_is_not_stood_off() -> None:
+    """A crawling vehicle in the other lane that signals into the ego's is the scene's front
+    vehicle (a courtesy's, see ``_follow``: yielded to for ``merge_yield_max_s``, then
+    passed), but it does not block the ego's lane: no standoff (one held the ego at its
+    speed for 20 s in ``safety_crowd`` seed 112)."""
+    vehicles = {"SV": (1, 0.0, 3.0), "PV": (0, 8.0, 0.6)}
+    params = PlannerParams(desired_speed_mps=8.0)
+    ctl, _, speeds = _standoff_trial(vehicles, params, 60, signals={"PV": 1})
+    _, _, plain = _standoff_trial(vehicles, replace(params, standoff_below_mps=0.0), 60,
+                                  signals={"PV": 1})
+    assert ctl.standoff is None
+    assert speeds == plain and speeds[-1] > 2.0

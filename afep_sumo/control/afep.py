@@ -5,8 +5,10 @@ Every step, on the scene the observer built:
 1. evaluate the fields U_a, U_b, U_c and the lane-change trigger (eq. 24);
 2. in *keep-lane* mode: follow the lane centre, keeping side clearance to a neighbour over the
    line (after an emergency abort, back to it along the return quintic), and the leaders (IDM
-   with a safe time gap), and
-   when the trigger fires, plan the lane change with IPSO (eqs. 15-23); a plan that finds no
+   with a safe time gap), standing off a standing or crawling front vehicle (far enough back
+   for a change within the steering limit to clear it), and
+   when the trigger fires (or, behind such a vehicle, whenever the other lane is safe and
+   attracts), plan the lane change with IPSO (eqs. 15-23); a plan that finds no
    candidate within the limits and safety gaps is a fallback: stay in the lane, retry later;
 3. in *lane-change* mode: follow the plan; re-check it every ``replan_period_s`` against the
    new predictions (:func:`~afep_sumo.core.planner.plan_conflicts`: nothing is rebuilt while it
@@ -34,10 +36,10 @@ from typing import Any
 import numpy as np
 
 from afep_sumo.control.controller import Controller, Mode
-from afep_sumo.core.fields import lane_reference
+from afep_sumo.core.fields import lane_preference_key, lane_reference
 from afep_sumo.core.frenet import ReferencePath
 from afep_sumo.core.lanes import paper_lane
-from afep_sumo.core.params import PlannerParams
+from afep_sumo.core.params import Kernel, LateralProfile, PlannerParams
 from afep_sumo.core.planner import (
     LaneChangeSearch,
     Plan,
@@ -47,6 +49,7 @@ from afep_sumo.core.planner import (
     search_lane_change,
     shift_travel,
 )
+from afep_sumo.core.quintic import rest_to_rest_share_time
 from afep_sumo.core.scene import Agent, FrenetState, Scene, VehicleState, fast_replace, nearest
 from afep_sumo.core.trigger import TriggerDecision, evaluate_trigger
 from afep_sumo.sim.adapter import Simulator
@@ -74,6 +77,15 @@ class RunUp:
     front: str  # the front vehicle that holds it back
 
 
+@dataclass(frozen=True)
+class Standoff:
+    """A standing or crawling front vehicle the ego stands off (``standoff_below_mps``)."""
+
+    lane: int  # the adjacent lane to pull out into (the lowest U_a)
+    safe: bool  # eq. 24's U_c condition holds for it now
+    wanted: bool  # and its U_a condition: a change into it is planned
+
+
 #: The fraction of a lane change's travel after which the ego is clear of the vehicle it
 #: leaves behind (a quintic reaches 70 % of a 3 m shift, the two half widths and the side
 #: clearance, at 60 % of its duration).
@@ -86,6 +98,10 @@ NUDGE_LOOKAHEAD_M = 5.0
 #: Lane keeping's lateral law is in arc length; below this speed [m/s] it reads the slope of
 #: the path from the lateral speed as if at this speed (a standing ego has no path to bend).
 LANE_KEEP_V_MIN_MPS = 0.1
+#: The standoff's gap beyond what a change needs to clear the front vehicle [m]: the plan's
+#: gap buffer grows along the plan (``plan_gap_growth_mps``), and IDM only approaches its
+#: gap.
+STANDOFF_MARGIN_M = 1.0
 
 
 class AfepController(Controller):
@@ -128,6 +144,8 @@ class AfepController(Controller):
         self._yielded_now: set[str] = set()
         #: The lane change the ego holds back for (see :meth:`_wanted_lane`), or None.
         self.run_up: RunUp | None = None
+        #: The standing or crawling front vehicle stood off this step (:meth:`_standoff_for`).
+        self.standoff: Standoff | None = None
         #: Called as ``on_plan(scene, target_lane, params, found)`` after every search
         #: (``found.plan`` None when it found no lane change); used to capture the
         #: optimiser's real problems (benchmarks/capture_problems.py).
@@ -155,6 +173,7 @@ class AfepController(Controller):
         t = scene.time
         decision = evaluate_trigger(scene, self.params)
         row = self.trigger_columns(decision)
+        self.standoff = self._standoff_for(scene, decision)
 
         if self.mode is Mode.LANE_CHANGE and self.plan is not None:
             if t >= self.plan.t0 + self.plan.duration - 1e-9:
@@ -171,10 +190,10 @@ class AfepController(Controller):
                 # optimises again only if it no longer holds; none in the last
                 # lc_duration_min_s (a short T only sharpens the profile)
                 plan_time += self._replan(scene, reoptimise=False)
-        elif t >= self._retry_after and (target := self._wanted_lane(scene, decision)) is not None:
-            held = "" if decision.fire else "run-up, "
+        elif t >= self._retry_after and (wanted := self._wanted_lane(scene, decision)):
+            target, why = wanted
             self._event(t, "trigger", target_lane=paper_lane(target),
-                        reason=f"{held}u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
+                        reason=f"{why}u_b={decision.u_b:.3g} u_c={decision.u_c:.3g} "
                                f"u_a={decision.u_a_current:.3g}>{decision.u_a_adjacent:.3g}")
             plan_time += self._start_lane_change(scene, target)
 
@@ -220,7 +239,7 @@ class AfepController(Controller):
               warm_start: Plan | None = None,
               reoptimise: bool = True) -> tuple[LaneChangeSearch, float]:
         started = time.perf_counter()
-        params = params or self.params
+        params = self._form_for(scene, params or self.params, warm_start)
         # no fallback plan: lane keeping is the controller's own, a failed search is only
         # reported
         found = search_lane_change(scene, target, self.path, params, self.rng,
@@ -243,13 +262,78 @@ class AfepController(Controller):
             self.log.n_fallbacks += 1
         return found, elapsed
 
-    def _wanted_lane(self, scene: Scene, decision: TriggerDecision) -> int | None:
-        """The lane to plan a change into now: the trigger's (eq. 24), or, while the ego holds
+    @staticmethod
+    def _form_for(scene: Scene, params: PlannerParams, warm_start: Plan | None) -> PlannerParams:
+        """The parameters of a plan: the arc form (on the numpy kernel) for a change planned
+        from below ``arc_below_mps``, and for a re-plan of an arc plan (its continuation is
+        the same curve); else ``params`` as they are."""
+        if params.lateral_profile is LateralProfile.ARC or params.arc_below_mps <= 0.0:
+            return params
+        from_arc = warm_start is not None and warm_start.lat_span == warm_start.lat_span
+        if from_arc or scene.ego.frenet.s_dot < params.arc_below_mps:
+            return replace(params, lateral_profile=LateralProfile.ARC, kernel=Kernel.NUMPY)
+        return params
+
+    def _standoff_for(self, scene: Scene, decision: TriggerDecision) -> Standoff | None:
+        """The standoff of this step: a front vehicle slower than ``standoff_below_mps`` with
+        an adjacent lane to pull out into (the one with the lowest U_a), else None.
+
+        Within the 2 deg steering limit every 3 m change takes 37 m of road
+        (:func:`~afep_sumo.core.planner.shift_travel`), the first 60 % of it still behind a
+        vehicle of the ego's width: an ego that stops close behind a standing vehicle can
+        never pull out around it (``benchmarks/stress/stress_stopped.toml``: 0.3 % of runs
+        did, stuck at 0.99 m/s). So lane keeping stands it off (:meth:`_standoff_gap`), and
+        a change into the lane is planned whenever eq. 24's U_c and U_a conditions hold for
+        it (its U_b condition is left out: a standing vehicle 40 m ahead barely repels, and
+        by the time it does, the change no longer fits)."""
+        p = self.params
+        front = scene.front
+        if (p.standoff_below_mps <= 0.0 or front is None or not front.vid
+                or front.state.speed >= p.standoff_below_mps or not decision.per_lane
+                or front.lane != self.lane):
+            # (a front vehicle still in the other lane is one merging in: a courtesy's, see
+            # :meth:`_follow`)
+            return None
+        lane = min(decision.per_lane, key=lambda a: lane_preference_key(a.lane, a.u_a))
+        return Standoff(lane.lane, lane.cond_c, lane.cond_c and lane.cond_a)
+
+    def _standoff_gap(self, scene: Scene) -> float:
+        """The extra gap [m] lane keeping holds to a stood-off front vehicle (0 when none):
+        the road a change within the steering limit travels before its lateral offset clears
+        the vehicle's reach (the two half widths, the front's turned, and
+        ``LATERAL_CLEARANCE_M``, as a share of the lane width along the rest-to-rest
+        quintic), less what the vehicle itself moves on meanwhile (``1 - v_front / v_ref``,
+        ``v_ref`` the pull-out lane's reference speed, as :meth:`_run_up_gap`), plus what a
+        new plan's gap to it asks beyond IDM's standstill gap (its buffer and its time gap
+        at ``v_ref``) and ``STANDOFF_MARGIN_M``: about 30 m bumper to bumper behind a
+        standing car, the pull-out lane's reference at 8 m/s."""
+        standoff = self.standoff
+        front = scene.front
+        if standoff is None or front is None:
+            return 0.0
+        p = self.params
+        width = scene.road.lane_width
+        share = (0.5 * scene.ego.state.width + front.lateral_reach()
+                 + LATERAL_CLEARANCE_M) / width
+        v_front = max(float(front.state.speed), 0.0)
+        v_target = max(float(lane_reference(scene, standoff.lane, p)[1]), v_front, 0.1)
+        clear = rest_to_rest_share_time(share) * shift_travel(width, p)
+        # what the plan's gap to it asks beyond IDM's standstill gap (= safety_gap_m): its
+        # buffer, and its time gap at the speed the ego passes it (at most the lane's)
+        need = p.plan_gap_buffer_m + p.safety_time_gap_s * v_target
+        return clear * (1.0 - v_front / v_target) + need + STANDOFF_MARGIN_M
+
+    def _wanted_lane(self, scene: Scene, decision: TriggerDecision) -> tuple[int, str] | None:
+        """The lane to plan a change into now and why (a prefix of the trigger event's
+        reason): the trigger's (eq. 24); behind a stood-off vehicle (:attr:`standoff`), its
+        lane whenever it is safe and attractive; or, while the ego holds
         back for a change it could not plan (:attr:`run_up`), that lane as long as it is still
         safe and attractive (eq. 24's last two conditions; the first, U_b, falls as the ego
         drops back, which is the point) and the same front vehicle holds the ego back."""
         if decision.fire and decision.target_lane is not None:
-            return decision.target_lane
+            return decision.target_lane, ""
+        if self.standoff is not None and self.standoff.wanted:
+            return self.standoff.lane, "standoff, "
         run_up = self.run_up
         if run_up is None:
             return None
@@ -261,7 +345,7 @@ class AfepController(Controller):
                 if not lane.cond_a:
                     self.run_up = None  # the other lane no longer attracts
                     return None
-                return run_up.target if lane.cond_c else None
+                return (run_up.target, "run-up, ") if lane.cond_c else None
         return None
 
     def _run_up_gap(self, scene: Scene) -> float:
@@ -295,8 +379,10 @@ class AfepController(Controller):
         if self.lateral is not None:  # a new change takes over from an emergency return
             self._event(scene.time, "emergency_end", target_lane=paper_lane(self.lane))
         self.mode, self.plan, self.lateral = Mode.LANE_CHANGE, plan, None
+        form = ", arc form" if plan.lat_span == plan.lat_span else ""
         self._event(scene.time, "manoeuvre_start", target_lane=paper_lane(target),
-                    reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s")
+                    reason=f"duration {plan.duration:.2f} s, end speed {plan.end_speed:.2f} m/s"
+                           f"{form}")
         self._next_replan = scene.time + self.params.replan_period_s
         self._plan_context = self._context(scene, target)
         return elapsed
@@ -552,6 +638,18 @@ class AfepController(Controller):
             if m.v <= 0.5 * scene.front.state.speed:
                 a_run = max(a_run, 0.0)  # not below half its speed: the change needs speed
             a = min(a, a_run)
+        standoff = self._standoff_gap(scene) if self.lateral is None else 0.0
+        if standoff > 0.0 and scene.front is not None and self.standoff is not None:
+            # the standoff: IDM as if the front vehicle were ``standoff`` closer, braking no
+            # harder than IDM's comfortable deceleration and never below a floor speed: the
+            # vehicle's own while the pull-out lane is unsafe (the gap is not opened for a
+            # change that cannot follow yet: dense traffic cuts into it), half of it while the
+            # lane is safe; an ego already below the floor holds its speed until the gap has
+            # opened
+            floor = (0.5 if self.standoff.safe else 1.0) * scene.front.state.speed
+            a_off = max(self._idm(m, scene.front, scene, standoff), -p.idm_decel_mps2,
+                        min((floor - m.v) / dt, 0.0))
+            a = min(a, a_off)
         # comfort: a positive acceleration builds up with bounded jerk; braking (and the end
         # of braking) is never delayed
         a = min(a, max(m.a, 0.0) + p.jerk_max_mps3 * dt)

@@ -205,6 +205,13 @@ class PlannerParams:
         doc="\"time\": the lateral quintic d(t) of eq. 15; \"arc\": a quintic in the share "
             "of the change's road travelled (experimental, numpy kernel only), so the path's "
             "curvature does not depend on how the speed varies along it")
+    arc_below_mps: float = TRAJECTORY.param(
+        1.0, "m/s", 0.0, 70.0,
+        doc="a lane change planned from below this speed (or re-planned from an arc plan) "
+            "uses the arc form whatever lateral_profile says: the time form's d(t) has no "
+            "speed to spread its path over, so from rest its curvature is unbounded and no "
+            "change from a crawl fits the steering limit; those plans run on the numpy "
+            "kernel; 0 = never")
     plan_samples: int = TRAJECTORY.param(25, "-", 3, 1000,
                                          doc="time samples per candidate trajectory")
     safety_gap_m: float = TRAJECTORY.param(2.0, "m",
@@ -314,6 +321,13 @@ class PlannerParams:
                       "docs/safety.md)")
     run_up_decel_mps2: float = CONTROLLER.param(
         1.0, "m/s^2", doc="hardest braking used to open the run-up gap")
+    standoff_below_mps: float = CONTROLLER.param(
+        1.0, "m/s", 0.0, 70.0,
+        doc="a front vehicle slower than this (standing, crawling) is stood off: lane "
+            "keeping stops far enough behind it for a change within the steering limit to "
+            "clear it, and plans that change whenever the other lane is safe and attracts "
+            "(eq. 24 without its U_b condition; see control.afep.AfepController); "
+            "0 = off")
     merge_yield_decel_mps2: float = CONTROLLER.param(
         2.0, "m/s^2", 0.0, 20.0,
         doc="a vehicle in the next lane that signals into the ego's lane but does not reach "

@@ -41,6 +41,7 @@ __all__ = [
     "boundary_matrix",
     "evaluate",
     "longitudinal_boundary",
+    "rest_to_rest_share_time",
     "solve_coefficients",
 ]
 
@@ -322,3 +323,17 @@ def _grid_basis(n_samples: int) -> QuinticBasis:
     """:meth:`QuinticBasis.on_grid`, built once per grid (its arrays are read-only, so every
     problem on that grid shares them: a plan builds two, the search's and the dense check's)."""
     return QuinticBasis.at(np.linspace(0.0, 1.0, n_samples))
+
+
+def rest_to_rest_share_time(share: float) -> float:
+    """The share of its duration ``tau`` in [0, 1] at which a rest-to-rest quintic
+    ``10 tau^3 - 15 tau^4 + 6 tau^5`` has covered ``share`` (in [0, 1]) of its shift."""
+    f = min(max(float(share), 0.0), 1.0)
+    lo, hi = 0.0, 1.0
+    for _ in range(48):  # bisection: the polynomial rises monotonically on [0, 1]
+        mid = 0.5 * (lo + hi)
+        if mid * mid * mid * (10.0 - 15.0 * mid + 6.0 * mid * mid) < f:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
