@@ -259,3 +259,32 @@ def test_the_turned_rear_corner_of_a_pv_leaving_the_lane_is_not_hit(tmp_path: Pa
     assert leaving.any()
     summary = pd.read_csv(result.run_dir / "summary.csv").iloc[0]
     assert summary.collisions == 0
+
+
+def test_a_crawling_pv_is_stood_off_and_passed_from_a_crawl(tmp_path: Path) -> None:
+    """``benchmarks/stress/stress_stopped.toml`` seed 27: the PV crawls at 0.5 m/s in the
+    ego's lane. Within the 2 deg steering limit a change needs 37 m of road, so an ego that
+    closes up to IDM's gap can never pull out (the family: 1 run in 300 changed lanes before
+    the standoff). The ego stands off instead, and once the other lane is safe it pulls out
+    from a crawl in the arc form (the time form has no speed to spread its path over), with
+    no contact and within the limits."""
+    path = REPO / "benchmarks" / "stress" / "stress_stopped.toml"
+    base = load_scenario(path).with_seed(27)
+    scenario = sample_scenario(base, 27, tuple(load_road(base.network).lane_radii_m))
+    scenario = replace(scenario, simulation=replace(scenario.simulation, duration_s=26.0))
+    result = run(scenario, tmp_path / "run", progress=False)
+    events = pd.read_csv(result.run_dir / "events.csv")
+    trace = pd.read_csv(result.run_dir / "trace.csv")
+    pv = trace[trace.vehicle == "PV"]
+    assert pv.speed_mps.max() < 1.0  # the situation: a crawling PV
+    start = events[events.event == "manoeuvre_start"].iloc[0]
+    trigger = events[(events.event == "trigger") & (events.time_s == start.time_s)].iloc[0]
+    assert trigger.reason.startswith("standoff, ")
+    assert start.reason.endswith("arc form")
+    ego = trace[trace.role == "ego"].set_index("time_s")
+    at = pv.set_index("time_s").loc[start.time_s]
+    assert ego.loc[start.time_s].speed_mps < 1.0  # from a crawl
+    assert at.s_m - ego.loc[start.time_s].s_m > 25.0  # stood off, centre to centre
+    assert (events.event == "lane_change_end").any()
+    summary = pd.read_csv(result.run_dir / "summary.csv").iloc[0]
+    assert summary.collisions == 0 and summary.limit_violations_outside_emergency == 0
