@@ -424,13 +424,13 @@ def test_behind_a_standing_or_crawling_vehicle_the_ego_stops_far_enough_back_to_
     a car of the ego's width: stopped at IDM's 2 m the ego could never pull out. With the
     other lane too dense to enter it stands off (the road to clear the PV, less what a
     crawling PV moves on, plus what the plan's gap to it asks), and it does not brake below
-    a crawling PV's speed to open the gap while that lane is unsafe."""
+    a crawling PV's speed to open the gap."""
     vehicles = {"SV": (1, 0.0, 6.0), "PV": (1, 45.0, v_pv), **STREAM}
     params = PlannerParams(desired_speed_mps=8.0)
     plain, gaps0, _ = _standoff_trial(vehicles, replace(params, standoff_below_mps=0.0), 300)
     ctl, gaps, speeds = _standoff_trial(vehicles, params, 300)
     assert plain.mode is Mode.KEEP_LANE and ctl.mode is Mode.KEEP_LANE  # no change possible
-    assert ctl.standoff is not None and not ctl.standoff.safe and ctl.standoff.lane == 0
+    assert ctl.standoff is not None and not ctl.standoff.wanted and ctl.standoff.lane == 0
     share = (0.9 + 0.9 + LATERAL_CLEARANCE_M) / 3.0
     clear = rest_to_rest_share_time(share) * shift_travel(3.0, params)
     assert clear == pytest.approx(22.3, abs=0.1)
@@ -438,29 +438,26 @@ def test_behind_a_standing_or_crawling_vehicle_the_ego_stops_far_enough_back_to_
     extra = clear * (1.0 - v_pv / v_ref) + 0.3 + 0.5 * v_ref + STANDOFF_MARGIN_M
     assert np.mean(gaps0[-20:]) == pytest.approx(2.0 + 1.5 * v_pv, abs=0.6)
     assert np.mean(gaps[-20:]) == pytest.approx(np.mean(gaps0[-20:]) + extra, abs=1.5)
-    assert min(speeds[150:]) >= v_pv - 0.05  # the gap is not opened while unsafe
+    assert min(speeds[150:]) >= v_pv - 0.05  # the gap is not opened by crawling
     # braking for it no harder than IDM's comfortable deceleration
     assert -min(np.diff([6.0, *speeds])) / DT <= params.idm_decel_mps2 + 1e-6
 
 
 @pytest.mark.parametrize("safe", [False, True])
-def test_the_gap_to_a_crawling_vehicle_opens_only_while_the_pull_out_lane_is_safe(
-        safe: bool) -> None:
-    """Caught 14 m behind a PV crawling at 0.5 m/s: while the other lane is unsafe (a dense
-    stream) the ego keeps the PV's speed (dense traffic would cut into an opened gap); while
-    it is safe (empty), every change still fails on the PV, and the ego drops to half the
-    PV's speed to open the gap for one."""
+def test_the_gap_to_a_crawling_vehicle_is_not_opened_by_crawling(safe: bool) -> None:
+    """Caught 14 m behind a PV crawling at 0.5 m/s, the other lane unsafe (a dense stream) or
+    safe (empty, but every change fails on the PV): the standoff never brakes the ego below
+    the PV's speed (no undershoot either), so the gap stays. A gap opened by crawling at half
+    its speed was cut into by dense traffic (`safety_crowd`) and left the ego crawling where
+    trucks behind it pulled out to pass, their rear corners sweeping over it
+    (`stress_trucks_idm`: 10 contact runs in 300 against 4)."""
     angle = math.degrees((14.0 + 5.0) / R_IN)
     vehicles = {"SV": (1, 0.0, 0.5), "PV": (1, angle, 0.5), **({} if safe else STREAM)}
     ctl, gaps, speeds = _standoff_trial(vehicles, PlannerParams(desired_speed_mps=8.0), 100)
-    assert ctl.standoff is not None and ctl.standoff.safe is safe
-    if safe:
-        assert ctl.log.n_fallbacks > 0
-        assert min(speeds) == pytest.approx(0.25, abs=0.05)
-        assert gaps[-1] > gaps[0] + 1.5
-    else:
-        assert min(speeds) >= 0.5 - 0.02  # (the observed speed of the PV: 0.489)
-        assert gaps[-1] == pytest.approx(gaps[0], abs=0.3)
+    assert ctl.standoff is not None and ctl.standoff.wanted is safe
+    assert (ctl.log.n_fallbacks > 0) is safe
+    assert min(speeds) >= 0.5 - 0.02  # (the observed speed of the PV: 0.489)
+    assert gaps[-1] == pytest.approx(gaps[0], abs=0.3)
 
 
 def test_a_standing_vehicle_ahead_is_passed_while_the_ego_still_has_speed() -> None:

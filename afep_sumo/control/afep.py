@@ -82,8 +82,7 @@ class Standoff:
     """A standing or crawling front vehicle the ego stands off (``standoff_below_mps``)."""
 
     lane: int  # the adjacent lane to pull out into (the lowest U_a)
-    safe: bool  # eq. 24's U_c condition holds for it now
-    wanted: bool  # and its U_a condition: a change into it is planned
+    wanted: bool  # eq. 24's U_c and U_a conditions hold for it: a change into it is planned
 
 
 #: The fraction of a lane change's travel after which the ego is clear of the vehicle it
@@ -295,7 +294,7 @@ class AfepController(Controller):
             # :meth:`_follow`)
             return None
         lane = min(decision.per_lane, key=lambda a: lane_preference_key(a.lane, a.u_a))
-        return Standoff(lane.lane, lane.cond_c, lane.cond_c and lane.cond_a)
+        return Standoff(lane.lane, lane.cond_c and lane.cond_a)
 
     def _standoff_gap(self, scene: Scene) -> float:
         """The extra gap [m] lane keeping holds to a stood-off front vehicle (0 when none):
@@ -641,12 +640,12 @@ class AfepController(Controller):
         standoff = self._standoff_gap(scene) if self.lateral is None else 0.0
         if standoff > 0.0 and scene.front is not None and self.standoff is not None:
             # the standoff: IDM as if the front vehicle were ``standoff`` closer, braking no
-            # harder than IDM's comfortable deceleration and never below a floor speed: the
-            # vehicle's own while the pull-out lane is unsafe (the gap is not opened for a
-            # change that cannot follow yet: dense traffic cuts into it), half of it while the
-            # lane is safe; an ego already below the floor holds its speed until the gap has
-            # opened
-            floor = (0.5 if self.standoff.safe else 1.0) * scene.front.state.speed
+            # harder than IDM's comfortable deceleration and never below the vehicle's speed
+            # (the gap comes from the approach; it is not opened by crawling: dense traffic
+            # cuts into it, and a long vehicle pulling out from behind sweeps its rear corner
+            # over an ego that crawls where it pulls out); an ego already slower holds its
+            # speed until the gap has opened
+            floor = scene.front.state.speed
             a_off = max(self._idm(m, scene.front, scene, standoff), -p.idm_decel_mps2,
                         min((floor - m.v) / dt, 0.0))
             a = min(a, a_off)
