@@ -331,13 +331,14 @@ def _emergency_end(t: float) -> dict:
     # later 0.9), widened by 2 steps: 0.2 ... 0.8 s, 7 of the 11 steps
     ([_emergency_end(0.2), _emergency(0.4, duration_s=3.0), _emergency_end(0.6),
       _emergency_end(0.9)], 4),
-    # no end after it (the one at 0.05 is earlier): its duration, 0.1 + 0.3 s; widened
-    # -0.1 ... 0.6 s: the steps 0.0 ... 0.6, 7 of 11
-    ([_emergency_end(0.05), _emergency(0.1, duration_s=0.3)], 4),
-    # neither an end nor a duration: the instant alone, widened: 0.3 ... 0.7 s, 5 steps
-    ([_emergency(0.5, duration_s="")], 6),
-    # two emergencies: 0.0 ... 0.2 (0.0 + 2 steps) and 0.8 ... 1.0: 3 + 3 steps
-    ([_emergency(0.0), _emergency(1.0)], 5),
+    # no end after it (the one at 0.05 is earlier): the return was still under way when the
+    # run ended, whatever its nominal duration (0.3 s): 0.1 s to the end, widened from
+    # -0.1 s: all 11 steps (its duration alone: 7)
+    ([_emergency_end(0.05), _emergency(0.1, duration_s=0.3)], 0),
+    ([_emergency(0.5, duration_s="")], 3),  # 0.3 s to the end: 8 steps
+    # two emergencies, each ended at its instant: 0.0 ... 0.2 (0.0 + 2 steps) and 0.8 ... 1.0:
+    # 3 + 3 steps
+    ([_emergency(0.0), _emergency_end(0.0), _emergency(1.0), _emergency_end(1.0)], 5),
     # an end at the very instant of the emergency ("at or after"): that one, not the later
     # 0.9; widened 0.3 ... 0.7 s, 5 steps (to 0.9: 0.3 ... 1.1, 8 steps)
     ([_emergency(0.5, duration_s=3.0), _emergency_end(0.5), _emergency_end(0.9)], 6),

@@ -412,12 +412,16 @@ def _emergency_steps(rec: RunRecord) -> tuple[int, np.ndarray]:
     in_emergency = np.zeros(rec.times.shape, dtype=bool)
     ends = [float(ev["time_s"]) for ev in rec.log.events if ev["event"] == "emergency_end"]
     dt = float(rec.scenario.simulation.step_length_s)
+    t_last = float(rec.times[-1]) if rec.times.size else 0.0
     for ev in emergencies:
         t0 = float(ev["time_s"])
-        # until the return reached the lane centre (its clock slows at low speed), else its
-        # nominal duration; widened by EMERGENCY_MARGIN_STEPS for the finite differences
-        # the executed dynamics come from
-        t1 = min((t for t in ends if t >= t0), default=t0 + float(ev.get("duration_s") or 0.0))
+        # until the return reached the lane centre (its clock slows at low speed: the
+        # controller logs ``emergency_end`` whenever a return ends), else to the end of the
+        # run: a return with no end was still under way when the run ended (its nominal
+        # duration counted the rest of a slowed return as comfort-limit violations:
+        # ``safety_slow_target`` seed 99, 5 steps); widened by EMERGENCY_MARGIN_STEPS for the
+        # finite differences the executed dynamics come from
+        t1 = min((t for t in ends if t >= t0), default=t_last)
         pad = EMERGENCY_MARGIN_STEPS * dt + 1e-9
         in_emergency |= (rec.times >= t0 - pad) & (rec.times <= t1 + pad)
     return len(emergencies), in_emergency
