@@ -110,7 +110,7 @@ PLANTED: tuple[Change, ...] = (
     Change("a sample at rest read as a straight path", "afep_sumo/core/dynamics.py",
            "curvature = np.where(v < STANDSTILL_MPS, kr / om, yaw / v)", "curvature = yaw / v"),
     Change("no standoff behind a standing front vehicle", "afep_sumo/control/afep.py",
-           "        return clear * (1.0 - v_front / v_target) + need + STANDOFF_MARGIN_M",
+           "        return clear * left + need + STANDOFF_MARGIN_M",
            "        return 0.0"),
     Change("a slow vehicle merging from the other lane stood off", "afep_sumo/control/afep.py",
            "                or front.lane != self.lane):", "                ):"),

@@ -314,13 +314,12 @@ class AfepController(Controller):
         width = scene.road.lane_width
         share = (0.5 * scene.ego.state.width + front.lateral_reach()
                  + LATERAL_CLEARANCE_M) / width
-        v_front = max(float(front.state.speed), 0.0)
-        v_target = max(float(lane_reference(scene, standoff.lane, p)[1]), v_front, 0.1)
+        left, v_ref = self._gain_left(scene, front, standoff.lane)
         clear = rest_to_rest_share_time(share) * shift_travel(width, p)
         # what the plan's gap to it asks beyond IDM's standstill gap (= safety_gap_m): its
         # buffer, and its time gap at the speed the ego passes it (at most the lane's)
-        need = p.plan_gap_buffer_m + p.safety_time_gap_s * v_target
-        return clear * (1.0 - v_front / v_target) + need + STANDOFF_MARGIN_M
+        need = p.plan_gap_buffer_m + p.safety_time_gap_s * v_ref
+        return clear * left + need + STANDOFF_MARGIN_M
 
     def _wanted_lane(self, scene: Scene, decision: TriggerDecision) -> tuple[int, str] | None:
         """The lane to plan a change into now and why (a prefix of the trigger event's
@@ -358,11 +357,17 @@ class AfepController(Controller):
         p = self.params
         if run_up is None or front is None or p.run_up_max_m <= 0:
             return 0.0
-        v_front = max(float(front.state.speed), 0.0)
-        v_target = max(float(lane_reference(scene, run_up.target, p)[1]), v_front, 0.1)
+        left, _ = self._gain_left(scene, front, run_up.target)
         travel = shift_travel(scene.road.lane_width, p)
-        gain = RUN_UP_CLEAR_FRACTION * travel * (1.0 - v_front / v_target)
-        return min(gain, p.run_up_max_m)
+        return min(RUN_UP_CLEAR_FRACTION * travel * left, p.run_up_max_m)
+
+    def _gain_left(self, scene: Scene, front: Agent, lane: int) -> tuple[float, float]:
+        """``(1 - v_front / v_ref, v_ref)``: the share of a change's road the ego gains on the
+        slower ``front`` vehicle when it ends at ``lane``'s reference speed ``v_ref`` (at least
+        the front vehicle's speed and 0.1 m/s); the run-up's and the standoff's gap."""
+        v_front = max(float(front.state.speed), 0.0)
+        v_ref = max(float(lane_reference(scene, lane, self.params)[1]), v_front, 0.1)
+        return 1.0 - v_front / v_ref, v_ref
 
     def _start_lane_change(self, scene: Scene, target: int) -> float:
         found, elapsed = self._plan(scene, target)
